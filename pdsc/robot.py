@@ -1,0 +1,356 @@
+"""URDF -> Pinocchio robot: loading, validation and the master/slave split.
+
+The method of Ouyang & Pano needs a fixed-base serial chain of 1-DOF revolute
+joints (bounded or continuous). :class:`Robot` loads any URDF (a path or an XML
+string), checks that it is such a chain, resolves its visual geometry
+(``package://`` included, with the folders of the installed
+``example-robot-data`` wheel), picks the end-effector frame and the master joint.
+
+Joint *angles* ``theta`` (size ``nv``) are the coordinates the rest of pdsc works
+in; the Pinocchio configuration is ``q = pin.integrate(model, q0, theta)`` with
+``q0`` the neutral configuration, which is right for revolute joints (nq = nv)
+and for continuous ones (nq = 2, nv = 1) alike.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.metadata
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import RobotModelError
+
+#: Pinocchio joint models that are 1-DOF revolute joints.
+REVOLUTE_JOINTS = {
+    "JointModelRX",
+    "JointModelRY",
+    "JointModelRZ",
+    "JointModelRevoluteUnaligned",
+    "JointModelRUBX",
+    "JointModelRUBY",
+    "JointModelRUBZ",
+    "JointModelRevoluteUnboundedUnaligned",
+}
+
+BUNDLED_URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"
+
+
+def _bundled_urdf_dir() -> Path:
+    # Installed as a wheel, the URDFs travel inside the package (see pyproject.toml);
+    # in a source checkout they sit in the repository's urdf/ folder.
+    inside = Path(__file__).resolve().parent / "urdf"
+    return inside if inside.is_dir() else BUNDLED_URDF_DIR
+
+
+def bundled_urdf(name: str = "planar_3r") -> Path:
+    """Path of a URDF shipped with pdsc (``urdf/<name>.urdf``)."""
+    path = _bundled_urdf_dir() / f"{name}.urdf"
+    if not path.is_file():
+        raise RobotModelError(f"no bundled URDF named {name!r} (looked for {path})")
+    return path
+
+
+@functools.lru_cache(maxsize=1)
+def example_robot_data_share() -> Path:
+    """The ``share`` folder of the installed ``example-robot-data`` wheel.
+
+    Its URDFs name meshes as ``package://example-robot-data/robots/...``, so this
+    folder is the package directory to pass to the URDF parser. Version 6 has no
+    Python loader, hence the lookup through the distribution's file list.
+    """
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as exc:
+        raise RobotModelError("the example-robot-data package is not installed") from exc
+    for f in dist.files or ():
+        parts = Path(str(f)).parts
+        if "example-robot-data" in parts and "robots" in parts:
+            full = Path(dist.locate_file(f))
+            idx = len(parts) - 1 - parts[::-1].index("example-robot-data")
+            return full.parents[len(parts) - 1 - idx]
+    raise RobotModelError("example-robot-data is installed but its robots/ folder was not found")
+
+
+def example_robot_data_urdf(relative: str) -> Path:
+    """Path of a URDF of example-robot-data, e.g. ``"ur_description/urdf/ur5_robot.urdf"``."""
+    path = example_robot_data_share() / "example-robot-data" / "robots" / relative
+    if not path.is_file():
+        raise RobotModelError(f"example-robot-data has no file {relative!r} (looked for {path})")
+    return path
+
+
+def _check_xml(text: str, source: str) -> None:
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        line, col = exc.position
+        raise RobotModelError(f"{source}: malformed XML at line {line}, column {col}: {exc}") from None
+    if root.tag != "robot":
+        raise RobotModelError(f"{source}: the root element is <{root.tag}>, a URDF needs <robot>")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """How to build a named arm of the registry (see :data:`REGISTRY`)."""
+
+    urdf: str
+    """Bundled name (``bundled:NAME``) or a path relative to example-robot-data's robots/."""
+    ee_frame: str | None = None
+    locked_joints: tuple[str, ...] = ()
+    description: str = ""
+
+    def path(self) -> Path:
+        if self.urdf.startswith("bundled:"):
+            return bundled_urdf(self.urdf.split(":", 1)[1])
+        return example_robot_data_urdf(self.urdf)
+
+
+#: Named arms. ``panda`` is reduced to its 7 arm joints (the fingers branch the tree).
+REGISTRY: dict[str, RobotSpec] = {
+    "planar_3r": RobotSpec("bundled:planar_3r", "ee", description="the paper's 3R arm, Table 1"),
+    "ur3": RobotSpec("ur_description/urdf/ur3_robot.urdf", "tool0", description="UR3, 6 DOF"),
+    "ur5": RobotSpec("ur_description/urdf/ur5_robot.urdf", "tool0", description="UR5, 6 DOF"),
+    "ur10": RobotSpec("ur_description/urdf/ur10_robot.urdf", "tool0", description="UR10, 6 DOF"),
+    "panda": RobotSpec(
+        "panda_description/urdf/panda.urdf",
+        "panda_hand",
+        ("panda_finger_joint1", "panda_finger_joint2"),
+        "Franka Panda, its 7 arm joints",
+    ),
+    "xarm7": RobotSpec("xarm_description/urdf/xarm7.urdf", None, description="xArm 7, 7 DOF"),
+    "double_pendulum": RobotSpec(
+        "double_pendulum_description/urdf/double_pendulum.urdf",
+        None,
+        description="2-DOF double pendulum (a 2R arm)",
+    ),
+    "double_pendulum_continuous": RobotSpec(
+        "double_pendulum_description/urdf/double_pendulum_continuous.urdf",
+        None,
+        description="2-DOF double pendulum with continuous joints (nq = 4, nv = 2)",
+    ),
+}
+
+
+class Robot:
+    """A fixed-base serial revolute arm loaded into Pinocchio.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+    visual_model : pinocchio.GeometryModel or None
+    ee_frame : str, optional
+        Name of the end-effector frame; default: the last body frame of the chain.
+    master : int or str, optional
+        The master joint, as an index into the velocity vector (0-based) or a joint
+        name; default 0, the first actuated joint (the paper's choice).
+    source : str
+        Where the model came from (for messages and metadata).
+    name : str, optional
+
+    Raises
+    ------
+    RobotModelError
+        If the chain branches, has a joint that is not 1-DOF revolute, or the
+        end-effector frame or the master does not exist.
+    """
+
+    def __init__(self, model, visual_model=None, ee_frame=None, master=0, source="<model>", name=None,
+                 package_dirs=()):
+        self.model = model
+        self.data = model.createData()
+        self.visual_model = visual_model
+        self.source = str(source)
+        self.name = name or model.name
+        self.package_dirs = tuple(str(p) for p in package_dirs)
+        self._validate_chain()
+        self.ee_frame = self._resolve_ee_frame(ee_frame)
+        self.ee_frame_id = model.getFrameId(self.ee_frame)
+        self.master = self._resolve_master(master)
+        self.slaves = np.array([i for i in range(model.nv) if i != self.master], dtype=int)
+        self.q0 = pin.neutral(model)
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def from_urdf(cls, path, ee_frame=None, master=0, package_dirs=None, locked_joints=(), name=None):
+        """Load a URDF file.
+
+        Parameters
+        ----------
+        path : str or Path
+        ee_frame, master : see :class:`Robot`.
+        package_dirs : list of str, optional
+            Folders to resolve ``package://`` mesh names; the file's own folder, its
+            parents and example-robot-data's share folder are always searched.
+        locked_joints : sequence of str
+            Joints to lock at their neutral value (e.g. a gripper's fingers), with
+            ``pin.buildReducedModel``.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise RobotModelError(f"URDF file not found: {path}")
+        text = path.read_text()
+        _check_xml(text, str(path))
+        return cls._build(text, str(path), ee_frame, master, cls._package_dirs(path, package_dirs),
+                          locked_joints, name)
+
+    @classmethod
+    def from_xml(cls, xml, ee_frame=None, master=0, package_dirs=None, locked_joints=(), name=None):
+        """Load a URDF given as an XML string (see :meth:`from_urdf`)."""
+        _check_xml(xml, "<URDF string>")
+        return cls._build(xml, "<URDF string>", ee_frame, master, cls._package_dirs(None, package_dirs),
+                          locked_joints, name)
+
+    @classmethod
+    def from_name(cls, name, master=0, ee_frame=None):
+        """A named arm of :data:`REGISTRY` (``planar_3r``, ``ur5``, ``panda``, ...)."""
+        if name not in REGISTRY:
+            raise RobotModelError(f"unknown robot {name!r}; known: {', '.join(sorted(REGISTRY))}")
+        spec = REGISTRY[name]
+        return cls.from_urdf(spec.path(), ee_frame=ee_frame or spec.ee_frame, master=master,
+                             locked_joints=spec.locked_joints, name=name)
+
+    @staticmethod
+    def _package_dirs(path, extra):
+        dirs = [str(p) for p in (extra or ())]
+        if path is not None:
+            dirs += [str(p) for p in Path(path).resolve().parents]
+        try:
+            dirs.append(str(example_robot_data_share()))
+        except RobotModelError:
+            pass
+        return dirs
+
+    @classmethod
+    def _build(cls, text, source, ee_frame, master, package_dirs, locked_joints, name):
+        try:
+            model = pin.buildModelFromXML(text)
+        except Exception as exc:  # Pinocchio raises bare RuntimeError/ValueError
+            raise RobotModelError(f"{source}: Pinocchio could not parse the URDF: {exc}") from None
+        try:
+            visual = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL,
+                                                 package_dirs=package_dirs)
+        except Exception as exc:
+            raise RobotModelError(f"{source}: could not load the visual geometry: {exc}") from None
+        if locked_joints:
+            missing = [j for j in locked_joints if not model.existJointName(j)]
+            if missing:
+                raise RobotModelError(f"{source}: joints to lock not found: {', '.join(missing)}")
+            ids = [model.getJointId(j) for j in locked_joints]
+            model, visual = pin.buildReducedModel(model, visual, ids, pin.neutral(model))
+        model.name = name or model.name
+        return cls(model, visual, ee_frame, master, source, name, package_dirs)
+
+    # ------------------------------------------------------------------ checks
+    def _validate_chain(self):
+        m = self.model
+        if m.njoints < 2:
+            raise RobotModelError(f"{self.source}: the model has no actuated joint")
+        # Branching first: a gripper's fingers are both prismatic and a branch, and the
+        # branch is the more useful message.
+        for j in range(1, m.njoints):
+            if m.parents[j] != j - 1:
+                children = [m.names[k] for k in range(1, m.njoints) if m.parents[k] == m.parents[j]]
+                raise RobotModelError(
+                    f"{self.source}: the kinematic tree branches at {m.names[m.parents[j]]!r} "
+                    f"(children {', '.join(children)}); the method needs a serial chain "
+                    "(lock the extra joints, e.g. a gripper's fingers)")
+        for j in range(1, m.njoints):
+            kind = m.joints[j].shortname()
+            if kind not in REVOLUTE_JOINTS:
+                raise RobotModelError(
+                    f"{self.source}: joint {m.names[j]!r} is {kind}; the method needs a serial chain of "
+                    "1-DOF revolute joints (lock or remove prismatic, floating and multi-DOF joints)")
+
+    def _resolve_ee_frame(self, ee_frame):
+        m = self.model
+        if ee_frame is None:
+            bodies = [f for f in m.frames if f.type == pin.FrameType.BODY]
+            return bodies[-1].name
+        # getFrameId returns nframes for an unknown name instead of raising.
+        if not m.existFrame(ee_frame):
+            names = [f.name for f in m.frames if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)]
+            raise RobotModelError(
+                f"{self.source}: end-effector frame {ee_frame!r} does not exist; body frames: {', '.join(names)}")
+        return ee_frame
+
+    def _resolve_master(self, master):
+        names = self.joint_names
+        if isinstance(master, str):
+            if master not in names:
+                raise RobotModelError(f"{self.source}: master joint {master!r} not found; joints: {', '.join(names)}")
+            return names.index(master)
+        master = int(master)
+        if not 0 <= master < self.model.nv:
+            raise RobotModelError(
+                f"{self.source}: master index {master} is out of range for {self.model.nv} joints (0..{self.model.nv - 1})")
+        return master
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def n_slaves(self) -> int:
+        return self.model.nv - 1
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.model.names)[1:]
+
+    def configuration(self, theta):
+        """Pinocchio configuration (size nq) of joint angles ``theta`` (size nv)."""
+        return pin.integrate(self.model, self.q0, np.asarray(theta, dtype=float))
+
+    def angles(self, q):
+        """Joint angles (size nv) of a configuration; continuous joints wrap to (-pi, pi]."""
+        return pin.difference(self.model, self.q0, np.asarray(q, dtype=float))
+
+    @property
+    def angle_limits(self):
+        """Lower and upper angle limits (size nv); +-inf for continuous joints."""
+        lo = np.full(self.nv, -np.inf)
+        hi = np.full(self.nv, np.inf)
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            if jm.nq == 1:
+                lo[jm.idx_v] = self.model.lowerPositionLimit[jm.idx_q]
+                hi[jm.idx_v] = self.model.upperPositionLimit[jm.idx_q]
+        return lo, hi
+
+    def random_angles(self, rng, spread=np.pi):
+        """Random joint angles within the limits (capped at +-spread)."""
+        lo, hi = self.angle_limits
+        lo = np.maximum(lo, -spread)
+        hi = np.minimum(hi, spread)
+        return rng.uniform(lo, hi)
+
+    def copy(self):
+        """An independent copy (own Data) for use in another thread or process."""
+        return Robot(self.model.copy(), self.visual_model, self.ee_frame, self.master, self.source, self.name,
+                     self.package_dirs)
+
+    def __repr__(self):
+        return (f"Robot({self.name!r}, nv={self.nv}, master={self.joint_names[self.master]!r}, "
+                f"ee_frame={self.ee_frame!r}, source={self.source!r})")
+
+
+def load_robot(urdf=None, ee_frame=None, master=0) -> Robot:
+    """A robot from a registry name, a URDF path, or (default) the bundled 3R arm."""
+    if urdf is None:
+        return Robot.from_name("planar_3r", master=master, ee_frame=ee_frame)
+    if str(urdf) in REGISTRY:
+        return Robot.from_name(str(urdf), master=master, ee_frame=ee_frame)
+    if not os.path.exists(urdf):
+        raise RobotModelError(f"URDF file not found: {urdf} (nor a registry name: {', '.join(sorted(REGISTRY))})")
+    return Robot.from_urdf(urdf, ee_frame=ee_frame, master=master)
