@@ -318,12 +318,17 @@ class Robot:
 
     @property
     def angle_limits(self):
-        """Lower and upper angle limits (size nv); +-inf for continuous joints."""
+        """Lower and upper angle limits (size nv); +-inf for continuous joints.
+
+        A revolute joint whose URDF limits leave no range (``lower >= upper``; URDF's
+        default is 0, 0, and CAD exports such as example-robot-data's double pendulum
+        write ``lower="0" upper="0"``) is read as unlimited, +-inf.
+        """
         lo = np.full(self.nv, -np.inf)
         hi = np.full(self.nv, np.inf)
         for j in range(1, self.model.njoints):
             jm = self.model.joints[j]
-            if jm.nq == 1:
+            if jm.nq == 1 and self.model.lowerPositionLimit[jm.idx_q] < self.model.upperPositionLimit[jm.idx_q]:
                 lo[jm.idx_v] = self.model.lowerPositionLimit[jm.idx_q]
                 hi[jm.idx_v] = self.model.upperPositionLimit[jm.idx_q]
         return lo, hi

@@ -1,0 +1,69 @@
+"""``pdsc check``: properties P1-P3 of an arm's dynamics (see :mod:`pdsc.properties`).
+
+Exit status 0 if every property holds within the tolerance, 1 if one fails;
+bad input (a missing or invalid URDF, an unknown frame or master) exits with 2
+through :func:`pdsc.cli.main`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..errors import PdscError
+from ..properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
+from ..robot import REGISTRY, load_robot
+
+
+def _master(text):
+    # An integer is an index into the joint velocities, anything else a joint name.
+    try:
+        return int(text)
+    except ValueError:
+        return text
+
+
+def register(subparsers):
+    parser = subparsers.add_parser(
+        "check", help="check properties P1-P3 of an arm's dynamics",
+        description="Sample states within the joint limits and check, for the full matrices and the slave "
+                    "blocks, P1 (M symmetric positive definite), P2 (dM/dt - 2C skew-symmetric) and P3 "
+                    "(dM/dt = C + C^T), with dM/dt computed independently of C. Exit status 0 if all "
+                    "hold within the tolerance, 1 otherwise, 2 on bad input.")
+    parser.add_argument("robot", nargs="?", default=None, metavar="URDF_OR_NAME",
+                        help=f"a URDF file or a registry name ({', '.join(sorted(REGISTRY))}); "
+                             "default: the bundled planar_3r arm")
+    parser.add_argument("--samples", type=int, default=200, help="number of random states (default 200)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--speed", type=float, default=2.0,
+                        help="joint velocities are uniform in [-SPEED, SPEED] rad/s (default 2)")
+    parser.add_argument("--dmdt", choices=DMDT_METHODS, default="rnea",
+                        help="dM/dt from RNEA derivatives (default) or central differences of M")
+    parser.add_argument("--fd-step", type=float, default=DEFAULT_FD_STEP,
+                        help=f"central differences: displacement of the fastest joint in rad "
+                             f"(default {DEFAULT_FD_STEP:g})")
+    parser.add_argument("--tol", type=float, default=None,
+                        help="tolerance on the relative errors (default "
+                             + ", ".join(f"{v:g} for {k}" for k, v in DEFAULT_TOL.items()) + ")")
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE",
+                        help="also write the full report (every sample) as JSON to FILE")
+    parser.add_argument("--ee-frame", default=None, metavar="NAME", help="end-effector frame (validated)")
+    parser.add_argument("--master", type=_master, default=0, metavar="J",
+                        help="master joint: index (0-based) or name (default 0, the first joint)")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.samples < 1:
+        raise PdscError(f"--samples must be at least 1, got {args.samples}")
+    robot = load_robot(args.robot, ee_frame=args.ee_frame, master=args.master)
+    report = check_properties(robot, n_samples=args.samples, seed=args.seed, tol=args.tol, speed=args.speed,
+                              dmdt_method=args.dmdt, fd_step=args.fd_step)
+    print(report.to_text())
+    if args.json is not None:
+        try:
+            args.json.write_text(json.dumps(report.to_dict(), indent=1))
+        except OSError as exc:
+            raise PdscError(f"cannot write the JSON report to {args.json}: {exc.strerror}") from None
+        print(f"JSON report written to {args.json}")
+    return 0 if report.passed else 1

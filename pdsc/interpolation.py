@@ -1,0 +1,89 @@
+"""Piecewise quintic Hermite interpolation of vector-valued paths.
+
+The polynomial on each interval matches value, first and second derivative at
+both ends: the same interpolant as ``scipy.interpolate.BPoly.from_derivatives``
+with three derivatives per node (the tests cross-check the two). It is written
+out here because the closed loop evaluates it at one scalar abscissa millions
+of times, value and two derivatives at once, where SciPy's general evaluators
+cost several microseconds per call and derivative; and because position-domain
+segments join pieces whose derivatives jump at a shared node (a corner of a
+polyline), which a repeated node expresses here.
+"""
+
+from __future__ import annotations
+
+import bisect
+
+import numpy as np
+
+
+class QuinticHermite:
+    """C2 piecewise quintic through nodes with given first and second derivatives.
+
+    Parameters
+    ----------
+    x : (N,) array, non-decreasing
+        Nodes. A repeated node joins two pieces with different derivatives there;
+        zero-length intervals are dropped.
+    y, dy, ddy : (N, d) arrays
+        Values and derivatives at the nodes.
+
+    Outside [x[0], x[-1]] the end pieces are extended polynomially.
+    """
+
+    def __init__(self, x, y, dy, ddy):
+        x = np.asarray(x, dtype=float)
+        y, dy, ddy = (np.asarray(a, dtype=float).reshape(len(x), -1) for a in (y, dy, ddy))
+        if np.any(np.diff(x) < 0):
+            raise ValueError("QuinticHermite nodes must be non-decreasing")
+        keep = np.flatnonzero(np.diff(x) > 0)
+        if keep.size == 0:
+            raise ValueError("QuinticHermite needs at least one interval of positive length")
+        x0, x1 = x[keep], x[keep + 1]
+        h = (x1 - x0)[:, None]
+        a0, a1, a2 = y[keep], dy[keep], 0.5 * ddy[keep]
+        d0 = y[keep + 1] - (a0 + h * (a1 + h * a2))
+        d1 = dy[keep + 1] - (a1 + 2 * a2 * h)
+        d2 = ddy[keep + 1] - 2 * a2
+        a3 = (10 * d0 - 4 * d1 * h + 0.5 * d2 * h**2) / h**3
+        a4 = (-15 * d0 + 7 * d1 * h - d2 * h**2) / h**4
+        a5 = (6 * d0 - 3 * d1 * h + 0.5 * d2 * h**2) / h**5
+        self.breaks = x0
+        self.x_min, self.x_max = float(x[0]), float(x[-1])
+        self.coef = np.stack([a0, a1, a2, a3, a4, a5], axis=1)  # (intervals, 6, d)
+        self._breaks_list = x0.tolist()
+        self.dim = y.shape[1]
+
+    def _index(self, x):
+        return max(bisect.bisect_right(self._breaks_list, x) - 1, 0)
+
+    def eval3(self, x: float):
+        """Value, first and second derivative at one abscissa (fast scalar path)."""
+        i = self._index(x)
+        s = x - self._breaks_list[i]
+        c = self.coef[i]
+        v = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
+        d = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
+        dd = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
+        return v, d, dd
+
+    def eval_third(self, x: float):
+        """Third derivative at one abscissa (used by analytic Jacobians)."""
+        i = self._index(x)
+        s = x - self._breaks_list[i]
+        c = self.coef[i]
+        return 6 * c[3] + s * (24 * c[4] + s * 60 * c[5])
+
+    def __call__(self, x, nu=0):
+        """Vectorised evaluation of the ``nu``-th derivative (0, 1 or 2) at ``x`` (M,) -> (M, d)."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        i = np.clip(np.searchsorted(self.breaks, x, side="right") - 1, 0, len(self.breaks) - 1)
+        s = (x - self.breaks[i])[:, None]
+        c = self.coef[i]
+        if nu == 0:
+            return c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5]))))
+        if nu == 1:
+            return c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5])))
+        if nu == 2:
+            return 2 * c[:, 2] + s * (6 * c[:, 3] + s * (12 * c[:, 4] + s * 20 * c[:, 5]))
+        raise ValueError("nu must be 0, 1 or 2")

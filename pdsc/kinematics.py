@@ -1,0 +1,281 @@
+"""Kinematics on the Pinocchio model: forward kinematics, task Jacobians, inverse kinematics.
+
+A contour lives in a plane (its coordinates x, y, phi); a :class:`Placement`
+puts that plane in the world. A :class:`Task` says which end-effector
+coordinates the contour prescribes:
+
+- ``"planar"``: in-plane position and in-plane orientation phi (3 rows), the
+  task of the paper's 3R arm;
+- ``"position"``: 3-D position (contour in the plane, zero out of it), the
+  orientation left free;
+- ``"pose"``: 3-D position and the full orientation, the in-plane angle phi
+  composed with a fixed tool orientation.
+
+Inverse kinematics is closed-form for a planar 3R arm (:func:`ik_planar_3r`,
+selectable elbow branch) and damped least squares on Pinocchio's frame
+Jacobian for any arm (:func:`ik_dls`), warm-started along a path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ContourError, RobotModelError
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where the contour's plane sits in the world.
+
+    A contour point (x, y) is the world point ``origin + x * e1 + y * e2`` with
+    ``e1, e2`` the first two columns of ``rotation``; the plane's normal is
+    ``n = e1 x e2`` and phi turns about it. Default: the world x-z plane with
+    phi about -y (the bundled arm's plane: the paper's (x, y) is the world's (x, z)).
+    ``tool`` is the end-effector's orientation relative to the in-plane frame,
+    used by the ``"pose"`` task.
+    """
+
+    origin: tuple = (0.0, 0.0, 0.0)
+    rotation: tuple = ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
+    tool: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+    def __post_init__(self):
+        R = np.asarray(self.rotation, dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+            raise ContourError(f"placement rotation must be a 3x3 rotation matrix; got {R.tolist()}")
+
+    @property
+    def R(self):
+        return np.asarray(self.rotation, dtype=float)
+
+    def to_world(self, xy):
+        """World points (N, 3) of plane points (N, 2)."""
+        xy = np.atleast_2d(xy)
+        return np.asarray(self.origin) + xy[:, :1] * self.R[:, 0] + xy[:, 1:2] * self.R[:, 1]
+
+    def to_plane(self, points):
+        """Plane coordinates (N, 2) of world points (N, 3) (the out-of-plane part dropped)."""
+        d = np.atleast_2d(points) - np.asarray(self.origin)
+        return d @ self.R[:, :2]
+
+    def out_of_plane(self, points):
+        return (np.atleast_2d(points) - np.asarray(self.origin)) @ self.R[:, 2]
+
+    def orientation(self, phi):
+        """World orientation of the end effector for in-plane angle phi."""
+        # In the plane's frame, phi is a rotation about its normal (third axis), taking e1 to e2.
+        c, s = np.cos(phi), np.sin(phi)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return self.R @ Rz @ np.asarray(self.tool, dtype=float)
+
+
+TASKS = ("planar", "position", "pose")
+
+
+@dataclass(frozen=True)
+class Task:
+    """The end-effector coordinates a contour prescribes, in a placed plane."""
+
+    kind: str = "planar"
+    placement: Placement = field(default_factory=Placement)
+
+    def __post_init__(self):
+        if self.kind not in TASKS:
+            raise ContourError(f"unknown task {self.kind!r}; choose one of {', '.join(TASKS)}")
+
+    @property
+    def dim(self) -> int:
+        return {"planar": 3, "position": 3, "pose": 6}[self.kind]
+
+    # Task coordinates are expressed in the plane's frame (e1, e2, n): in-plane
+    # position first, then out-of-plane position, then angular rates about e1, e2, n.
+    def _rows(self):
+        return {"planar": [0, 1, 5], "position": [0, 1, 2], "pose": [0, 1, 2, 3, 4, 5]}[self.kind]
+
+    def residual(self, robot, theta, pose):
+        """Task error (desired - actual) at joint angles ``theta`` for a desired (x, y, phi)."""
+        q = robot.configuration(theta)
+        pin.framesForwardKinematics(robot.model, robot.data, q)
+        oMf = robot.data.oMf[robot.ee_frame_id]
+        P = self.placement
+        R = P.R
+        des_p = P.to_world(pose[:2])[0]
+        lin = R.T @ (des_p - oMf.translation)
+        R_des = P.orientation(pose[2])
+        # log3(R_des R^T) is the world rotation vector taking the actual orientation to the desired.
+        ang = R.T @ pin.log3(R_des @ oMf.rotation.T)
+        if self.kind == "planar":
+            ang[2] = np.arctan2(np.sin(pose[2] - self.planar_angle(oMf.rotation)),
+                                np.cos(pose[2] - self.planar_angle(oMf.rotation)))
+        return np.concatenate([lin, ang])[self._rows()]
+
+    def planar_angle(self, R_ee):
+        """In-plane angle of an end-effector orientation (angle of its tool x axis in the plane)."""
+        x_axis = self.placement.R.T @ R_ee @ np.asarray(self.placement.tool).T[:, 0]
+        return np.arctan2(x_axis[1], x_axis[0])
+
+    def jacobian(self, robot, theta):
+        """Task Jacobian (dim x nv) in the plane's frame."""
+        q = robot.configuration(theta)
+        J = pin.computeFrameJacobian(robot.model, robot.data, q, robot.ee_frame_id, LWA)
+        R = self.placement.R
+        Jp = np.vstack([R.T @ J[:3], R.T @ J[3:]])
+        return Jp[self._rows()]
+
+    def drift(self, robot, theta, theta_dot):
+        """Jdot(theta, theta_dot) theta_dot in task coordinates: the task acceleration at zero joint acceleration."""
+        q = robot.configuration(theta)
+        v = np.asarray(theta_dot, dtype=float)
+        pin.forwardKinematics(robot.model, robot.data, q, v, np.zeros(robot.nv))
+        pin.updateFramePlacements(robot.model, robot.data)
+        a = pin.getFrameClassicalAcceleration(robot.model, robot.data, robot.ee_frame_id, LWA)
+        R = self.placement.R
+        return np.concatenate([R.T @ a.linear, R.T @ a.angular])[self._rows()]
+
+    def desired(self, pose, velocity, acceleration):
+        """Task-space desired value rates (velocity, acceleration) of plane (x, y, phi) rates."""
+        def lift(v):
+            full = np.array([v[0], v[1], 0.0, 0.0, 0.0, v[2]])
+            return full[self._rows()]
+        return lift(velocity), lift(acceleration)
+
+
+# ------------------------------------------------------------------------ forward kinematics
+def ee_placement(robot, theta) -> pin.SE3:
+    """World placement of the end-effector frame."""
+    pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(theta))
+    return pin.SE3(robot.data.oMf[robot.ee_frame_id])
+
+
+def ee_positions(robot, thetas):
+    """World positions (N, 3) of the end effector along joint angles (N, nv)."""
+    out = np.empty((len(thetas), 3))
+    for i, th in enumerate(thetas):
+        pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(th))
+        out[i] = robot.data.oMf[robot.ee_frame_id].translation
+    return out
+
+
+def ee_jacobian(robot, theta, frame=LWA):
+    """6 x nv frame Jacobian of the end effector (default LOCAL_WORLD_ALIGNED)."""
+    return pin.computeFrameJacobian(robot.model, robot.data, robot.configuration(theta), robot.ee_frame_id, frame)
+
+
+# ------------------------------------------------------------------------ inverse kinematics
+@dataclass(frozen=True)
+class Planar3R:
+    """Link lengths of a planar 3R arm read off its model, for closed-form IK."""
+
+    l1: float
+    l2: float
+    l3: float
+
+    @classmethod
+    def of(cls, robot, task):
+        """Check that ``robot`` is a planar 3R arm in the task's plane and read its lengths."""
+        if robot.nv != 3 or task.kind != "planar":
+            raise RobotModelError(f"{robot.source}: closed-form IK needs a 3-joint arm and the planar task")
+        th0 = np.zeros(3)
+        J = task.jacobian(robot, th0)
+        full = np.vstack([task.placement.R.T @ ee_jacobian(robot, th0)[:3], task.placement.R.T @ ee_jacobian(robot, th0)[3:]])
+        if np.abs(full[[2, 3, 4]]).max() > 1e-9 or not np.allclose(J[2], 1.0, atol=1e-9):
+            raise RobotModelError(f"{robot.source}: not a planar 3R arm with joint axes normal to the task plane")
+        pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(th0))
+        origins = [robot.data.oMi[j].translation for j in (1, 2, 3)] + [robot.data.oMf[robot.ee_frame_id].translation]
+        l = [float(np.linalg.norm(b - a)) for a, b in zip(origins[:-1], origins[1:])]
+        return cls(*l)
+
+
+def ik_planar_3r(geometry: Planar3R, poses, elbow=+1, times=None):
+    """Closed-form IK of a planar 3R arm along poses (N, 3) of (x, y, phi).
+
+    Parameters
+    ----------
+    elbow : {+1, -1}
+        Sign of q2. **Reading**: the paper does not state the branch; q2 >= 0
+        (+1) keeps the master monotonic inside every segment of the paper's
+        contours (``psc-law.md``), so it is the default.
+    times : array, optional
+        Times of the poses, only to name the first unreachable one in the error.
+
+    Returns
+    -------
+    (N, 3) joint angles, unwrapped along the sequence (no 2 pi jumps).
+    """
+    if elbow not in (1, -1):
+        raise ContourError(f"elbow must be +1 or -1; got {elbow!r}")
+    poses = np.atleast_2d(poses)
+    l1, l2, l3 = geometry.l1, geometry.l2, geometry.l3
+    wx = poses[:, 0] - l3 * np.cos(poses[:, 2])
+    wy = poses[:, 1] - l3 * np.sin(poses[:, 2])
+    c2 = (wx**2 + wy**2 - l1**2 - l2**2) / (2 * l1 * l2)
+    # |c2| -> 1 is the stretched/folded singularity, where the elbow branch cannot be kept.
+    bad = np.flatnonzero(np.abs(c2) > 1 - 1e-9)
+    if bad.size:
+        i = bad[0]
+        when = f"t = {times[i]:.4f} s, " if times is not None else ""
+        what = "outside the workspace" if abs(c2[i]) > 1 else "at a singularity (arm stretched or folded)"
+        raise ContourError(f"pose unreachable: {when}(x, y, phi) = ({poses[i, 0]:.4f}, {poses[i, 1]:.4f}, "
+                           f"{poses[i, 2]:.4f}) is {what}")
+    q2 = elbow * np.arccos(c2)
+    q1 = np.arctan2(wy, wx) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
+    q3 = poses[:, 2] - q1 - q2
+    return np.unwrap(np.stack([q1, q2, q3], 1), axis=0)
+
+
+def ik_dls(robot, task, poses, theta0, times=None, tol=1e-12, max_iter=200, damping=1e-3):
+    """Damped-least-squares IK along poses (N, 3), warm-started from the previous solution.
+
+    Each pose is solved by Levenberg-Marquardt steps ``dq = J^T (J J^T + lam^2 I)^-1 e``
+    with ``lam`` shrinking as the error falls (Gauss-Newton near the solution,
+    so the result is exact to ``tol``), starting from the previous pose's solution
+    so the path is continuous. Raises :class:`ContourError` with the first pose
+    (and time) that does not converge.
+
+    Returns
+    -------
+    (N, nv) joint angles.
+    """
+    poses = np.atleast_2d(poses)
+    out = np.empty((len(poses), robot.nv))
+    theta = np.asarray(theta0, dtype=float).copy()
+    for i, pose in enumerate(poses):
+        theta = _dls_solve(robot, task, pose, theta, tol, max_iter, damping)
+        if theta is None:
+            when = f"t = {times[i]:.4f} s, " if times is not None else ""
+            raise ContourError(f"pose unreachable for {robot.name}: {when}(x, y, phi) = ({pose[0]:.4f}, "
+                               f"{pose[1]:.4f}, {pose[2]:.4f}); IK did not converge (outside the workspace or singular)")
+        out[i] = theta
+    return out
+
+
+def _dls_solve(robot, task, pose, theta, tol, max_iter, damping):
+    e = task.residual(robot, theta, pose)
+    err = np.linalg.norm(e)
+    lam = damping
+    for _ in range(max_iter):
+        if err < tol:
+            return theta
+        J = task.jacobian(robot, theta)
+        lam_eff = lam * min(1.0, err)
+        dq = J.T @ np.linalg.solve(J @ J.T + lam_eff**2 * np.eye(len(e)), e)
+        trial = theta + dq
+        e_new = task.residual(robot, trial, pose)
+        err_new = np.linalg.norm(e_new)
+        if err_new < err:
+            theta, e, err = trial, e_new, err_new
+            lam = max(lam / 3, 1e-9)
+        else:
+            lam *= 4
+            if lam > 1e3:
+                break
+    return theta if err < tol * 1e3 and _singular_value(task, robot, theta) > 1e-6 else None
+
+
+def _singular_value(task, robot, theta):
+    return np.linalg.svd(task.jacobian(robot, theta), compute_uv=False)[-1]

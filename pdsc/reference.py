@@ -1,0 +1,192 @@
+"""Position-domain references: desired slave motion as functions of the master position.
+
+The paper's "lookup table" (Remark 4). The master's desired motion is split
+into monotonic segments; on each, the desired slave angles and their first and
+second relative derivatives are functions of the master angle,
+
+    q_sd(q_m),   q_sd'(q_m) = dq_sd/dq_m,   q_sd''(q_m) = d^2 q_sd / dq_m^2,
+
+built from the joint path's nodes in the path parameter u (Eqs. 1-2 with u in
+place of t, which stays regular where the master's *time* velocity vanishes at
+a segment's ends):
+
+    q_s'  = (dq_s/du) / (dq_m/du),
+    q_s'' = (d^2q_s/du^2 - q_s' d^2q_m/du^2) / (dq_m/du)^2.
+
+Consecutive contour segments in which the master moves the same way form one
+position-domain segment (not merging them roughly doubles the errors, see
+``psc-law.md``). The active segment is decided by time (the segment schedule);
+the measured master position is saturated smoothly to the segment's range
+before the lookup.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import SegmentError
+from .interpolation import QuinticHermite
+
+
+@dataclass(frozen=True)
+class MasterSegment:
+    """One monotonic stretch of the master's desired motion.
+
+    Attributes
+    ----------
+    t_start, t_end : float
+        Its time interval.
+    direction : int
+        +1 where the master's angle increases, -1 where it decreases (sign of qd_m).
+    q_min, q_max : float
+        Range of the master's desired angle.
+    contour_segments : tuple of int
+        The (0-based) contour segments merged into it.
+    """
+
+    t_start: float
+    t_end: float
+    direction: int
+    q_min: float
+    q_max: float
+    contour_segments: tuple
+    spline: QuinticHermite
+
+
+class PositionDomainReference:
+    """Lookup of the desired slave motion at a measured master position.
+
+    Parameters
+    ----------
+    trajectory : pdsc.trajectory.JointTrajectory
+    margin : float
+        Width (rad) of the smooth saturation of the measured master angle beyond the
+        segment's range: ``x -> q_max + margin * tanh((x - q_max) / margin)`` (C2 at
+        the bound, identity inside). **Reading**: a hard clamp makes the right-hand
+        side discontinuous and stiff solvers stall (``psc-law.md``); 1e-3 rad.
+    min_master_rate : float
+        Smallest |dq_m/du| (rad per unit path parameter) accepted inside a segment;
+        below it the master is taken to stall or reverse there.
+    """
+
+    def __init__(self, trajectory, margin=1e-3, min_master_rate=1e-6):
+        self.trajectory = trajectory
+        self.robot = trajectory.robot
+        self.margin = float(margin)
+        self.min_master_rate = float(min_master_rate)
+        self.segments = self._build()
+        self._starts = [s.t_start for s in self.segments]
+
+    def _build(self):
+        robot, contour = self.robot, self.trajectory.contour
+        m, sl = robot.master, robot.slaves
+        directions = []
+        for k, (u, th, d1, _) in enumerate(self.trajectory.nodes):
+            rate = d1[:, m]
+            # End nodes can sit at a turning point of the path; judge the interior.
+            inner = rate[1:-1]
+            if np.all(np.abs(inner) < self.min_master_rate):
+                raise SegmentError(
+                    f"the master joint {robot.joint_names[m]!r} does not move in contour segment {k + 1} "
+                    f"(t = {contour.boundaries[k]:.3f} .. {contour.boundaries[k + 1]:.3f} s); "
+                    "the position domain needs a moving master (choose another master joint)")
+            sign = np.sign(inner)
+            if np.any(sign != sign[0]) or np.any(np.abs(inner) < self.min_master_rate):
+                flip = np.flatnonzero((sign != sign[0]) | (np.abs(inner) < self.min_master_rate))[0] + 1
+                t_flip = float(contour.time_of(k, u[flip])[0])
+                raise SegmentError(
+                    f"the master joint {robot.joint_names[m]!r} reverses inside contour segment {k + 1} "
+                    f"(t = {contour.boundaries[k]:.3f} .. {contour.boundaries[k + 1]:.3f} s), near t = {t_flip:.3f} s, "
+                    f"where dq_s/dq_m is unbounded; split the contour there or choose another elbow branch/master")
+            directions.append(int(sign[0]))
+        groups = [[0]]
+        for k in range(1, len(directions)):
+            (groups[-1].append(k) if directions[k] == directions[k - 1] else groups.append([k]))
+        out = []
+        for g in groups:
+            sigma = directions[g[0]]
+            x, y, dy, ddy = [], [], [], []
+            for k in g:
+                _, th, d1, d2 = self.trajectory.nodes[k]
+                dm = d1[:, [m]]
+                rel1 = d1[:, sl] / dm
+                rel2 = (d2[:, sl] - rel1 * d2[:, [m]]) / dm**2
+                x.append(th[:, m]), y.append(th[:, sl]), dy.append(rel1), ddy.append(rel2)
+            x, y, dy, ddy = (np.concatenate(a) for a in (x, y, dy, ddy))
+            if sigma < 0:
+                x, y, dy, ddy = x[::-1], y[::-1], dy[::-1], ddy[::-1]
+            # Round-off can make a merged junction node a hair out of order.
+            x = np.maximum.accumulate(x)
+            b = contour.boundaries
+            out.append(MasterSegment(float(b[g[0]]), float(b[g[-1] + 1]), sigma, float(x[0]), float(x[-1]),
+                                     tuple(g), QuinticHermite(x, y, dy, ddy)))
+        return out
+
+    # ------------------------------------------------------------------ lookup
+    def segment_at(self, t: float) -> int:
+        """Index of the master segment active at time ``t`` (by the schedule)."""
+        i = 0
+        for j, s in enumerate(self._starts):
+            if t >= s:
+                i = j
+        return i
+
+    def saturate(self, seg: MasterSegment, q_m: float):
+        """Smoothly saturated master angle and its derivative with respect to q_m."""
+        w = self.margin
+        if q_m > seg.q_max:
+            th = math.tanh((q_m - seg.q_max) / w)
+            return seg.q_max + w * th, 1.0 - th * th
+        if q_m < seg.q_min:
+            th = math.tanh((q_m - seg.q_min) / w)
+            return seg.q_min + w * th, 1.0 - th * th
+        return q_m, 1.0
+
+    def lookup(self, t: float, q_m: float):
+        """Desired slave values at the measured master angle ``q_m`` at time ``t``.
+
+        Returns
+        -------
+        seg : MasterSegment
+        q_sd, dq_sd, ddq_sd : (n,) arrays
+            q_sd, q_sd', q_sd'' at the saturated master angle.
+        dsat : float
+            d(saturated q_m)/d(q_m), for Jacobians.
+        """
+        seg = self.segments[self.segment_at(t)]
+        x, dsat = self.saturate(seg, q_m)
+        v, d, dd = seg.spline.eval3(x)
+        return seg, v, d, dd, dsat
+
+    def sample(self, t, q_m):
+        """Vectorised lookup over samples: (q_sd, q_sd', q_sd'') each (N, n) and directions (N,)."""
+        t = np.atleast_1d(t)
+        q_m = np.atleast_1d(q_m)
+        idx = np.searchsorted(np.asarray(self._starts), t, side="right") - 1
+        idx = np.clip(idx, 0, len(self.segments) - 1)
+        n = self.robot.n_slaves
+        v, d, dd = (np.empty((len(t), n)) for _ in range(3))
+        sigma = np.empty(len(t), dtype=int)
+        for i, seg in enumerate(self.segments):
+            sel = idx == i
+            if sel.any():
+                x = q_m[sel]
+                w = self.margin
+                x = np.where(x > seg.q_max, seg.q_max + w * np.tanh((x - seg.q_max) / w), x)
+                x = np.where(x < seg.q_min, seg.q_min + w * np.tanh((x - seg.q_min) / w), x)
+                v[sel], d[sel], dd[sel] = seg.spline(x), seg.spline(x, 1), seg.spline(x, 2)
+                sigma[sel] = seg.direction
+        return v, d, dd, sigma
+
+    def describe(self) -> str:
+        """Where the master's motion is split, one line per segment (for docs and reports)."""
+        lines = []
+        for i, s in enumerate(self.segments):
+            segs = ", ".join(str(k + 1) for k in s.contour_segments)
+            lines.append(f"master segment {i + 1}: t = {s.t_start:.2f}..{s.t_end:.2f} s, "
+                         f"direction {'+' if s.direction > 0 else '-'}, q_m in [{s.q_min:.4f}, {s.q_max:.4f}] rad, "
+                         f"contour segment(s) {segs}")
+        return "\n".join(lines)

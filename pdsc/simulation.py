@@ -1,0 +1,329 @@
+"""The shared closed loop: plant (Pinocchio + friction) and any controller.
+
+    theta_ddot = ABA(q, theta_dot, tau(t, x) - F(theta_dot))
+
+integrated in continuous time with a stiff solver (Radau by default: with the
+paper's gains the closed-loop eigenvalues reach 1e5..1e7 1/s) fed the analytic
+Jacobian: Pinocchio's ``computeABADerivatives`` plus the controller's and the
+friction's own partial derivatives. The solver is stepped by hand so that the
+1 kHz log grows during the run (observers, e.g. a live viewer, see it), and a
+run that diverges or stalls stops with a :class:`~pdsc.errors.SimulationError`
+carrying what was logged.
+
+An optional zero-order-hold mode samples the controller at a fixed rate, to
+show why a 1 kHz ZOH controller with these gains is unstable.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from scipy.integrate import BDF, LSODA, Radau
+
+from .errors import SimulationError
+from .friction import StribeckFriction
+
+SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Integration and logging settings.
+
+    Parameters
+    ----------
+    method : {"Radau", "BDF", "LSODA"}
+    rtol, atol : float
+        Solver tolerances. The default is chosen so that every reported statistic
+        changes by less than 0.5 % when both are tightened 100x (a test checks this).
+    log_rate : float
+        Logging rate in Hz (the paper reports at 1000 Hz).
+    analytic_jacobian : bool
+        Give the solver the analytic Jacobian (else it differences the right-hand side).
+    max_velocity : float
+        A joint speed (rad/s) above which the run is declared diverged.
+    max_error : float
+        A joint tracking error (rad) above which the run is declared diverged.
+    max_steps : int
+        Solver steps after which the run is declared stalled.
+    zoh_rate : float or None
+        If given, the controller is sampled at this rate (Hz) and held between
+        samples (zero-order hold) instead of acting in continuous time.
+    """
+
+    method: str = "Radau"
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    log_rate: float = 1000.0
+    analytic_jacobian: bool = True
+    max_velocity: float = 100.0
+    max_error: float = 1.0
+    max_steps: int = 2_000_000
+    zoh_rate: float | None = None
+
+    def __post_init__(self):
+        if self.method not in SOLVERS:
+            raise ValueError(f"unknown solver {self.method!r}; choose one of {', '.join(SOLVERS)}")
+
+    def tightened(self, factor=100.0) -> "SolverOptions":
+        from dataclasses import replace
+        return replace(self, rtol=self.rtol / factor, atol=self.atol / factor)
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass
+class SimulationResult:
+    """What a run logged, at the log rate.
+
+    Attributes
+    ----------
+    t : (N,) times; theta, theta_dot, tau : (N, nv); z : (N, n_internal)
+    theta_d, theta_dot_d : (N, nv), the desired joint motion at the same times
+    controller : str; status : {"ok", "diverged", "stalled"}; message : str
+    stats : dict of solver counters and wall time
+    """
+
+    t: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    tau: np.ndarray
+    z: np.ndarray
+    theta_d: np.ndarray
+    theta_dot_d: np.ndarray
+    controller: str
+    contour: str
+    status: str = "ok"
+    message: str = ""
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def tracking_error(self):
+        """e(t) = theta_d(t) - theta(t), (N, nv)."""
+        return self.theta_d - self.theta
+
+    def to_frame(self):
+        """A pandas DataFrame, one row per logged sample."""
+        import pandas as pd
+        nv = self.theta.shape[1]
+        cols = {"t": self.t}
+        for name, arr in (("theta", self.theta), ("theta_dot", self.theta_dot), ("tau", self.tau),
+                          ("theta_d", self.theta_d), ("e", self.tracking_error)):
+            for j in range(nv):
+                cols[f"{name}{j + 1}"] = arr[:, j]
+        return pd.DataFrame(cols)
+
+    def save_npz(self, path):
+        np.savez_compressed(path, t=self.t, theta=self.theta, theta_dot=self.theta_dot, tau=self.tau, z=self.z,
+                            theta_d=self.theta_d, theta_dot_d=self.theta_dot_d, controller=self.controller,
+                            contour=self.contour, status=self.status, message=self.message)
+
+    def plot(self, ax=None):
+        """Joint tracking errors over time."""
+        import matplotlib.pyplot as plt
+        if ax is None:
+            _, ax = plt.subplots(figsize=(7, 3))
+        for j in range(self.theta.shape[1]):
+            ax.plot(self.t, self.tracking_error[:, j], label=f"e{j + 1}")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("tracking error [rad]")
+        ax.set_title(f"{self.controller} on {self.contour}")
+        ax.legend()
+        return ax
+
+
+class ClosedLoop:
+    """Plant + controller as a first-order system x = [theta, theta_dot, z]."""
+
+    def __init__(self, robot, controller, friction=StribeckFriction()):
+        self.robot = robot
+        self.controller = controller
+        self.friction = friction
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.nv = robot.nv
+        self.nz = controller.n_internal
+        self.nfev = 0
+        self.njev = 0
+
+    def split(self, x):
+        nv = self.nv
+        return x[:nv], x[nv:2 * nv], x[2 * nv:]
+
+    def acceleration(self, t, x, tau=None):
+        th, thd, z = self.split(x)
+        if tau is None:
+            tau = self.controller.torque(t, th, thd, z)
+        q = pin.integrate(self.model, self.robot.q0, th)
+        return pin.aba(self.model, self.data, q, thd, tau - self.friction.torque(thd)), tau
+
+    def rhs(self, t, x, tau=None):
+        self.nfev += 1
+        th, thd, z = self.split(x)
+        a, _ = self.acceleration(t, x, tau)
+        if self.nz:
+            return np.concatenate([thd, a, self.controller.internal_rate(t, th, thd, z)[0]])
+        return np.concatenate([thd, a])
+
+    def jacobian(self, t, x, tau=None):
+        """Analytic d(rhs)/dx; with ``tau`` given (ZOH) the controller is held, not differentiated."""
+        self.njev += 1
+        nv, nz = self.nv, self.nz
+        th, thd, z = self.split(x)
+        held = tau is not None
+        if not held:
+            tau = self.controller.torque(t, th, thd, z)
+        q = pin.integrate(self.model, self.robot.q0, th)
+        ddq_dq, ddq_dv, Minv = pin.computeABADerivatives(self.model, self.data, q, thd,
+                                                         tau - self.friction.torque(thd))
+        Minv = np.triu(Minv) + np.triu(Minv, 1).T
+        J = np.zeros((2 * nv + nz, 2 * nv + nz))
+        J[:nv, nv:2 * nv] = np.eye(nv)
+        dv = ddq_dv - Minv * self.friction.derivative(thd)[None, :]
+        if held:
+            J[nv:2 * nv, :nv] = ddq_dq
+            J[nv:2 * nv, nv:2 * nv] = dv
+        else:
+            A, D, Z = self.controller.partials(t, th, thd, z)
+            J[nv:2 * nv, :nv] = ddq_dq + Minv @ A
+            J[nv:2 * nv, nv:2 * nv] = dv + Minv @ D
+            if nz:
+                J[nv:2 * nv, 2 * nv:] = Minv @ Z
+        if nz:
+            _, zq, zv, zz = self.controller.internal_rate(t, th, thd, z)
+            J[2 * nv:, :nv], J[2 * nv:, nv:2 * nv], J[2 * nv:, 2 * nv:] = zq, zv, zz
+        return J
+
+
+def simulate(robot, controller, trajectory, friction=StribeckFriction(), options: SolverOptions = SolverOptions(),
+             observers=(), t_end=None, raise_on_failure=True) -> SimulationResult:
+    """Run the closed loop from rest on the desired initial configuration.
+
+    Parameters
+    ----------
+    robot : Robot
+    controller : pdsc.controllers.Controller
+    trajectory : pdsc.trajectory.JointTrajectory
+        The desired motion (also logged beside the actual one).
+    friction : StribeckFriction or NoFriction
+    options : SolverOptions
+    observers : sequence
+        Objects with ``on_start(robot, desired_path_world, label)``,
+        ``on_log(t, theta)`` (called with each new chunk of logged samples) and
+        ``on_finish(t, theta)``.
+    t_end : float, optional
+        Stop earlier than the contour's end.
+    raise_on_failure : bool
+        Raise :class:`SimulationError` (with ``.result``) on divergence or stall;
+        otherwise return the partial result with its status set.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    loop = ClosedLoop(robot, controller, friction)
+    nv, nz = robot.nv, controller.n_internal
+    t_end = trajectory.duration if t_end is None else float(t_end)
+    th0, _, _ = trajectory.at(0.0)
+    x0 = np.concatenate([th0, np.zeros(nv), np.zeros(nz)])
+    t_log = np.arange(0.0, t_end + 0.5 / options.log_rate, 1.0 / options.log_rate)
+    t_log = t_log[t_log <= t_end + 1e-12]
+    X = np.full((len(t_log), len(x0)), np.nan)
+    TAU = np.full((len(t_log), nv), np.nan)
+    for obs in observers:
+        from .kinematics import ee_positions
+        obs.on_start(robot, ee_positions(robot, trajectory.sample(np.linspace(0, t_end, 2000))[0]), controller.name)
+
+    wall0 = time.perf_counter()
+    status, message, n_logged, n_steps = "ok", "", 0, 0
+
+    def log_until(t_hi, sol, tau_held=None):
+        nonlocal n_logged
+        start = n_logged
+        while n_logged < len(t_log) and t_log[n_logged] <= t_hi + 1e-12:
+            tl = t_log[n_logged]
+            x = x0 if n_logged == 0 else sol(tl)
+            X[n_logged] = x
+            th, thd, z = loop.split(x)
+            TAU[n_logged] = tau_held if tau_held is not None else controller.torque(tl, th, thd, z)
+            n_logged += 1
+        if n_logged > start:
+            for obs in observers:
+                obs.on_log(t_log[start:n_logged], X[start:n_logged, :nv])
+
+    def check(t, x):
+        th, thd, _ = loop.split(x)
+        if not np.all(np.isfinite(x)):
+            return f"the state is not finite at t = {t:.6f} s"
+        if np.abs(thd).max() > options.max_velocity:
+            j = int(np.abs(thd).argmax())
+            return (f"joint {robot.joint_names[j]!r} reached {thd[j]:.3g} rad/s at t = {t:.6f} s "
+                    f"(limit {options.max_velocity:g}); state theta = {np.array2string(th, precision=5)}")
+        err = trajectory.at(t)[0] - th
+        if np.abs(err).max() > options.max_error:
+            j = int(np.abs(err).argmax())
+            return (f"joint {robot.joint_names[j]!r} is {err[j]:.3g} rad off its desired angle at t = {t:.6f} s "
+                    f"(limit {options.max_error:g}); state theta = {np.array2string(th, precision=5)}")
+        return None
+
+    log_until(0.0, None)
+    Solver = SOLVERS[options.method]
+    if options.zoh_rate is None:
+        jac = loop.jacobian if options.analytic_jacobian else None
+        solver = Solver(loop.rhs, 0.0, x0, t_end, rtol=options.rtol, atol=options.atol, jac=jac)
+        while solver.status == "running":
+            msg = solver.step()
+            n_steps += 1
+            if solver.status == "failed":
+                status, message = "stalled", (f"the solver stopped at t = {solver.t:.6f} s: {msg}; "
+                                              f"state theta = {np.array2string(solver.y[:nv], precision=5)}")
+                break
+            log_until(solver.t, solver.dense_output())
+            bad = check(solver.t, solver.y)
+            if bad:
+                status, message = "diverged", bad
+                break
+            if n_steps >= options.max_steps:
+                status, message = "stalled", f"{n_steps} solver steps by t = {solver.t:.6f} s (max_steps)"
+                break
+        x_last, t_last = solver.y, solver.t
+    else:
+        h = 1.0 / options.zoh_rate
+        x, t = x0.copy(), 0.0
+        while t < t_end - 1e-12 and status == "ok":
+            t_next = min(t + h, t_end)
+            th, thd, z = loop.split(x)
+            tau = controller.torque(t, th, thd, z)
+            solver = Solver(lambda tt, xx: loop.rhs(tt, xx, tau), t, x, t_next, rtol=options.rtol, atol=options.atol,
+                            jac=(lambda tt, xx: loop.jacobian(tt, xx, tau)) if options.analytic_jacobian else None)
+            while solver.status == "running":
+                solver.step()
+                n_steps += 1
+                log_until(solver.t, solver.dense_output(), tau)
+                bad = check(solver.t, solver.y)
+                if bad or solver.status == "failed":
+                    status, message = "diverged", bad or f"the solver failed at t = {solver.t:.6f} s"
+                    break
+            x, t = solver.y, solver.t
+        x_last, t_last = x, t
+
+    n = n_logged
+    if status != "ok":
+        message = f"{controller.name} on {trajectory.contour.name}: {message}"
+    theta_d, theta_dot_d, _ = trajectory.sample(t_log[:n])
+    result = SimulationResult(
+        t=t_log[:n], theta=X[:n, :nv], theta_dot=X[:n, nv:2 * nv], tau=TAU[:n], z=X[:n, 2 * nv:],
+        theta_d=theta_d, theta_dot_d=theta_dot_d, controller=controller.name, contour=trajectory.contour.name,
+        status=status, message=message,
+        stats={"steps": n_steps, "rhs_evaluations": loop.nfev, "jacobian_evaluations": loop.njev,
+               "wall_time": time.perf_counter() - wall0, "t_end": float(t_last), "method": options.method,
+               "rtol": options.rtol, "atol": options.atol})
+    for obs in observers:
+        obs.on_finish(result.t, result.theta)
+    if status != "ok" and raise_on_failure:
+        raise SimulationError(message, t_last, x_last, result)
+    return result

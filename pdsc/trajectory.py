@@ -1,0 +1,180 @@
+"""Joint-space desired trajectories q_d(t), qd_d(t), qdd_d(t) from a contour.
+
+Every contour segment is a path p(u) traversed with u = r(t/T). Inverse
+kinematics is solved at nodes of u; at each node the joint path's derivatives
+with respect to u follow from the task Jacobian,
+
+    theta'  = J^+ p'(u),     theta'' = J^+ (p''(u) - Jdot(theta, theta') theta'),
+
+and a quintic Hermite interpolant in u carries them between nodes. Time
+derivatives then come from the chain rule with the timing law's analytic
+derivatives: nothing is differentiated numerically.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .contours import Contour
+from .errors import ContourError
+from .interpolation import QuinticHermite
+from .kinematics import Planar3R, Task, ik_dls, ik_planar_3r
+
+
+@dataclass(frozen=True)
+class IKOptions:
+    """How the joint path is solved.
+
+    Parameters
+    ----------
+    method : {"auto", "closed_form", "dls"}
+        ``auto`` uses the closed form for a planar 3R arm on the planar task,
+        damped least squares otherwise.
+    elbow : {+1, -1}
+        Elbow branch of the closed form (sign of q2). **Reading**: +1 (q2 >= 0),
+        see :func:`pdsc.kinematics.ik_planar_3r`.
+    theta0 : tuple or None
+        Initial guess for DLS at the contour's start (default: the neutral angles).
+    nodes_per_segment : int
+        IK nodes per segment; the quintic interpolant's error falls as h^6.
+    min_singular_value : float
+        Smallest task-Jacobian singular value accepted along the path; below it
+        the contour is rejected as passing (too close to) a singularity.
+    """
+
+    method: str = "auto"
+    elbow: int = 1
+    theta0: tuple | None = None
+    nodes_per_segment: int = 801
+    min_singular_value: float = 1e-3
+
+
+class JointTrajectory:
+    """Desired joint angles of ``robot`` along ``contour`` for ``task``.
+
+    Attributes
+    ----------
+    nodes : list of dict-free tuples (u, theta, dtheta_du, d2theta_du2) per segment.
+    ik_method : str, elbow : int or None, reported in results.
+    """
+
+    def __init__(self, robot, contour: Contour, task: Task | None = None, options: IKOptions = IKOptions()):
+        self.robot = robot
+        self.contour = contour
+        self.task = task or Task()
+        self.options = options
+        method = options.method
+        if method == "auto":
+            method = "closed_form" if _is_planar_3r(robot, self.task) else "dls"
+        if method not in ("closed_form", "dls"):
+            raise ContourError(f"unknown IK method {options.method!r}; choose auto, closed_form or dls")
+        self.ik_method = method
+        self.elbow = options.elbow if method == "closed_form" else None
+        self.nodes = self._solve_nodes()
+        self.splines = [QuinticHermite(u, th, d1, d2) for u, th, d1, d2 in self.nodes]
+        self._bounds = contour.boundaries.tolist()
+        self._durations = [s.duration for s in contour.segments]
+
+    # ------------------------------------------------------------------ construction
+    def _solve_nodes(self):
+        c, robot, task, opt = self.contour, self.robot, self.task, self.options
+        u = np.linspace(0.0, 1.0, opt.nodes_per_segment)
+        samples = [seg.path(u) for seg in c.segments]
+        times = np.concatenate([c.time_of(k, u) for k in range(len(c.segments))])
+        poses = np.concatenate([s.p for s in samples])
+        if self.ik_method == "closed_form":
+            theta = ik_planar_3r(Planar3R.of(robot, task), poses, opt.elbow, times)
+        else:
+            theta0 = np.zeros(robot.nv) if opt.theta0 is None else np.asarray(opt.theta0, dtype=float)
+            theta = ik_dls(robot, task, poses, theta0, times)
+        nodes = []
+        n = len(u)
+        for k, s in enumerate(samples):
+            th = theta[k * n:(k + 1) * n]
+            d1 = np.empty_like(th)
+            d2 = np.empty_like(th)
+            for i in range(n):
+                J = task.jacobian(robot, th[i])
+                sv = np.linalg.svd(J, compute_uv=False)
+                if sv[-1] < opt.min_singular_value:
+                    raise ContourError(
+                        f"contour {c.name!r} passes near a singularity of {robot.name}: at t = {times[k * n + i]:.4f} s "
+                        f"(segment {k + 1}) the task Jacobian's smallest singular value is {sv[-1]:.2e}")
+                rate, acc = task.desired(s.p[i], s.dp[i], s.ddp[i])
+                d1[i] = np.linalg.lstsq(J, rate, rcond=None)[0]
+                d2[i] = np.linalg.lstsq(J, acc - task.drift(robot, th[i], d1[i]), rcond=None)[0]
+            nodes.append((u, th, d1, d2))
+        self._check_continuity(nodes, times)
+        return nodes
+
+    def _check_continuity(self, nodes, times):
+        # A branch flip or 2 pi jump shows as a step between nodes far larger than the
+        # joint path's own derivative predicts.
+        n = len(nodes[0][0])
+        for k, (u, th, d1, _) in enumerate(nodes):
+            du = np.diff(u)[:, None]
+            predicted = 0.5 * (d1[1:] + d1[:-1]) * du
+            jump = np.abs(np.diff(th, axis=0) - predicted)
+            scale = np.abs(predicted) + 1e-3
+            bad = np.argwhere(jump > 10 * scale + 1e-6)
+            if bad.size:
+                i, j = bad[0]
+                raise ContourError(
+                    f"joint path of {self.robot.joint_names[j]!r} jumps at t = {times[k * n + i]:.4f} s "
+                    f"(segment {k + 1}): IK branch flip or wrap; try another elbow branch or initial guess")
+        for k in range(1, len(nodes)):
+            gap = np.abs(nodes[k][1][0] - nodes[k - 1][1][-1]).max()
+            if gap > 1e-6:
+                raise ContourError(f"joint path jumps by {gap:.3g} rad between segments {k} and {k + 1}")
+
+    # ------------------------------------------------------------------ evaluation
+    @property
+    def duration(self) -> float:
+        return self.contour.duration
+
+    def _locate(self, t):
+        b = self._bounds
+        k = len(self._durations) - 1
+        for i in range(1, len(b) - 1):
+            if t < b[i]:
+                k = i - 1
+                break
+        T = self._durations[k]
+        tau = min(max((t - b[k]) / T, 0.0), 1.0)
+        t2 = tau * tau
+        r = t2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        dr = 30.0 * t2 * (1.0 - tau) ** 2 / T
+        ddr = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / T**2
+        return k, r, dr, ddr
+
+    def at(self, t: float):
+        """Desired joint angles, velocities and accelerations at one time (fast path)."""
+        k, u, ud, udd = self._locate(t)
+        th, d1, d2 = self.splines[k].eval3(u)
+        return th, d1 * ud, d2 * ud * ud + d1 * udd
+
+    def sample(self, t):
+        """Desired (theta, theta_dot, theta_ddot), each (N, nv), at times ``t`` (N,)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        k, u, ud, udd = self.contour.locate(t)
+        th = np.empty((len(t), self.robot.nv))
+        thd = np.empty_like(th)
+        thdd = np.empty_like(th)
+        for i, sp in enumerate(self.splines):
+            sel = k == i
+            if sel.any():
+                v, d1, d2 = sp(u[sel]), sp(u[sel], 1), sp(u[sel], 2)
+                th[sel] = v
+                thd[sel] = d1 * ud[sel, None]
+                thdd[sel] = d2 * ud[sel, None] ** 2 + d1 * udd[sel, None]
+        return th, thd, thdd
+
+
+def _is_planar_3r(robot, task):
+    try:
+        Planar3R.of(robot, task)
+    except Exception:
+        return False
+    return True
