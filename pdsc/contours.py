@@ -284,6 +284,18 @@ class Contour:
         points = np.atleast_2d(np.asarray(points, dtype=float))
         return np.min([seg.nearest(points)[0] for seg in self.segments], axis=0)
 
+    def project(self, points):
+        """Nearest points (N, 2) of the desired contour to ``points`` (N, 2)."""
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        found = [seg.nearest(points) for seg in self.segments]
+        best = np.argmin([d for d, _ in found], axis=0)
+        out = np.empty_like(points)
+        for k, (seg, (_, u)) in enumerate(zip(self.segments, found)):
+            sel = best == k
+            if sel.any():
+                out[sel] = seg.path(u[sel]).p[:, :2]
+        return out
+
     def sample_path(self, n_per_segment=400):
         """Dense points (N, 3) along the geometric path, for plotting and viewers."""
         u = np.linspace(0.0, 1.0, n_per_segment)

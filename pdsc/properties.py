@@ -36,8 +36,6 @@ DEFAULT_FD_STEP = 1e-5
 #: a non-Christoffel C gives errors of order 0.1-1.
 DEFAULT_TOL = {"rnea": 1e-10, "central": 1e-8}
 
-BLOCKS = ("full", "slave")
-
 
 def mass_matrix_derivative(robot, theta, theta_dot, method="rnea", fd_step=DEFAULT_FD_STEP,
                            mass_matrix=dynamics.mass_matrix):
@@ -124,9 +122,9 @@ class PropertyResult:
         ``"P1"``, ``"P2"`` or ``"P3"``.
     quantity : str
         ``"symmetry"`` (max|M - M^T|), ``"rnea"`` (max|M - M_RNEA|, see
-        :func:`rnea_mass_matrix`), ``"min_eigenvalue"`` (of M), ``"skew"``
-        (P2: max|(dM/dt - 2C) + (dM/dt - 2C)^T|) or ``"identity"`` (P3:
-        max|dM/dt - C - C^T|).
+        :func:`rnea_mass_matrix`), ``"min_eigenvalue"`` (of the symmetric part
+        of M), ``"skew"`` (P2: max|(dM/dt - 2C) + (dM/dt - 2C)^T|) or
+        ``"identity"`` (P3: max|dM/dt - C - C^T|).
     block : str
         ``"full"`` or ``"slave"`` (the M_ss, C_ss block).
     absolute : (n_samples,) array
@@ -313,8 +311,9 @@ def check_properties(robot, n_samples=200, seed=0, tol=None, speed=2.0, dmdt_met
         of each method (see :data:`DEFAULT_TOL`).
     speed : float
         Joint velocities are uniform in [-speed, speed] rad/s. P2 and P3 are
-        linear in theta_dot and the errors are relative to max|theta_dot|, so the
-        scale matters only through the finite-difference step.
+        linear in theta_dot, their errors are relative to max|theta_dot| and the
+        central-difference step is scaled by it, so the reported relative errors
+        do not depend on this scale.
     dmdt_method : {"rnea", "central"}
         How dM/dt is computed, see :func:`mass_matrix_derivative`.
     fd_step : float
@@ -362,6 +361,7 @@ def check_properties(robot, n_samples=200, seed=0, tol=None, speed=2.0, dmdt_met
             skew = dMb - 2.0 * Cb
             values["symmetry", b][i] = np.max(np.abs(Mb - Mb.T))
             values["rnea", b][i] = np.max(np.abs(Mb - M_rnea[sub]))
+            # Of the symmetric part: an unsymmetric M is caught by the symmetry rows.
             values["min_eigenvalue", b][i] = np.linalg.eigvalsh(0.5 * (Mb + Mb.T))[0]
             values["skew", b][i] = np.max(np.abs(skew + skew.T))
             values["identity", b][i] = np.max(np.abs(dMb - Cb - Cb.T))

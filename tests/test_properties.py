@@ -274,9 +274,11 @@ def test_cli_check_bundled_arm(tmp_path):
     d = json.loads(out.read_text())
     assert d["passed"] is True and d["n_samples"] == 40 and d["seed"] == 3 and len(d["results"]) == 10
     assert all(r["worst_relative"] <= d["tol"] for r in d["results"] if r["quantity"] != "min_eigenvalue")
+    assert d["source"] == "urdf/planar_3r.urdf"
     # The same report as the library gives for the same seed.
-    assert d == json.loads(json.dumps(check_properties(load_robot("urdf/planar_3r.urdf"), n_samples=40,
-                                                       seed=3).to_dict()))
+    library = check_properties(load_robot(str(ROOT / "urdf" / "planar_3r.urdf")), n_samples=40, seed=3)
+    expected = json.loads(json.dumps(library.to_dict()))
+    assert {k: v for k, v in d.items() if k != "source"} == {k: v for k, v in expected.items() if k != "source"}
 
 
 def test_cli_check_default_and_options():

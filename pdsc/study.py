@@ -1,0 +1,267 @@
+"""The paper's simulation study (Sec. 5): contours x controllers on one arm.
+
+:func:`run_case` runs one (contour, controller) pair end to end: trajectory,
+references, controller, closed loop, metrics. :func:`run_study` runs many,
+in parallel over local processes, and :func:`write_outputs` writes the
+tables, metadata, figures and time series (see ``pdsc study --help``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing
+import os
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .contours import PAPER_CONTOURS, paper_contour
+from .controllers import CONTROLLERS, MasterRateFloor, gain_preset, make_controller
+from .errors import PdscError, SimulationError
+from .friction import StribeckFriction
+from .kinematics import Task
+from .metrics import compute_metrics
+from .reference import PositionDomainReference
+from .robot import load_robot
+from .simulation import SolverOptions, simulate
+from .trajectory import IKOptions, JointTrajectory
+
+POSITION_DOMAIN = ("PDC-PD", "PDSC")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Everything a study run depends on; each field is one of the readings or settings.
+
+    Parameters
+    ----------
+    contours, controllers : tuples of names
+    urdf : str or None
+        Registry name or URDF path (default: the bundled 3R arm).
+    ee_frame : str or None, master : int or str
+    gains : dict or None
+        Per contour kind ("linear"/"nonlinear"), :class:`pdsc.controllers.Gains`
+        replacing the paper's presets.
+    solver : SolverOptions
+    friction : StribeckFriction
+    floor : MasterRateFloor
+        The qd_m -> 0 treatment of the position-domain controllers.
+    psc_coupling : {"proportional", "integral"}
+    ik : IKOptions
+        The elbow branch is ``ik.elbow``.
+    lookup_margin : float
+        Smooth saturation width of the master lookup (rad).
+    pd_sampling : {"master", "time"}
+    t_end : float or None
+        Cut every run at this time (a shortened study, e.g. for tests).
+    task : Task
+    jobs : int
+        Local worker processes.
+    """
+
+    contours: tuple = tuple(PAPER_CONTOURS)
+    controllers: tuple = CONTROLLERS
+    urdf: str | None = None
+    ee_frame: str | None = None
+    master: int | str = 0
+    gains: dict | None = None
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    friction: StribeckFriction = field(default_factory=StribeckFriction)
+    floor: MasterRateFloor = field(default_factory=MasterRateFloor)
+    psc_coupling: str = "proportional"
+    ik: IKOptions = field(default_factory=IKOptions)
+    lookup_margin: float = 1e-3
+    pd_sampling: str = "master"
+    t_end: float | None = None
+    task: Task = field(default_factory=Task)
+    jobs: int = 1
+
+    def __post_init__(self):
+        for c in self.controllers:
+            if c not in CONTROLLERS:
+                raise PdscError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+
+    def gains_for(self, contour):
+        if self.gains and contour.kind in self.gains:
+            return self.gains[contour.kind]
+        return gain_preset(contour.kind)
+
+    def readings(self) -> dict:
+        """The readings and settings, JSON-able, for metadata."""
+        return {
+            "robot": self.urdf or "planar_3r (bundled urdf/planar_3r.urdf)",
+            "master": self.master,
+            "ik": {"method": self.ik.method, "elbow_branch": "q2 >= 0" if self.ik.elbow > 0 else "q2 <= 0",
+                   "nodes_per_segment": self.ik.nodes_per_segment},
+            "friction": self.friction.describe(),
+            "master_rate_floor": {"v_min_rad_s": self.floor.v_min, "form": self.floor.form,
+                                  "divisor": "max(sigma*qd_m, v_min), sigma = segment direction"},
+            "psc_coupling": self.psc_coupling,
+            "lookup_margin_rad": self.lookup_margin,
+            "pd_sampling": self.pd_sampling,
+            "solver": self.solver.to_dict(),
+            "task": {"kind": self.task.kind, "placement": asdict(self.task.placement)},
+            "t_end": self.t_end,
+        }
+
+
+@dataclass
+class CaseResult:
+    """One run of a study: the simulation result, its metrics, and its cost."""
+
+    contour: str
+    controller: str
+    simulation: object
+    metrics: object
+    wall_time: float
+    description: dict
+    geometry: object = None
+    error: str | None = None
+
+
+def prepare(config: StudyConfig, contour_name, robot=None):
+    """Robot, contour, joint trajectory and position-domain reference for one contour."""
+    robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
+    contour = paper_contour(contour_name) if isinstance(contour_name, str) else contour_name
+    trajectory = JointTrajectory(robot, contour, config.task, config.ik)
+    reference = PositionDomainReference(trajectory, margin=config.lookup_margin)
+    return robot, contour, trajectory, reference
+
+
+def run_case(config: StudyConfig, contour_name, controller_name, observers=(), prepared=None) -> CaseResult:
+    """Run one (contour, controller) pair; a diverged run is returned with its error, not raised."""
+    t0 = time.perf_counter()
+    robot, contour, trajectory, reference = prepared or prepare(config, contour_name)
+    ctrl = make_controller(controller_name, config.gains_for(contour), trajectory, reference, config.floor,
+                           config.psc_coupling)
+    error = None
+    try:
+        sim = simulate(robot, ctrl, trajectory, config.friction, config.solver, observers, t_end=config.t_end)
+    except SimulationError as exc:
+        sim, error = exc.result, str(exc)
+    pd = controller_name in POSITION_DOMAIN
+    metrics = compute_metrics(sim, trajectory, config.task, reference if pd else None,
+                              ctrl.sync_over, config.pd_sampling) if len(sim.t) > 1 else None
+    return CaseResult(contour.name, controller_name, sim, metrics, time.perf_counter() - t0, ctrl.describe(), contour,
+                      error)
+
+
+def _worker(args):
+    config, contour_name, controller_name = args
+    return run_case(config, contour_name, controller_name)
+
+
+def run_study(config: StudyConfig, progress=None, observers_for=None) -> list:
+    """Run every (contour, controller) pair of ``config``.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        Called as ``progress(done, total, case)`` after each run.
+    observers_for : callable, optional
+        ``observers_for(contour, controller) -> observers`` (e.g. a live viewer);
+        runs are then serial, in this process.
+    """
+    pairs = [(c, k) for c in config.contours for k in config.controllers]
+    results = []
+    if config.jobs > 1 and observers_for is None and len(pairs) > 1:
+        # The 3x3..7x7 linear algebra of a run gains nothing from BLAS threads, and
+        # threads in every worker oversubscribe the cores; spawned workers read this.
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+        with ProcessPoolExecutor(max_workers=config.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            for case in pool.map(_worker, [(config, c, k) for c, k in pairs]):
+                results.append(case)
+                if progress:
+                    progress(len(results), len(pairs), case)
+        return results
+    cache = {}
+    for c, k in pairs:
+        if c not in cache:
+            cache[c] = prepare(config, c)
+        obs = observers_for(c, k) if observers_for else ()
+        case = run_case(config, c, k, obs, cache[c])
+        results.append(case)
+        if progress:
+            progress(len(results), len(pairs), case)
+    return results
+
+
+# ------------------------------------------------------------------------ outputs
+def summary_rows(results):
+    rows = []
+    for case in results:
+        if case.metrics is not None:
+            rows.extend(case.metrics.rows())
+    return rows
+
+
+def format_tables(results) -> str:
+    """One table per contour, like the paper's: contour error and joint errors per controller."""
+    out = []
+    for contour in dict.fromkeys(c.contour for c in results):
+        cases = [c for c in results if c.contour == contour and c.metrics is not None]
+        if not cases:
+            continue
+        nv = cases[0].metrics.tracking_error.values.shape[1]
+        head = f"{'controller':<8} {'contour mean':>12} {'contour SD':>11} {'contour max':>11}"
+        head += "".join(f" {'|e' + str(j + 1) + '| mean':>12}" for j in range(nv))
+        head += "  sync |eps| mean (joints)"
+        lines = [f"\n{contour} (contour error in mm, joint errors in mrad)", head, "-" * len(head)]
+        for c in cases:
+            m = c.metrics
+            ce = m.contour_error
+            line = f"{c.controller:<8} {ce.mean[0] * 1e3:12.4f} {ce.sd[0] * 1e3:11.4f} {ce.max[0] * 1e3:11.4f}"
+            line += "".join(f" {v * 1e3:12.4f}" for v in m.tracking_error.mean)
+            line += "  " + ", ".join(f"{v * 1e3:.4f}" for v in m.sync_error.mean)
+            line += f" ({','.join(str(j) for j in m.sync_error.joints)})"
+            if c.error:
+                line += "  [DIVERGED]"
+            lines.append(line)
+        out.append("\n".join(lines))
+    return "\n".join(out)
+
+
+def _versions():
+    import importlib.metadata as md
+    out = {"python": platform.python_version()}
+    for pkg in ("pdsc", "pin", "numpy", "scipy", "example-robot-data", "matplotlib"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
+    """Write summary.csv, metadata.json, runs/*.npz and figures/*.png to ``out_dir``."""
+    out = Path(out_dir)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    with open(out / "summary.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["contour", "controller", "quantity", "joint", "mean", "sd", "max"])
+        for row in summary_rows(results):
+            w.writerow(list(row[:4]) + [f"{v:.9e}" for v in row[4:]])
+    for case in results:
+        case.simulation.save_npz(out / "runs" / f"{case.contour}_{case.controller}.npz")
+    meta = {
+        "study": "Ouyang & Pano (2014), Sec. 5",
+        "versions": _versions(),
+        "readings": config.readings(),
+        "runs": [{"contour": c.contour, "controller": c.controller, "wall_time_s": round(c.wall_time, 3),
+                  "status": c.simulation.status, "error": c.error, "solver_stats": c.simulation.stats,
+                  "controller_description": c.description,
+                  "metrics_sampling": c.metrics.sampling if c.metrics else None} for c in results],
+        "gains": {kind: (config.gains or {}).get(kind, gain_preset(kind)).to_dict() for kind in ("linear", "nonlinear")},
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+    }
+    (out / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
+    if figures:
+        from .plotting import study_figures
+        study_figures(results, config, out / "figures")
+    return out

@@ -1,0 +1,194 @@
+"""The Meshcat server process: started, reused and stopped explicitly.
+
+meshcat 0.3.2 leaves the server's life to chance: ``Visualizer()`` starts one as a
+child that is only killed at interpreter exit, ``Visualizer.close()`` fails
+(``ViewerWindow`` has no ``close``), and a server left running by an earlier
+session silently pushes the next one to the following free ports, so the URL
+printed last time no longer works. :class:`MeshcatServer` owns the process: it
+starts it in its own process group, reads the two URLs it announces, reports
+ports that were already taken, and terminates the whole group on
+:meth:`MeshcatServer.stop` (or at exit, or when the parent process dies).
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+from ..errors import PdscError
+
+#: Runs meshcat's own ZMQ/websocket bridge. Its ``main()`` cannot fix the web port,
+#: hence the direct use of ``ZMQWebSocketBridge``; the periodic check makes the
+#: server exit when the process that started it is gone (killed with SIGKILL, say),
+#: which atexit handlers cannot cover.
+_SERVER_CODE = """
+import os, sys
+import tornado.ioloop
+from meshcat.servers.zmqserver import ZMQWebSocketBridge
+zmq_url, port, parent = sys.argv[1] or None, int(sys.argv[2]) if sys.argv[2] else None, int(sys.argv[3])
+bridge = ZMQWebSocketBridge(zmq_url=zmq_url, port=port)
+print("zmq_url=" + bridge.zmq_url, flush=True)
+print("web_url=" + bridge.web_url, flush=True)
+if parent:
+    def check_parent():
+        if os.getppid() != parent:
+            bridge.ioloop.stop()
+    tornado.ioloop.PeriodicCallback(check_parent, 500).start()
+try:
+    bridge.run()
+except KeyboardInterrupt:
+    pass
+"""
+
+_PORT_IN_USE = re.compile(r"^Port: (\d+) in use", re.MULTILINE)
+
+
+class MeshcatServerError(PdscError):
+    """A Meshcat server that cannot be started, or does not answer."""
+
+
+class MeshcatServer:
+    """A ``meshcat`` ZMQ/websocket server in a subprocess that this object owns.
+
+    Parameters
+    ----------
+    zmq_url : str, optional
+        Address to bind the ZMQ socket to, e.g. ``"tcp://127.0.0.1:6000"``. Default:
+        meshcat's choice, the first free port from 6000 up. An explicit address that
+        is taken is an error rather than a silent move to another one.
+    web_port : int, optional
+        Port of the HTTP/websocket server; default the first free one from 7000 up.
+    start_timeout : float
+        Seconds to wait for the server to announce its URLs.
+    exit_with_parent : bool
+        Make the server exit by itself when the process that started it dies.
+
+    Notes
+    -----
+    Use it as a context manager, or call :meth:`start` and :meth:`stop`. The
+    server's output goes to a log file (:attr:`log_path`) rather than a pipe: it
+    prints a line for every browser connection, and an unread pipe would fill up
+    and block the server.
+    """
+
+    def __init__(self, zmq_url=None, web_port=None, *, start_timeout=20.0, exit_with_parent=True):
+        self.requested_zmq_url = zmq_url
+        self.requested_web_port = None if web_port is None else int(web_port)
+        self.start_timeout = float(start_timeout)
+        self.exit_with_parent = bool(exit_with_parent)
+        self.zmq_url: str | None = None
+        self.web_url: str | None = None
+        self.displaced_ports: tuple[int, ...] = ()
+        self.log_path: Path | None = None
+        self._proc: subprocess.Popen | None = None
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> MeshcatServer:
+        """Start the server and wait until it has announced its URLs.
+
+        Returns
+        -------
+        MeshcatServer
+            ``self``, so that ``MeshcatServer().start()`` reads naturally.
+
+        Raises
+        ------
+        MeshcatServerError
+            If the process exits before announcing its URLs (e.g. the requested ZMQ
+            address is in use) or does not announce them within ``start_timeout``.
+        """
+        if self.running:
+            return self
+        fd, log_name = tempfile.mkstemp(prefix="pdsc-meshcat-", suffix=".log")
+        self.log_path = Path(log_name)
+        args = [sys.executable, "-u", "-c", _SERVER_CODE, self.requested_zmq_url or "",
+                "" if self.requested_web_port is None else str(self.requested_web_port),
+                str(os.getpid()) if self.exit_with_parent else "0"]
+        # Own session: a Ctrl-C in the terminal or a notebook interrupt must not kill the
+        # server behind the user's back, and stop() can signal exactly its process group.
+        with os.fdopen(fd, "w") as log:
+            self._proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                          start_new_session=True)
+        atexit.register(self.stop)
+        deadline = time.monotonic() + self.start_timeout
+        while True:
+            text = self.log_path.read_text(errors="replace")
+            zmq_url = re.search(r"^zmq_url=(\S+)$", text, re.MULTILINE)
+            web_url = re.search(r"^web_url=(\S+)$", text, re.MULTILINE)
+            if zmq_url and web_url:
+                break
+            if self._proc.poll() is not None:
+                code = self._proc.returncode
+                self.stop()
+                raise MeshcatServerError(
+                    f"the meshcat server exited with code {code} before it was ready "
+                    f"(zmq_url={self.requested_zmq_url}, web_port={self.requested_web_port}); "
+                    f"its output:\n{_tail(text)}")
+            if time.monotonic() > deadline:
+                self.stop()
+                raise MeshcatServerError(
+                    f"the meshcat server did not announce its URLs within {self.start_timeout:g} s; "
+                    f"its output:\n{_tail(text)}")
+            time.sleep(0.02)
+        self.zmq_url, self.web_url = zmq_url.group(1), web_url.group(1)
+        self.displaced_ports = tuple(int(p) for p in _PORT_IN_USE.findall(text))
+        if self.displaced_ports:
+            warnings.warn(
+                f"ports {', '.join(map(str, self.displaced_ports))} were in use (another meshcat server, "
+                f"perhaps left over from an earlier session?); this one serves {self.web_url} "
+                f"and listens on {self.zmq_url}", RuntimeWarning, stacklevel=2)
+        return self
+
+    def stop(self, timeout=5.0) -> None:
+        """Terminate the server's process group (SIGTERM, then SIGKILL after ``timeout`` s)."""
+        atexit.unregister(self.stop)
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            for sig in (signal.SIGTERM, signal.SIGKILL):
+                try:
+                    os.killpg(proc.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    proc.wait(timeout=timeout)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+            # The group can outlive its leader only if the server forked, which it does
+            # not; reap the leader in every case so that no zombie is left.
+            proc.wait()
+        if self.log_path is not None:
+            self.log_path.unlink(missing_ok=True)
+            self.log_path = None
+
+    @property
+    def running(self) -> bool:
+        """Whether the server process is alive."""
+        return self._proc is not None and self._proc.poll() is None
+
+    @property
+    def pid(self) -> int | None:
+        """Process id of the server (also its process group id), or None when stopped."""
+        return None if self._proc is None else self._proc.pid
+
+    def __enter__(self) -> MeshcatServer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def __repr__(self):
+        state = f"running, pid {self.pid}, {self.web_url}" if self.running else "stopped"
+        return f"MeshcatServer({state})"
+
+
+def _tail(text, lines=20):
+    return "\n".join(text.strip().splitlines()[-lines:]) or "(nothing)"
