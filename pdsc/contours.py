@@ -66,13 +66,29 @@ class Segment:
         """Distance from ``points`` (N, 2) to this path, and the nearest path parameters.
 
         Dense sampling, then Newton refinement of ``(p(u) - x) . p'(u) = 0``
-        bounded to the neighbouring samples; vectorised over points.
+        bounded to the neighbouring samples; vectorised over points. Where the
+        best sample is an end of the path, the other end is refined too and the
+        nearer result kept: on a closed path both ends are the same point, and the
+        nearest point may lie on either side of it.
         """
         points = np.atleast_2d(points)
         u_grid = np.linspace(0.0, 1.0, n_samples)
         xy = self.path(u_grid).p[:, :2]
         d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
         best = d2.argmin(axis=1)
+        dist, u = self._refine(points, u_grid, best)
+        end = (best == 0) | (best == n_samples - 1)
+        if end.any():
+            other = np.where(best[end] == 0, n_samples - 1, 0)
+            d_other, u_other = self._refine(points[end], u_grid, other)
+            take = d_other < dist[end]
+            dist[np.flatnonzero(end)[take]] = d_other[take]
+            u[np.flatnonzero(end)[take]] = u_other[take]
+        return dist, u
+
+    def _refine(self, points, u_grid, best):
+        """Newton steps from the grid samples ``best``, kept between their neighbours."""
+        n_samples = len(u_grid)
         lo = u_grid[np.maximum(best - 1, 0)]
         hi = u_grid[np.minimum(best + 1, n_samples - 1)]
         u = u_grid[best]
@@ -225,9 +241,13 @@ class Contour:
     def polyline(cls, poses, durations, name="polyline", kind="linear"):
         """Straight segments through ``poses`` (K+1, 3) of (x, y, phi), one duration per segment."""
         poses = np.asarray(poses, dtype=float)
-        durations = np.broadcast_to(np.asarray(durations, dtype=float), (len(poses) - 1,))
         if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) < 2:
             raise ContourError(f"polyline {name!r}: poses must be (K+1, 3) with K >= 1; got shape {poses.shape}")
+        durations = np.asarray(durations, dtype=float)
+        if durations.size not in (1, len(poses) - 1):
+            raise ContourError(f"polyline {name!r}: {len(poses) - 1} segment(s) need one duration or "
+                               f"{len(poses) - 1}; got {durations.size} ({durations.tolist()})")
+        durations = np.broadcast_to(durations.reshape(-1), (len(poses) - 1,))
         return cls(name, tuple(LineSegment(tuple(a), tuple(b), float(T))
                                for a, b, T in zip(poses[:-1], poses[1:], durations)), kind)
 

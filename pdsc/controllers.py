@@ -128,6 +128,19 @@ class Controller:
         """The readings and gains this controller uses, for metadata."""
         raise NotImplementedError
 
+    # A controller may have a discrete mode that switches when the state crosses a
+    # surface (PDSC's pieces of a merged segment). The simulator locates the crossing
+    # and restarts the solver there instead of stepping across the discontinuity.
+    def reset(self):
+        """Return to the initial discrete mode (called at the start of every run)."""
+
+    def switching_surface(self, t, theta):
+        """g(t, theta), whose crossing from g < 0 to g >= 0 calls :meth:`switch`; None if there is none."""
+        return None
+
+    def switch(self, t):
+        """Advance the discrete mode after a crossing located at time ``t``."""
+
 
 class TimeDomainPD(Controller):
     """TDC-PD: tau = Kp e + Kd ed with e = q_d(t) - q(t), every joint."""
@@ -296,10 +309,26 @@ class PositionDomainSynchronizationControl(Controller):
         self.Kds_bar = np.diag(np.asarray(gains.Kd)[s]) @ IBT
         self.Kp_m = gains.Kp[m]
         self.Kd_m = gains.Kd[m]
+        self.reset()
+
+    def reset(self):
+        # Active piece of each master segment (see pdsc.reference): segments are met in
+        # time order, and each starts on its first piece.
+        self.pieces = [0] * len(self.reference.segments)
+
+    def _piece(self, t):
+        return self.pieces[self.reference.segment_at(t)]
+
+    def switching_surface(self, t, theta):
+        x_j, sigma = self.reference.junction(t, self._piece(t))
+        return None if x_j is None else sigma * (theta[self.m] - x_j)
+
+    def switch(self, t):
+        self.pieces[self.reference.segment_at(t)] += 1
 
     def slave_errors(self, t, theta, theta_dot):
         """Position-domain slave errors (e_s, e_s') and the lookup, at one state."""
-        seg, q_sd, dq_sd, ddq_sd, dsat = self.reference.lookup(t, theta[self.m])
+        seg, q_sd, dq_sd, ddq_sd, dsat = self.reference.lookup(t, theta[self.m], self._piece(t))
         w, dw = self.floor.rate(seg.direction, theta_dot[self.m])
         qd_s = theta_dot[self.s]
         qd_m = theta_dot[self.m]

@@ -18,7 +18,11 @@ import pinocchio as pin
 
 
 def mass_matrix(robot, theta):
-    """Joint-space inertia matrix M (CRBA), symmetrised (CRBA fills the upper triangle)."""
+    """Joint-space inertia matrix M (CRBA).
+
+    Pinocchio 4 returns the full matrix; earlier releases filled only the upper
+    triangle, so it is symmetrised from that triangle (a no-op on 4.x).
+    """
     M = pin.crba(robot.model, robot.data, robot.configuration(theta))
     return np.triu(M) + np.triu(M, 1).T
 

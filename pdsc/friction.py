@@ -57,7 +57,9 @@ class StribeckFriction:
         a = np.abs(v) / self.f_t
         ex = np.exp(-(a ** self.d))
         stribeck = self.f_c + (np.asarray(self.f_s) - self.f_c) * ex
-        dstribeck = (np.asarray(self.f_s) - self.f_c) * ex * (-self.d) * a ** (self.d - 1) * np.sign(v) / self.f_t
+        # For d < 1, a^(d-1) is infinite at rest, where its product with tanh vanishes: keep it finite there.
+        a_pow = np.where(a > 0, a, 1.0) ** (self.d - 1)
+        dstribeck = (np.asarray(self.f_s) - self.f_c) * ex * (-self.d) * a_pow * np.sign(v) / self.f_t
         th = np.tanh(v / self.v_smooth)
         return dstribeck * th + stribeck * (1 - th * th) / self.v_smooth + np.asarray(self.b)
 

@@ -5,9 +5,7 @@ both ends: the same interpolant as ``scipy.interpolate.BPoly.from_derivatives``
 with three derivatives per node (the tests cross-check the two). It is written
 out here because the closed loop evaluates it at one scalar abscissa millions
 of times, value and two derivatives at once, where SciPy's general evaluators
-cost several microseconds per call and derivative; and because position-domain
-segments join pieces whose derivatives jump at a shared node (a corner of a
-polyline), which a repeated node expresses here.
+cost several microseconds per call and derivative.
 """
 
 from __future__ import annotations
@@ -22,9 +20,8 @@ class QuinticHermite:
 
     Parameters
     ----------
-    x : (N,) array, non-decreasing
-        Nodes. A repeated node joins two pieces with different derivatives there;
-        zero-length intervals are dropped.
+    x : (N,) array, strictly increasing
+        Nodes.
     y, dy, ddy : (N, d) arrays
         Values and derivatives at the nodes.
 
@@ -34,17 +31,14 @@ class QuinticHermite:
     def __init__(self, x, y, dy, ddy):
         x = np.asarray(x, dtype=float)
         y, dy, ddy = (np.asarray(a, dtype=float).reshape(len(x), -1) for a in (y, dy, ddy))
-        if np.any(np.diff(x) < 0):
-            raise ValueError("QuinticHermite nodes must be non-decreasing")
-        keep = np.flatnonzero(np.diff(x) > 0)
-        if keep.size == 0:
-            raise ValueError("QuinticHermite needs at least one interval of positive length")
-        x0, x1 = x[keep], x[keep + 1]
-        h = (x1 - x0)[:, None]
-        a0, a1, a2 = y[keep], dy[keep], 0.5 * ddy[keep]
-        d0 = y[keep + 1] - (a0 + h * (a1 + h * a2))
-        d1 = dy[keep + 1] - (a1 + 2 * a2 * h)
-        d2 = ddy[keep + 1] - 2 * a2
+        if len(x) < 2 or np.any(np.diff(x) <= 0):
+            raise ValueError("QuinticHermite needs at least two strictly increasing nodes")
+        x0 = x[:-1]
+        h = np.diff(x)[:, None]
+        a0, a1, a2 = y[:-1], dy[:-1], 0.5 * ddy[:-1]
+        d0 = y[1:] - (a0 + h * (a1 + h * a2))
+        d1 = dy[1:] - (a1 + 2 * a2 * h)
+        d2 = ddy[1:] - 2 * a2
         a3 = (10 * d0 - 4 * d1 * h + 0.5 * d2 * h**2) / h**3
         a4 = (-15 * d0 + 7 * d1 * h - d2 * h**2) / h**4
         a5 = (6 * d0 - 3 * d1 * h + 0.5 * d2 * h**2) / h**5

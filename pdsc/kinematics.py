@@ -74,7 +74,7 @@ class Placement:
         return self.R @ Rz @ np.asarray(self.tool, dtype=float)
 
 
-TASKS = ("planar", "position", "pose")
+TASKS = ("planar", "position", "pose", "planar_position")
 
 
 @dataclass(frozen=True)
@@ -90,12 +90,13 @@ class Task:
 
     @property
     def dim(self) -> int:
-        return {"planar": 3, "position": 3, "pose": 6}[self.kind]
+        return {"planar": 3, "position": 3, "pose": 6, "planar_position": 2}[self.kind]
 
     # Task coordinates are expressed in the plane's frame (e1, e2, n): in-plane
     # position first, then out-of-plane position, then angular rates about e1, e2, n.
     def _rows(self):
-        return {"planar": [0, 1, 5], "position": [0, 1, 2], "pose": [0, 1, 2, 3, 4, 5]}[self.kind]
+        return {"planar": [0, 1, 5], "position": [0, 1, 2], "pose": [0, 1, 2, 3, 4, 5],
+                "planar_position": [0, 1]}[self.kind]
 
     def residual(self, robot, theta, pose):
         """Task error (desired - actual) at joint angles ``theta`` for a desired (x, y, phi)."""
@@ -251,7 +252,10 @@ def ik_dls(robot, task, poses, theta0, times=None, tol=1e-12, max_iter=200, damp
             raise ContourError(f"pose unreachable for {robot.name}: {when}(x, y, phi) = ({pose[0]:.4f}, "
                                f"{pose[1]:.4f}, {pose[2]:.4f}); IK did not converge (outside the workspace or singular)")
         out[i] = theta
-    return out
+    # A solve from a distant guess can land several turns away (the bundled arm's q2
+    # at 4 pi + 2.3 from theta0 = 0, outside its limits); revolute joints are 2 pi
+    # periodic, so shift the whole continuous path to the turn nearest the guess.
+    return out - 2 * np.pi * np.round((out[0] - np.asarray(theta0, dtype=float)) / (2 * np.pi))
 
 
 def _dls_solve(robot, task, pose, theta, tol, max_iter, damping):
@@ -263,7 +267,11 @@ def _dls_solve(robot, task, pose, theta, tol, max_iter, damping):
             return theta
         J = task.jacobian(robot, theta)
         lam_eff = lam * min(1.0, err)
-        dq = J.T @ np.linalg.solve(J @ J.T + lam_eff**2 * np.eye(len(e)), e)
+        try:
+            dq = J.T @ np.linalg.solve(J @ J.T + lam_eff**2 * np.eye(len(e)), e)
+        except np.linalg.LinAlgError:
+            # Exactly singular (a pose on the stretched/folded boundary): not solvable here.
+            break
         trial = theta + dq
         e_new = task.residual(robot, trial, pose)
         err_new = np.linalg.norm(e_new)

@@ -18,6 +18,14 @@ position-domain segment (not merging them roughly doubles the errors, see
 ``psc-law.md``). The active segment is decided by time (the segment schedule);
 the measured master position is saturated smoothly to the segment's range
 before the lookup.
+
+Within a merged segment each contour segment stays its own *piece*: at the
+junction (a corner of the contour) q_sd is continuous but q_sd' jumps, a
+discontinuity of the closed loop's right-hand side in the state. The
+simulator treats the crossing of a junction by the measured master as an event
+(:meth:`PositionDomainReference.junction`), switching pieces there, rather than
+letting the solver step across it (which stalls stiff solvers at tight
+tolerances). Each piece extends polynomially beyond its ends.
 """
 
 from __future__ import annotations
@@ -44,7 +52,11 @@ class MasterSegment:
     q_min, q_max : float
         Range of the master's desired angle.
     contour_segments : tuple of int
-        The (0-based) contour segments merged into it.
+        The (0-based) contour segments merged into it, in time order.
+    pieces : tuple of QuinticHermite
+        One interpolant per contour segment, in q_m.
+    junctions : tuple of float
+        Master angle at the end of each piece but the last (where the next begins).
     """
 
     t_start: float
@@ -53,7 +65,14 @@ class MasterSegment:
     q_min: float
     q_max: float
     contour_segments: tuple
-    spline: QuinticHermite
+    pieces: tuple
+    junctions: tuple
+
+    def piece_at(self, x):
+        """Piece index for master angle(s) ``x``: the number of junctions passed."""
+        x = np.asarray(x, dtype=float)
+        passed = [self.direction * (x - j) >= 0 for j in self.junctions]
+        return np.sum(passed, axis=0).astype(int) if passed else np.zeros(x.shape, dtype=int)
 
 
 class PositionDomainReference:
@@ -106,23 +125,23 @@ class PositionDomainReference:
         for k in range(1, len(directions)):
             (groups[-1].append(k) if directions[k] == directions[k - 1] else groups.append([k]))
         out = []
+        b = contour.boundaries
         for g in groups:
             sigma = directions[g[0]]
-            x, y, dy, ddy = [], [], [], []
+            pieces, ends = [], []
             for k in g:
                 _, th, d1, d2 = self.trajectory.nodes[k]
                 dm = d1[:, [m]]
                 rel1 = d1[:, sl] / dm
                 rel2 = (d2[:, sl] - rel1 * d2[:, [m]]) / dm**2
-                x.append(th[:, m]), y.append(th[:, sl]), dy.append(rel1), ddy.append(rel2)
-            x, y, dy, ddy = (np.concatenate(a) for a in (x, y, dy, ddy))
-            if sigma < 0:
-                x, y, dy, ddy = x[::-1], y[::-1], dy[::-1], ddy[::-1]
-            # Round-off can make a merged junction node a hair out of order.
-            x = np.maximum.accumulate(x)
-            b = contour.boundaries
-            out.append(MasterSegment(float(b[g[0]]), float(b[g[-1] + 1]), sigma, float(x[0]), float(x[-1]),
-                                     tuple(g), QuinticHermite(x, y, dy, ddy)))
+                x, y, dy, ddy = th[:, m], th[:, sl], rel1, rel2
+                if sigma < 0:
+                    x, y, dy, ddy = x[::-1], y[::-1], dy[::-1], ddy[::-1]
+                pieces.append(QuinticHermite(x, y, dy, ddy))
+                ends.append(float(th[-1, m]))
+            xs = np.concatenate([[p.x_min, p.x_max] for p in pieces])
+            out.append(MasterSegment(float(b[g[0]]), float(b[g[-1] + 1]), sigma, float(xs.min()), float(xs.max()),
+                                     tuple(g), tuple(pieces), tuple(ends[:-1])))
         return out
 
     # ------------------------------------------------------------------ lookup
@@ -145,8 +164,14 @@ class PositionDomainReference:
             return seg.q_min + w * th, 1.0 - th * th
         return q_m, 1.0
 
-    def lookup(self, t: float, q_m: float):
+    def lookup(self, t: float, q_m: float, piece=None):
         """Desired slave values at the measured master angle ``q_m`` at time ``t``.
+
+        Parameters
+        ----------
+        piece : int, optional
+            The active piece of the segment (a simulation's discrete mode, see the
+            module docstring); default: the one whose range holds ``q_m``.
 
         Returns
         -------
@@ -158,11 +183,21 @@ class PositionDomainReference:
         """
         seg = self.segments[self.segment_at(t)]
         x, dsat = self.saturate(seg, q_m)
-        v, d, dd = seg.spline.eval3(x)
+        k = int(seg.piece_at(x)) if piece is None else piece
+        v, d, dd = seg.pieces[k].eval3(x)
         return seg, v, d, dd, dsat
 
+    def junction(self, t: float, piece: int):
+        """Master angle at which the active segment's ``piece`` ends (None for its last) and the direction."""
+        seg = self.segments[self.segment_at(t)]
+        return (seg.junctions[piece] if piece < len(seg.junctions) else None), seg.direction
+
     def sample(self, t, q_m):
-        """Vectorised lookup over samples: (q_sd, q_sd', q_sd'') each (N, n) and directions (N,)."""
+        """Vectorised lookup over samples: (q_sd, q_sd', q_sd'') each (N, n) and directions (N,).
+
+        The piece of a merged segment is the one whose range holds the sample's
+        (saturated) master angle.
+        """
         t = np.atleast_1d(t)
         q_m = np.atleast_1d(q_m)
         idx = np.searchsorted(np.asarray(self._starts), t, side="right") - 1
@@ -170,15 +205,22 @@ class PositionDomainReference:
         n = self.robot.n_slaves
         v, d, dd = (np.empty((len(t), n)) for _ in range(3))
         sigma = np.empty(len(t), dtype=int)
+        w = self.margin
         for i, seg in enumerate(self.segments):
             sel = idx == i
-            if sel.any():
-                x = q_m[sel]
-                w = self.margin
-                x = np.where(x > seg.q_max, seg.q_max + w * np.tanh((x - seg.q_max) / w), x)
-                x = np.where(x < seg.q_min, seg.q_min + w * np.tanh((x - seg.q_min) / w), x)
-                v[sel], d[sel], dd[sel] = seg.spline(x), seg.spline(x, 1), seg.spline(x, 2)
-                sigma[sel] = seg.direction
+            if not sel.any():
+                continue
+            x = q_m[sel]
+            x = np.where(x > seg.q_max, seg.q_max + w * np.tanh((x - seg.q_max) / w), x)
+            x = np.where(x < seg.q_min, seg.q_min + w * np.tanh((x - seg.q_min) / w), x)
+            k = seg.piece_at(x)
+            vv, dv, ddv = (np.empty((len(x), n)) for _ in range(3))
+            for j, sp in enumerate(seg.pieces):
+                pj = k == j
+                if pj.any():
+                    vv[pj], dv[pj], ddv[pj] = sp(x[pj]), sp(x[pj], 1), sp(x[pj], 2)
+            v[sel], d[sel], dd[sel] = vv, dv, ddv
+            sigma[sel] = seg.direction
         return v, d, dd, sigma
 
     def describe(self) -> str:

@@ -38,19 +38,14 @@ REVOLUTE_JOINTS = {
     "JointModelRevoluteUnboundedUnaligned",
 }
 
+# pdsc is installed editable from its checkout (scripts/install), so the bundled
+# URDFs are read from the repository's urdf/ folder.
 BUNDLED_URDF_DIR = Path(__file__).resolve().parent.parent / "urdf"
-
-
-def _bundled_urdf_dir() -> Path:
-    # Installed as a wheel, the URDFs travel inside the package (see pyproject.toml);
-    # in a source checkout they sit in the repository's urdf/ folder.
-    inside = Path(__file__).resolve().parent / "urdf"
-    return inside if inside.is_dir() else BUNDLED_URDF_DIR
 
 
 def bundled_urdf(name: str = "planar_3r") -> Path:
     """Path of a URDF shipped with pdsc (``urdf/<name>.urdf``)."""
-    path = _bundled_urdf_dir() / f"{name}.urdf"
+    path = BUNDLED_URDF_DIR / f"{name}.urdf"
     if not path.is_file():
         raise RobotModelError(f"no bundled URDF named {name!r} (looked for {path})")
     return path

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 from scipy.integrate import BDF, LSODA, Radau
+from scipy.optimize import brentq
 
 from .errors import SimulationError
 from .friction import StribeckFriction
@@ -199,6 +200,15 @@ class ClosedLoop:
         return J
 
 
+def _settle_mode(controller, t, theta):
+    """Advance the controller's mode past every surface already crossed; the remaining g."""
+    g = controller.switching_surface(t, theta)
+    while g is not None and g >= 0:
+        controller.switch(t)
+        g = controller.switching_surface(t, theta)
+    return g
+
+
 def simulate(robot, controller, trajectory, friction=StribeckFriction(), options: SolverOptions = SolverOptions(),
              observers=(), t_end=None, raise_on_failure=True) -> SimulationResult:
     """Run the closed loop from rest on the desired initial configuration.
@@ -272,31 +282,59 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
 
     log_until(0.0, None)
     Solver = SOLVERS[options.method]
+    controller.reset()
     if options.zoh_rate is None:
         jac = loop.jacobian if options.analytic_jacobian else None
-        solver = Solver(loop.rhs, 0.0, x0, t_end, rtol=options.rtol, atol=options.atol, jac=jac)
-        while solver.status == "running":
-            msg = solver.step()
-            n_steps += 1
-            if solver.status == "failed":
-                status, message = "stalled", (f"the solver stopped at t = {solver.t:.6f} s: {msg}; "
-                                              f"state theta = {np.array2string(solver.y[:nv], precision=5)}")
+        # The references are C2 in time within a contour segment but not across (a
+        # master reversal switches the lookup): the solver restarts at each boundary.
+        b = trajectory.contour.boundaries
+        windows = [0.0] + [float(x) for x in b[1:-1] if x < t_end] + [t_end]
+        t, x = 0.0, x0
+        for w_end in windows[1:]:
+            while status == "ok" and t < w_end - 1e-12:
+                g_prev = _settle_mode(controller, t, x[:nv])
+                solver = Solver(loop.rhs, t, x, w_end, rtol=options.rtol, atol=options.atol, jac=jac)
+                switched = False
+                while solver.status == "running":
+                    msg = solver.step()
+                    n_steps += 1
+                    if solver.status == "failed":
+                        status, message = "stalled", (f"the solver stopped at t = {solver.t:.6f} s: {msg}; "
+                                                      f"state theta = {np.array2string(solver.y[:nv], precision=5)}")
+                        break
+                    sol = solver.dense_output()
+                    g = controller.switching_surface(solver.t, solver.y[:nv])
+                    if g_prev is not None and g is not None and g >= 0:
+                        # A switching surface was crossed inside this step: locate it and
+                        # restart there in the new mode, rather than integrating across.
+                        t_c = brentq(lambda tt: controller.switching_surface(tt, sol(tt)[:nv]), solver.t_old,
+                                     solver.t, xtol=1e-12)
+                        x, t = sol(t_c), t_c
+                        log_until(t_c, sol)
+                        controller.switch(t_c)
+                        switched = True
+                        break
+                    g_prev = g
+                    log_until(solver.t, sol)
+                    bad = check(solver.t, solver.y)
+                    if bad:
+                        status, message = "diverged", bad
+                        break
+                    if n_steps >= options.max_steps:
+                        status, message = "stalled", f"{n_steps} solver steps by t = {solver.t:.6f} s (max_steps)"
+                        break
+                if not switched:
+                    t, x = solver.t, solver.y
+            if status != "ok":
                 break
-            log_until(solver.t, solver.dense_output())
-            bad = check(solver.t, solver.y)
-            if bad:
-                status, message = "diverged", bad
-                break
-            if n_steps >= options.max_steps:
-                status, message = "stalled", f"{n_steps} solver steps by t = {solver.t:.6f} s (max_steps)"
-                break
-        x_last, t_last = solver.y, solver.t
+        x_last, t_last = x, t
     else:
         h = 1.0 / options.zoh_rate
         x, t = x0.copy(), 0.0
         while t < t_end - 1e-12 and status == "ok":
             t_next = min(t + h, t_end)
             th, thd, z = loop.split(x)
+            _settle_mode(controller, t, th)
             tau = controller.torque(t, th, thd, z)
             solver = Solver(lambda tt, xx: loop.rhs(tt, xx, tau), t, x, t_next, rtol=options.rtol, atol=options.atol,
                             jac=(lambda tt, xx: loop.jacobian(tt, xx, tau)) if options.analytic_jacobian else None)

@@ -101,8 +101,9 @@ reach beyond S in the directions where V is flat. The theorem's bound uses the
 infimum of the margins and the supremum of r over the run (the "uniform" bounds
 below); the pointwise values are reported as a diagnostic.
 
-The sync matrix T for one slave is ``[[0]]``: there is nothing to synchronise,
-``I + B T = I`` and PDSC reduces to PDC-PD.
+T is :func:`pdsc.controllers.synchronization_matrix`. For one slave it is
+``[[0]]``: there is nothing to synchronise, ``I + B T = I`` and the theorem is
+that of PDC-PD.
 """
 
 from __future__ import annotations
@@ -112,6 +113,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .controllers import synchronization_matrix
 from .dynamics import dynamics_terms, to_relative
 from .errors import GainError, PdscError
 
@@ -120,23 +122,6 @@ CONDITIONS = ("C1", "C2", "C3", "C4", "C5")
 SHARP = "sharp"
 SYMMETRIC_PART_NOTE = ("Positive definiteness of the non-symmetric Kps(I+BT), Kds(I+BT) and A is checked "
                        "on their symmetric parts (x^T X x = x^T sym(X) x).")
-
-
-def _synchronization_matrix(n: int) -> np.ndarray:
-    """The n x n cyclic synchronization matrix T of Eq. (9).
-
-    ``T[i, i] = 1``, ``T[i, i+1] = -1``, ``T[n-1, 0] = -1``. For n = 2 the two
-    off-diagonal entries coincide: ``[[1, -1], [-1, 1]]``. For n = 1 there is no
-    neighbour and T = [[0]] (degenerate: eps_s = 0, PDSC is PDC-PD).
-    """
-    if n < 1:
-        raise PdscError(f"the synchronization matrix needs at least one slave, got n = {n}")
-    if n == 1:
-        return np.zeros((1, 1))
-    T = np.eye(n)
-    for i in range(n):
-        T[i, (i + 1) % n] = -1.0
-    return T
 
 
 def _sym(X):
@@ -209,7 +194,7 @@ class TheoremGains:
     @property
     def coupling(self) -> np.ndarray:
         """I + B T, Eq. (12)."""
-        return np.eye(self.n) + self.B @ _synchronization_matrix(self.n)
+        return np.eye(self.n) + self.B @ synchronization_matrix(self.n)
 
     @property
     def Kps_bar(self) -> np.ndarray:
@@ -257,7 +242,7 @@ class Condition:
 
     @property
     def holds(self) -> bool:
-        """Whether the margin is > 0 at every evaluated (non-NaN) sample."""
+        """Whether the margin is > 0 at every evaluated (non-NaN) sample (False if none was)."""
         m = self.margin[np.isfinite(self.margin)]
         return bool(m.size and np.all(m > 0))
 
@@ -747,7 +732,8 @@ def _suggest_K(samples, gains, reading, k_range, n_grid):
         cond = report[c]
         if not cond.holds:
             reasons.append(f"{c} ({cond.statement}) does not depend on K and fails, first at "
-                           f"t = {cond.first_failure:.6g} s (worst margin {cond.worst:.6g} at t = {cond.worst_time:.6g} s)")
+                           f"t = {cond.first_failure:.6g} s (worst margin {cond.worst:.6g} "
+                           f"at t = {cond.worst_time:.6g} s)")
     if best <= 0:
         limiting = min(K_DEPENDENT, key=lambda c: report[c].worst)
         cond = report[limiting]

@@ -166,12 +166,18 @@ def run_study(config: StudyConfig, progress=None, observers_for=None) -> list:
     observers_for : callable, optional
         ``observers_for(contour, controller) -> observers`` (e.g. a live viewer);
         runs are then serial, in this process.
+
+    Notes
+    -----
+    With ``config.jobs > 1`` runs go to spawned worker processes, which re-import
+    the calling script: call this from under ``if __name__ == "__main__":``.
     """
     pairs = [(c, k) for c in config.contours for k in config.controllers]
     results = []
     if config.jobs > 1 and observers_for is None and len(pairs) > 1:
-        # The 3x3..7x7 linear algebra of a run gains nothing from BLAS threads, and
-        # threads in every worker oversubscribe the cores; spawned workers read this.
+        # Spawned, not forked: forked workers inherit the parent's BLAS thread pool and ran
+        # 3-5x slower here; their threads would only oversubscribe the cores for the
+        # small matrices of a run, so spawned workers get one each.
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
         with ProcessPoolExecutor(max_workers=config.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:

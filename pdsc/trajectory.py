@@ -101,7 +101,8 @@ class JointTrajectory:
                 if sv[-1] < opt.min_singular_value:
                     raise ContourError(
                         f"contour {c.name!r} passes near a singularity of {robot.name}: at t = {times[k * n + i]:.4f} s "
-                        f"(segment {k + 1}) the task Jacobian's smallest singular value is {sv[-1]:.2e}")
+                        f"(segment {k + 1}), (x, y, phi) = ({s.p[i, 0]:.4f}, {s.p[i, 1]:.4f}, {s.p[i, 2]:.4f}), "
+                        f"the task Jacobian's smallest singular value is {sv[-1]:.2e}")
                 rate, acc = task.desired(s.p[i], s.dp[i], s.ddp[i])
                 d1[i] = np.linalg.lstsq(J, rate, rcond=None)[0]
                 d2[i] = np.linalg.lstsq(J, acc - task.drift(robot, th[i], d1[i]), rcond=None)[0]

@@ -33,6 +33,10 @@ def main(argv=None) -> int:
     except PdscError as exc:
         print(f"pdsc {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # Output piped into e.g. `head`, which stopped reading: not an error of ours.
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"pdsc {args.command}: interrupted", file=sys.stderr)
         return 130

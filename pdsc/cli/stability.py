@@ -1,0 +1,128 @@
+"""``pdsc stability``: the conditions of the stability theorem, Eq. (15), along the paper's contours.
+
+For each contour, the desired joint trajectory is sampled in time, the slave
+gains are taken from the paper's presets (entries 2..n+1 of Kp, Kd and B) and
+every condition is evaluated at every sample, with K given or chosen by
+:func:`pdsc.stability.suggest_K`. See :mod:`pdsc.stability` for the forms checked.
+
+Exit status 0, or with ``--strict`` 1 if a condition fails somewhere; bad input
+exits with 2 through :func:`pdsc.cli.main`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..contours import PAPER_CONTOURS, paper_contour
+from ..controllers import GAIN_PRESETS, gain_preset
+from ..errors import GainError, PdscError
+from ..robot import REGISTRY, load_robot
+from ..stability import CONDITIONS, READINGS, SHARP, TheoremGains, TheoremSamples
+from ..trajectory import IKOptions, JointTrajectory
+
+
+def _K_value(text):
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise GainError(f"--K must be a number > 0 (K = VALUE I) or 'auto', got {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise GainError(f"--K must be a number > 0 (K = VALUE I) or 'auto', got {text!r}")
+    return value
+
+
+def register(subparsers):
+    parser = subparsers.add_parser(
+        "stability", help="check the stability theorem's conditions, Eq. (15), along the paper's contours",
+        description="Evaluate the five conditions of the stability theorem (Eq. 15) of Ouyang & Pano at every "
+                    "sample of a contour's desired trajectory, with the paper's slave gains and a constant K, "
+                    "and report per condition whether it holds, its worst margin and where it first fails. "
+                    "Positive definiteness of the non-symmetric Kps(I+BT), Kds(I+BT) is checked on their "
+                    "symmetric parts.")
+    parser.add_argument("--contour", nargs="+", default=list(PAPER_CONTOURS), choices=list(PAPER_CONTOURS),
+                        metavar="NAME", help=f"contours ({', '.join(PAPER_CONTOURS)}; default all)")
+    parser.add_argument("--gains", choices=list(GAIN_PRESETS), default=None,
+                        help="gain preset of Sec. 5.1.4 (default: the contour's own type)")
+    parser.add_argument("--K", type=str, default="auto", metavar="VALUE",
+                        help="K = VALUE I, VALUE > 0; 'auto' (default): the K = k I maximising the smallest "
+                             "margin of the K-dependent conditions 2, 4, 5")
+    parser.add_argument("--reading", choices=READINGS, default="derived",
+                        help="form of conditions 2, 4, 5: derived from Eqs. (26), (28) (default) or as printed")
+    parser.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
+                        help="samples per second of the desired trajectory (default 1000)")
+    parser.add_argument("--robot", default=None, metavar="URDF_OR_NAME",
+                        help=f"a URDF file or a registry name ({', '.join(sorted(REGISTRY))}); "
+                             "default: the bundled planar_3r arm")
+    parser.add_argument("--elbow", type=int, choices=(1, -1), default=1,
+                        help="elbow branch of the inverse kinematics (sign of q2; default +1)")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="write stability_<contour>.json (every sample) and stability_<contour>.png to DIR")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit with status 1 if any of the five conditions fails at some sample")
+    parser.set_defaults(func=run)
+
+
+def check_contour(robot, name, gains_name=None, K="auto", reading="derived", rate=1000.0, elbow=1):
+    """The conditions along one paper contour: (report, k, suggestion or None)."""
+    contour = paper_contour(name)
+    preset = gain_preset(gains_name or contour.kind)
+    preset.check_size(robot.nv)
+    s = robot.slaves
+    trajectory = JointTrajectory(robot, contour, options=IKOptions(elbow=elbow))
+    t = np.arange(0.0, trajectory.duration + 0.5 / rate, 1.0 / rate)
+    t[-1] = min(t[-1], trajectory.duration)
+    theta, theta_dot, theta_ddot = trajectory.sample(t)
+    samples = TheoremSamples.from_robot(robot, t, theta, theta_dot, theta_ddot[:, robot.master])
+    gains = TheoremGains.from_values(np.take(preset.Kp, s), np.take(preset.Kd, s), np.take(preset.B, s), 1.0,
+                                     robot.n_slaves)
+    if K == "auto":
+        suggestion = samples.suggest_K(gains, reading)
+        return suggestion.report, suggestion.k, suggestion
+    return samples.check(gains.with_K(K), reading), K, None
+
+
+def _table(rows):
+    head = f"{'contour':12} {'K = k I':>10} " + " ".join(f"{c:>16}" for c in CONDITIONS + (SHARP,))
+    lines = [head, "-" * len(head)]
+    for name, report, k in rows:
+        cells = []
+        for c in report.conditions:
+            cells.append(f"{'yes' if c.holds else 'NO'} {c.worst:>12.4g}")
+        lines.append(f"{name:12} {k:10.4g} " + " ".join(f"{c:>16}" for c in cells))
+    lines.append("each cell: holds at every sample, and the worst margin (N m/rad)")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    if not args.rate > 0:
+        raise PdscError(f"--rate must be > 0, got {args.rate}")
+    K = _K_value(args.K)
+    robot = load_robot(args.robot)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name in args.contour:
+        report, k, suggestion = check_contour(robot, name, args.gains, K, args.reading, args.rate, args.elbow)
+        print(f"== {name}: K = {k:.6g} I" + (" (suggested)" if suggestion else ""))
+        if suggestion is not None and suggestion.reason:
+            print(f"K suggestion: {suggestion.reason}")
+        print(report.summary_text())
+        print()
+        rows.append((name, report, k))
+        if args.out is not None:
+            report.to_json(args.out / f"stability_{name}.json")
+            fig = report.plot(title=f"{name}: stability conditions, Eq. (15), K = {k:.4g} I, {args.reading} reading")
+            fig.savefig(args.out / f"stability_{name}.png", dpi=120)
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
+    print(_table(rows))
+    if args.out is not None:
+        print(f"wrote stability_<contour>.json and .png for {len(rows)} contour(s) to {args.out}")
+    if args.strict and not all(report.holds_all for _, report, _ in rows):
+        return 1
+    return 0

@@ -1,0 +1,69 @@
+"""Meshcat visualisation: the arm, the desired contour and the live end-effector trace.
+
+- :class:`MeshcatServer` starts, reports and stops a meshcat server process;
+- :class:`MeshcatScene` draws runs into a viewer (one colour per label), replays
+  them as a Meshcat animation, exports static HTML and notebook cells;
+- :class:`MeshcatTrace` is the simulation observer (``on_start``, ``on_log``,
+  ``on_finish``) that draws a run while it is computed;
+- :func:`serve_until_interrupt` keeps the viewer up for the user until Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from .camera import CameraFrame, CameraView
+from .geometry import tube_mesh
+from .scene import DEFAULT_PALETTE, MeshcatScene, RunTrace, SceneStyle
+from .server import MeshcatServer, MeshcatServerError
+from .trace import LiveDrawing, MeshcatTrace
+
+__all__ = [
+    "CameraFrame",
+    "CameraView",
+    "DEFAULT_PALETTE",
+    "LiveDrawing",
+    "MeshcatScene",
+    "MeshcatServer",
+    "MeshcatServerError",
+    "MeshcatTrace",
+    "RunTrace",
+    "SceneStyle",
+    "serve_until_interrupt",
+    "tube_mesh",
+]
+
+
+def serve_until_interrupt(scene: MeshcatScene, stream=None, poll_interval=0.5) -> bool:
+    """Print the viewer's URL and keep the server up until Ctrl-C, then close the scene.
+
+    Parameters
+    ----------
+    scene : MeshcatScene
+    stream : file, optional
+        Where to print (default ``sys.stdout``).
+    poll_interval : float
+        Seconds between checks that the server is still alive.
+
+    Returns
+    -------
+    bool
+        True when the user interrupted, False when the server process ended by
+        itself (it was killed, say).
+    """
+    out = sys.stdout if stream is None else stream
+    print(f"Meshcat viewer: {scene.url}", file=out)
+    for label, color in scene.legend().items():
+        print(f"  {label}: {color}", file=out)
+    print("Serving; press Ctrl-C to stop.", file=out, flush=True)
+    try:
+        while scene.server is None or scene.server.running:
+            time.sleep(poll_interval)
+        print("The meshcat server has stopped.", file=out, flush=True)
+        return False
+    except KeyboardInterrupt:
+        print("Stopped.", file=out, flush=True)
+        return True
+    finally:
+        scene.close()

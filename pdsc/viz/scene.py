@@ -1,0 +1,607 @@
+"""A Meshcat scene of robot runs: the arm, the desired contour and the actual trace.
+
+Layout of the scene tree (under ``/meshcat/pdsc``)::
+
+    runs/<label>/desired      the desired contour, a one-pixel line
+    runs/<label>/trace/...    the end-effector trace, tube pieces in the run's colour
+    runs/<label>/robot/...    the arm (Pinocchio's MeshcatVisualizer, URDF visuals)
+
+Each run has its own colour and its own arm; starting a run hides the arms of
+the earlier ones (they stay in the viewer's scene tree, where they can be
+switched back on) and keeps their traces, so that controllers overlay. While a
+run goes, :meth:`MeshcatScene.extend_trace` adds a piece of trace and moves the
+arm; :meth:`MeshcatScene.finish_run` redraws the whole trace from the complete
+log, in as many pieces as the replay animation needs to make it grow, and
+loads the animation of every finished run (without playing it, so that a
+static export shows the final picture).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import meshcat
+import meshcat.animation
+import meshcat.geometry as mg
+import meshcat.visualizer
+import numpy as np
+import pinocchio as pin
+import zmq
+from pinocchio.visualize import MeshcatVisualizer
+
+from ..errors import PdscError
+from .camera import CameraFrame, CameraView
+from .geometry import color_hex, color_rgb, parse_color, tube_mesh
+from .server import MeshcatServer, MeshcatServerError
+
+#: Trace colours, chosen apart from the bundled arm's blue, orange and green links
+#: and from the dark desired contour.
+DEFAULT_PALETTE = ("#d62728", "#9467bd", "#17becf", "#e377c2", "#8c564b", "#bcbd22")
+
+ROOT = "pdsc"
+
+
+@dataclass(frozen=True)
+class SceneStyle:
+    """How runs are drawn.
+
+    Parameters
+    ----------
+    trace_radius : float
+        Radius of the trace tube (m).
+    tube_sides : int
+        Vertices per ring of the tube.
+    trace_stride : int
+        Draw every ``trace_stride``-th logged sample (the log is at 1 kHz; the last
+        sample of each piece is always drawn, so the trace reaches the arm).
+    desired_color : str
+        Colour of the desired contour.
+    palette : tuple of str
+        Trace colours, given to labels in the order they first appear (cycled).
+    colors : mapping of str to str
+        Fixed colours for some labels, taking precedence over the palette.
+    background : str
+        Background colour (Meshcat's default sky gradient hides light traces).
+    show_grid, show_axes : bool
+        Meshcat's ground grid and its world axes at the origin (whose red x axis
+        would look like a trace).
+    replay_fps : int
+        Frames per second of the replay animation.
+    replay_speed : float
+        Simulated seconds per second of replay.
+    max_replay_segments : int
+        Most pieces a finished trace is split into for the replay to grow it.
+    """
+
+    trace_radius: float = 0.005
+    tube_sides: int = 8
+    trace_stride: int = 4
+    desired_color: str = "#1a1a1a"
+    palette: tuple[str, ...] = DEFAULT_PALETTE
+    colors: Mapping[str, str] = field(default_factory=dict)
+    background: str = "#ffffff"
+    show_grid: bool = True
+    show_axes: bool = False
+    replay_fps: int = 30
+    replay_speed: float = 1.0
+    max_replay_segments: int = 200
+
+    def __post_init__(self):
+        if not self.trace_radius > 0:
+            raise PdscError(f"trace_radius {self.trace_radius!r} must be > 0")
+        if int(self.tube_sides) < 3:
+            raise PdscError(f"tube_sides {self.tube_sides!r} must be >= 3")
+        if int(self.trace_stride) < 1:
+            raise PdscError(f"trace_stride {self.trace_stride!r} must be >= 1")
+        if not self.palette:
+            raise PdscError("the trace palette is empty")
+        for c in self.palette:
+            parse_color(c, "palette colour")
+        for label, c in self.colors.items():
+            parse_color(c, f"colour of {label!r}")
+        parse_color(self.desired_color, "desired_color")
+        parse_color(self.background, "background")
+        if int(self.replay_fps) < 1:
+            raise PdscError(f"replay_fps {self.replay_fps!r} must be >= 1")
+        if not self.replay_speed > 0:
+            raise PdscError(f"replay_speed {self.replay_speed!r} must be > 0")
+        if int(self.max_replay_segments) < 1:
+            raise PdscError(f"max_replay_segments {self.max_replay_segments!r} must be >= 1")
+
+
+@dataclass
+class RunTrace:
+    """What the scene holds of one run (read it; the scene updates it).
+
+    Attributes
+    ----------
+    label : str
+    color : str
+        ``"#rrggbb"`` of its trace.
+    robot : pdsc.robot.Robot
+    desired : (N, 3) array
+        The desired contour, world frame.
+    points : (n, 3) array
+        End-effector positions drawn so far.
+    pieces : int
+        Number of trace meshes in the scene now.
+    finished : bool
+        Whether :meth:`MeshcatScene.finish_run` has drawn the complete log.
+    """
+
+    label: str
+    color: str
+    robot: object
+    desired: np.ndarray
+    points: np.ndarray
+    pieces: int = 0
+    finished: bool = False
+    _visualizer: object = None
+    _data: object = None
+    _visual_data: object = None
+    _seen: int = 0
+    _poses: dict = field(default_factory=dict)
+    _appear: dict = field(default_factory=dict)
+
+    @property
+    def path(self) -> str:
+        return f"{ROOT}/runs/{self.label}"
+
+
+def _talks_to_server(method):
+    """Turn ZMQ time-outs (a dead or hung server) into an error naming the server."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except zmq.ZMQError as exc:
+            raise MeshcatServerError(
+                f"the meshcat server at {self.zmq_url} does not answer ({exc}); was it stopped?") from None
+
+    return wrapper
+
+
+class _Window(meshcat.visualizer.ViewerWindow):
+    """meshcat's ViewerWindow with time-outs on its socket and a working close().
+
+    Upstream's REQ socket waits forever for a reply, so a dead server hangs the
+    simulation; here every send and receive gives up after ``timeout_ms``.
+    """
+
+    def __init__(self, zmq_url, timeout_ms):
+        self._timeout_ms = int(timeout_ms)
+        self.zmq_socket = None
+        # The upstream constructor prints the URL; pdsc prints it where it is wanted.
+        with contextlib.redirect_stdout(io.StringIO()):
+            super().__init__(zmq_url=zmq_url, start_server=False, server_args=[])
+
+    def connect_zmq(self):
+        if self.zmq_socket is not None:
+            self.zmq_socket.close(linger=0)
+        sock = self.context.socket(zmq.REQ)
+        sock.setsockopt(zmq.RCVTIMEO, self._timeout_ms)
+        sock.setsockopt(zmq.SNDTIMEO, self._timeout_ms)
+        sock.setsockopt(zmq.LINGER, 0)
+        sock.connect(self.zmq_url)
+        self.zmq_socket = sock
+
+    def close(self):
+        if self.zmq_socket is not None:
+            self.zmq_socket.close(linger=0)
+            self.zmq_socket = None
+
+
+class MeshcatScene:
+    """A Meshcat viewer showing robot runs; owns its server unless given one.
+
+    Parameters
+    ----------
+    server : MeshcatServer, optional
+        A running server to draw into (not stopped by :meth:`close`).
+    zmq_url : str, optional
+        Address of a server started elsewhere (``meshcat-server``, another
+        process), e.g. ``"tcp://127.0.0.1:6000"``; not stopped by :meth:`close`.
+        With neither ``server`` nor ``zmq_url``, the scene starts its own server and
+        stops it on :meth:`close`.
+    camera : CameraView
+    style : SceneStyle
+    timeout : float
+        Seconds to wait for the server to answer a command.
+    clear : bool
+        Delete what an earlier session left under ``/meshcat/pdsc`` of a reused server.
+
+    Examples
+    --------
+    >>> with MeshcatScene() as scene:                       # doctest: +SKIP
+    ...     observer = MeshcatTrace(scene)
+    ...     simulate(..., observer=observer)
+    ...     scene.save_html("run.html")
+    ...     serve_until_interrupt(scene)
+    """
+
+    def __init__(self, server=None, *, zmq_url=None, camera=CameraView(), style=SceneStyle(), timeout=10.0,
+                 clear=True):
+        if server is not None and zmq_url is not None:
+            raise PdscError("give a MeshcatScene either a server or a zmq_url, not both")
+        self.camera = camera
+        self.style = style
+        self.timeout = float(timeout)
+        self._owns_server = server is None and zmq_url is None
+        if self._owns_server:
+            server = MeshcatServer().start()
+        elif server is not None and not server.running:
+            raise MeshcatServerError(f"{server!r} is not running; call its start() first")
+        self.server = server
+        self.zmq_url = server.zmq_url if server is not None else str(zmq_url)
+        try:
+            self._window = _Window(self.zmq_url, 1000 * self.timeout)
+        except zmq.ZMQError:
+            self._stop_owned_server()
+            raise MeshcatServerError(
+                f"no meshcat server answers at {self.zmq_url} within {self.timeout:g} s; start one "
+                "(`meshcat-server`) or let pdsc start its own (no zmq_url)") from None
+        self.vis = meshcat.Visualizer(window=self._window)
+        self.web_url = self._window.web_url
+        self.runs: dict[str, RunTrace] = {}
+        self._colors: dict[str, int] = {}
+        self._frame_points = np.zeros((0, 3))
+        self.frame: CameraFrame | None = None
+        self._setup(clear)
+
+    # ------------------------------------------------------------------ set-up
+    @_talks_to_server
+    def _setup(self, clear):
+        if clear:
+            self.vis[ROOT].delete()
+        bg = list(color_rgb(parse_color(self.style.background)))
+        self.vis["/Background"].set_property("top_color", bg)
+        self.vis["/Background"].set_property("bottom_color", bg)
+        self.vis["/Grid"].set_property("visible", bool(self.style.show_grid))
+        self.vis["/Axes"].set_property("visible", bool(self.style.show_axes))
+        self.set_camera()
+
+    @property
+    def url(self) -> str:
+        """The viewer's web address (open it in a browser)."""
+        return self.web_url
+
+    def color_of(self, label) -> str:
+        """``"#rrggbb"`` of a label's trace (assigned on first use)."""
+        if label not in self._colors:
+            if label in self.style.colors:
+                c = parse_color(self.style.colors[label], f"colour of {label!r}")
+            else:
+                used = len([lab for lab in self._colors if lab not in self.style.colors])
+                c = parse_color(self.style.palette[used % len(self.style.palette)])
+            self._colors[label] = c
+        return color_hex(self._colors[label])
+
+    def legend(self) -> dict[str, str]:
+        """Label -> trace colour of every run in the scene."""
+        return {label: run.color for label, run in self.runs.items()}
+
+    # ------------------------------------------------------------------ camera
+    @_talks_to_server
+    def set_camera(self, camera: CameraView | None = None) -> CameraFrame:
+        """Place the camera (default: the scene's :class:`CameraView`) to frame every run."""
+        if camera is not None:
+            self.camera = camera
+        frame = self.camera.fit(self._frame_points if len(self._frame_points) else np.zeros((1, 3)))
+        node = self.vis["/Cameras/default/rotated/<object>"]
+        self.vis["/Cameras/default"].set_transform(np.eye(4))
+        far = 2.0 * frame.distance + 10.0
+        if frame.projection == "orthographic":
+            node.set_object(mg.OrthographicCamera(frame.left, frame.right, frame.top, frame.bottom, 0.01, far))
+        else:
+            node.set_object(mg.PerspectiveCamera(fov=frame.fov, aspect=frame.aspect, near=0.01, far=far))
+        node.set_property("position", frame.local_position())
+        self.frame = frame
+        return frame
+
+    def _include_in_frame(self, points):
+        """Add points the camera must show; refit it when one falls outside the picture."""
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        points = points[np.all(np.isfinite(points), axis=1)]
+        self._frame_points = np.vstack([self._frame_points, points])
+        if self.camera.bounds is not None or len(points) == 0:
+            return
+        f = self.frame
+        a, b = points @ np.asarray(f.right_axis), points @ np.asarray(f.up_axis)
+        if not np.all((a >= f.left) & (a <= f.right) & (b >= f.bottom) & (b <= f.top)):
+            self.set_camera()
+
+    # ------------------------------------------------------------------ runs
+    @_talks_to_server
+    def add_run(self, robot, desired_path_world, label) -> RunTrace:
+        """Start drawing a run: its desired contour, and its arm (no trace yet).
+
+        A run with the same label replaces the earlier one.
+
+        Parameters
+        ----------
+        robot : pdsc.robot.Robot
+        desired_path_world : (N, 3) array
+            Desired end-effector positions, world frame.
+        label : str
+            Name of the run (the controller's); it is a node of the scene tree, so it
+            cannot contain '/'.
+        """
+        label = _check_label(label)
+        desired = np.asarray(desired_path_world, dtype=float)
+        if desired.ndim != 2 or desired.shape[1] != 3 or len(desired) < 2:
+            raise PdscError(f"desired path of run {label!r} must be an (N, 3) array with N >= 2, "
+                            f"got shape {desired.shape}")
+        if not np.all(np.isfinite(desired)):
+            bad = int(np.argmax(~np.all(np.isfinite(desired), axis=1)))
+            raise PdscError(f"desired path of run {label!r} has a non-finite point at row {bad}: {desired[bad]}")
+        if label in self.runs:
+            self.vis[self.runs[label].path].delete()
+        for other in self.runs.values():
+            if other.label != label:
+                self.vis[f"{other.path}/robot"].set_property("visible", False)
+        run = RunTrace(label, self.color_of(label), robot, desired, np.zeros((0, 3)))
+        run._data = robot.model.createData()
+        if robot.visual_model is not None and robot.visual_model.ngeoms > 0:
+            viz = MeshcatVisualizer(robot.model, None, robot.visual_model, data=run._data)
+            viz.initViewer(viewer=self.vis)
+            viz.loadViewerModel(rootNodeName=f"{run.path}/robot")
+            run._visualizer = viz
+            run._visual_data = viz.visual_data
+        self.runs[label] = run
+        # Until the first samples come, the arm stands in its neutral configuration
+        # (not with every link piled up at the origin).
+        pin.framesForwardKinematics(robot.model, run._data, robot.q0)
+        self._show_pose(run)
+        self.vis[f"{run.path}/desired"].set_object(mg.Line(
+            mg.PointsGeometry(desired.T.astype(np.float32)),
+            mg.LineBasicMaterial(color=parse_color(self.style.desired_color))))
+        base = robot.model.jointPlacements[1].translation
+        self._include_in_frame(np.vstack([desired, base]))
+        return run
+
+    @_talks_to_server
+    def extend_trace(self, label, theta) -> None:
+        """Draw the trace of newly logged samples and move the arm to the last one.
+
+        Parameters
+        ----------
+        label : str
+        theta : (k, nv) array
+            Joint angles of consecutive log samples; rows with a non-finite entry are
+            skipped.
+        """
+        run = self._run(label)
+        theta = _angles(run, theta)
+        first = run._seen
+        run._seen += len(theta)
+        theta = theta[np.all(np.isfinite(theta), axis=1)]
+        if len(theta) == 0:
+            return
+        index = first + np.arange(len(theta))
+        keep = index % int(self.style.trace_stride) == 0
+        keep[-1] = True
+        new = self._ee_positions(run, theta[keep])
+        self._show_pose(run)
+        # The piece starts at the previous piece's end, so that pieces join.
+        piece = np.vstack([run.points[-1:], new])
+        if self._draw_piece(run, f"live{run.pieces:05d}", piece):
+            run.pieces += 1
+        run.points = np.vstack([run.points, new])
+        if first == 0:
+            self._include_in_frame(self._robot_extent(run))
+
+    @_talks_to_server
+    def finish_run(self, label, t, theta) -> None:
+        """Redraw a run from its complete log and load the replay animation.
+
+        Parameters
+        ----------
+        label : str
+        t : (K,) array
+            Log times (s).
+        theta : (K, nv) array
+            Joint angles; samples with a non-finite time or angle (a diverged run) are
+            left out.
+        """
+        run = self._run(label)
+        theta = _angles(run, theta)
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if len(t) != len(theta):
+            raise PdscError(f"run {label!r}: {len(t)} log times but {len(theta)} rows of joint angles")
+        ok = np.isfinite(t) & np.all(np.isfinite(theta), axis=1)
+        t, theta = t[ok], theta[ok]
+        self.vis[f"{run.path}/trace"].delete()
+        run.pieces, run.points, run._poses, run._appear = 0, np.zeros((0, 3)), {}, {}
+        run.finished = True
+        if len(t) == 0:
+            self._send_replay(play=False)
+            return
+        fps, speed = int(self.style.replay_fps), float(self.style.replay_speed)
+        n_frames = int(np.ceil((t[-1] - t[0]) * fps / speed)) + 1
+        keep = np.arange(len(t)) % int(self.style.trace_stride) == 0
+        keep[-1] = True
+        tk = t[keep]
+        points = self._ee_positions(run, theta[keep])
+        # Equal slices of time, each drawn when the replay reaches its end.
+        n_seg = max(1, min(n_frames - 1, int(self.style.max_replay_segments)))
+        edges = np.linspace(t[0], t[-1], n_seg + 1)
+        seg = np.clip(np.searchsorted(edges, tk, side="right") - 1, 0, n_seg - 1)
+        for s in range(n_seg):
+            idx = np.flatnonzero(seg == s)
+            if len(idx) == 0:
+                continue
+            piece = points[max(idx[0] - 1, 0):idx[-1] + 1]
+            name = f"{run.pieces:04d}"
+            if self._draw_piece(run, name, piece):
+                run.pieces += 1
+                run._appear[f"{run.path}/trace/{name}"] = min(
+                    n_frames - 1, int(np.ceil((edges[s + 1] - t[0]) * fps / speed - 1e-9)))
+        run.points = points
+        if run._visualizer is not None:
+            times = np.minimum(t[0] + np.arange(n_frames) * speed / fps, t[-1])
+            frames = np.column_stack([np.interp(times, t, theta[:, j]) for j in range(theta.shape[1])])
+            model, vmodel = run.robot.model, run.robot.visual_model
+            names = [run._visualizer.getViewerNodeName(g, pin.GeometryType.VISUAL) for g in vmodel.geometryObjects]
+            poses = {name: [] for name in names}
+            for th in frames:
+                pin.forwardKinematics(model, run._data, run.robot.configuration(th))
+                pin.updateGeometryPlacements(model, run._data, vmodel, run._visual_data)
+                for name, placement in zip(names, run._visual_data.oMg):
+                    poses[name].append(placement.homogeneous)
+            run._poses = poses
+        # Frame the whole motion (the arm at a score of instants), not only its start.
+        extent = [points]
+        for th in theta[np.linspace(0, len(theta) - 1, min(len(theta), 20)).astype(int)]:
+            self._ee_positions(run, th[None, :])
+            extent.append(self._robot_extent(run))
+        self._include_in_frame(np.vstack(extent))
+        self._ee_positions(run, theta[-1:])
+        self._show_pose(run)
+        self._send_replay(play=False)
+
+    def _run(self, label) -> RunTrace:
+        if label not in self.runs:
+            raise PdscError(f"no run labelled {label!r} in the scene (runs: {', '.join(self.runs) or 'none'}); "
+                            "start it with add_run")
+        return self.runs[label]
+
+    def _ee_positions(self, run, theta):
+        """End-effector positions of rows of angles; leaves run._data at the last row."""
+        robot = run.robot
+        out = np.empty((len(theta), 3))
+        for i, th in enumerate(theta):
+            pin.framesForwardKinematics(robot.model, run._data, robot.configuration(th))
+            out[i] = run._data.oMf[robot.ee_frame_id].translation
+        return out
+
+    def _robot_extent(self, run):
+        """Points the picture must contain to show the arm at its current pose.
+
+        The corners of each visual's bounding box where Coal provides one (meshes are
+        far bigger than the joint origins), the joint origins otherwise.
+        """
+        model = run.robot.model
+        points = [run._data.oMi[j].translation for j in range(1, model.njoints)]
+        points.append(run._data.oMf[run.robot.ee_frame_id].translation)
+        if run._visualizer is not None:
+            vmodel = run.robot.visual_model
+            pin.updateGeometryPlacements(model, run._data, vmodel, run._visual_data)
+            for g, placement in zip(vmodel.geometryObjects, run._visual_data.oMg):
+                try:
+                    g.geometry.computeLocalAABB()
+                    lo, hi = g.geometry.aabb_local.min_, g.geometry.aabb_local.max_
+                except AttributeError:
+                    continue
+                corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                    for z in (lo[2], hi[2])]) * np.asarray(g.meshScale)
+                points.extend(corners @ placement.rotation.T + placement.translation)
+        return np.array(points)
+
+    def _show_pose(self, run):
+        if run._visualizer is not None:
+            run._visualizer.display()
+
+    def _draw_piece(self, run, name, points) -> bool:
+        vertices, faces = tube_mesh(points, self.style.trace_radius, int(self.style.tube_sides),
+                                    self.frame.back_axis if self.frame is not None else (0.0, -1.0, 0.0))
+        if vertices is None:
+            return False
+        # Unlit, so that the trace shows its exact colour from every side.
+        self.vis[f"{run.path}/trace/{name}"].set_object(
+            mg.TriangularMeshGeometry(vertices, faces), mg.MeshBasicMaterial(color=self._colors[run.label]))
+        return True
+
+    # ------------------------------------------------------------------ replay
+    @_talks_to_server
+    def replay(self, play=True, repetitions=1) -> None:
+        """(Re)load the animation of all finished runs, and play it.
+
+        The arms move as logged and each trace grows behind its end effector, at
+        ``style.replay_speed`` simulated seconds per second; the viewer's
+        "Animations" panel has play/pause and a time slider.
+        """
+        self._send_replay(play=play, repetitions=repetitions)
+
+    def _send_replay(self, play, repetitions=1):
+        fps = int(self.style.replay_fps)
+        anim = meshcat.animation.Animation(default_framerate=fps)
+        for run in self.runs.values():
+            if not run.finished:
+                continue
+            for name, matrices in run._poses.items():
+                for k, matrix in enumerate(matrices):
+                    anim.at_frame(self.vis, k)[name].set_transform(matrix)
+            for name, frame in run._appear.items():
+                anim.at_frame(self.vis, 0)[name].set_property("visible", "boolean", frame == 0)
+                if frame > 0:
+                    anim.at_frame(self.vis, frame)[name].set_property("visible", "boolean", True)
+        if anim.clips:
+            self.vis.set_animation(anim, play=play, repetitions=repetitions)
+
+    # ------------------------------------------------------------------ export
+    @_talks_to_server
+    def static_html(self) -> str:
+        """A self-contained HTML page of the scene as it is now (viewer code included)."""
+        return self.vis.static_html()
+
+    def save_html(self, path) -> Path:
+        """Write :meth:`static_html` to a file; returns its path."""
+        path = Path(path)
+        path.write_text(self.static_html(), encoding="utf-8")
+        return path
+
+    def jupyter_cell(self, height=400):
+        """A notebook cell showing the live viewer (an iframe on :attr:`url`).
+
+        The browser running the notebook must reach the server's address; for a
+        remote kernel use :meth:`static_cell`.
+        """
+        return self.vis.jupyter_cell(height=height)
+
+    @_talks_to_server
+    def static_cell(self, height=400):
+        """A notebook cell embedding the scene as it is now (works with remote kernels)."""
+        return self.vis.render_static(height=height)
+
+    # ------------------------------------------------------------------ life cycle
+    def close(self) -> None:
+        """Disconnect, and stop the server if this scene started it."""
+        self._window.close()
+        self._stop_owned_server()
+
+    def _stop_owned_server(self):
+        if self._owns_server and self.server is not None:
+            self.server.stop()
+
+    def __enter__(self) -> MeshcatScene:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self):
+        return f"MeshcatScene({self.web_url}, runs: {', '.join(self.runs) or 'none'})"
+
+
+def _check_label(label) -> str:
+    if not isinstance(label, str) or not label.strip():
+        raise PdscError(f"run label {label!r} must be a non-empty string")
+    if "/" in label:
+        raise PdscError(f"run label {label!r} contains '/', which Meshcat reads as a path separator")
+    return label
+
+
+def _angles(run, theta):
+    theta = np.asarray(theta, dtype=float)
+    if theta.ndim == 1 and run.robot.nv == 1:
+        theta = theta[:, None]
+    if theta.ndim != 2 or theta.shape[1] != run.robot.nv:
+        raise PdscError(f"run {run.label!r}: joint angles must be a (k, {run.robot.nv}) array for "
+                        f"{run.robot.name}, got shape {theta.shape}")
+    return theta

@@ -1,0 +1,95 @@
+"""The notebooks in notebooks/ run top to bottom, and are stored without outputs.
+
+Each notebook is executed with nbclient in a fresh kernel, with ``PDSC_QUICK=1`` so
+that its long runs are shortened (every notebook reads the variable in its first
+cell). A notebook fails its test if any cell raises, or if it draws nothing: a
+figure that does not render, or a viewer that does not export, leaves no rich
+output behind. The kernel must be the interpreter running the tests (the venv's
+python), else the notebooks would test whatever pdsc another Python has installed.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import nbformat
+import pytest
+from jupyter_client.kernelspec import KernelSpecManager
+from nbclient import NotebookClient
+
+NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
+NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
+
+#: The notebooks the documentation promises (issue 6); a missing one is a failure,
+#: not a silently shorter parametrisation.
+EXPECTED = {
+    "01_dynamics_and_properties.ipynb",
+    "02_paper_study.ipynb",
+    "03_swap_urdf.ipynb",
+    "04_meshcat_live.ipynb",
+}
+
+KERNEL = "python3"
+
+#: Per-cell limit (s); a cell that waits on something (a viewer's browser, a server)
+#: must fail here rather than hang the suite.
+CELL_TIMEOUT = 300
+
+#: Output types that show a notebook drew something: inline figures and exported scenes.
+RICH = ("image/png", "image/svg+xml", "text/html")
+
+
+def _execute(nb, path=NOTEBOOK_DIR):
+    client = NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name=KERNEL,
+                            resources={"metadata": {"path": str(path)}})
+    client.execute()
+    return nb
+
+
+def test_the_expected_notebooks_are_there():
+    assert EXPECTED <= {p.name for p in NOTEBOOKS}, f"missing: {sorted(EXPECTED - {p.name for p in NOTEBOOKS})}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_is_stored_without_outputs(path):
+    nb = nbformat.read(path, as_version=4)
+    nbformat.validate(nb)
+    dirty = [i for i, cell in enumerate(nb.cells)
+             if cell.cell_type == "code" and (cell.outputs or cell.execution_count is not None)]
+    assert not dirty, f"{path.name}: code cells {dirty} are stored with outputs or an execution count"
+    assert nb.metadata.get("kernelspec", {}).get("name") == KERNEL, f"{path.name}: kernelspec is not {KERNEL!r}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_reads_the_quick_flag_in_its_first_cell(path):
+    nb = nbformat.read(path, as_version=4)
+    first = next(cell for cell in nb.cells if cell.cell_type == "code")
+    assert 'os.environ.get("PDSC_QUICK")' in first.source, f"{path.name}: the first code cell does not read PDSC_QUICK"
+
+
+def test_the_kernel_is_this_interpreter():
+    """The "python3" kernel spec resolves to the interpreter that runs the tests."""
+    spec = KernelSpecManager().get_kernel_spec(KERNEL)
+    assert spec.language == "python"
+    nb = nbformat.v4.new_notebook()
+    nb.cells.append(nbformat.v4.new_code_cell("import sys, pdsc\nprint(sys.prefix)\nprint(pdsc.__file__)"))
+    _execute(nb)
+    prefix, pdsc_file = nb.cells[0].outputs[0].text.split()
+    import pdsc
+    assert Path(prefix).resolve() == Path(sys.prefix).resolve()
+    assert Path(pdsc_file).resolve() == Path(pdsc.__file__).resolve()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_runs_top_to_bottom(path, monkeypatch):
+    monkeypatch.setenv("PDSC_QUICK", "1")
+    # The kernel inherits this process's environment; an inherited backend (e.g. the
+    # CLI's Agg) must not decide whether the notebooks' figures are rendered.
+    monkeypatch.delenv("MPLBACKEND", raising=False)
+    nb = _execute(nbformat.read(path, as_version=4))
+    kinds = {key for cell in nb.cells if cell.cell_type == "code"
+             for out in cell.outputs if out.output_type in ("display_data", "execute_result") for key in out.data}
+    assert kinds & set(RICH), f"{path.name} displayed no figure or scene (output types: {sorted(kinds)})"
