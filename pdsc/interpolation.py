@@ -55,18 +55,14 @@ class QuinticHermite:
         """Value, first and second derivative at one abscissa (fast scalar path)."""
         i = self._index(x)
         s = x - self._breaks_list[i]
-        c = self.coef[i]
-        v = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
-        d = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
-        dd = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
+        s2 = s * s
+        s3 = s2 * s
+        # One small matrix product instead of three Horner schemes over arrays.
+        P = np.array([[1.0, s, s2, s3, s2 * s2, s3 * s2],
+                      [0.0, 1.0, 2 * s, 3 * s2, 4 * s3, 5 * s2 * s2],
+                      [0.0, 0.0, 2.0, 6 * s, 12 * s2, 20 * s3]])
+        v, d, dd = P @ self.coef[i]
         return v, d, dd
-
-    def eval_third(self, x: float):
-        """Third derivative at one abscissa (used by analytic Jacobians)."""
-        i = self._index(x)
-        s = x - self._breaks_list[i]
-        c = self.coef[i]
-        return 6 * c[3] + s * (24 * c[4] + s * 60 * c[5])
 
     def __call__(self, x, nu=0):
         """Vectorised evaluation of the ``nu``-th derivative (0, 1 or 2) at ``x`` (M,) -> (M, d)."""

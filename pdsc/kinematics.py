@@ -9,7 +9,9 @@ coordinates the contour prescribes:
 - ``"position"``: 3-D position (contour in the plane, zero out of it), the
   orientation left free;
 - ``"pose"``: 3-D position and the full orientation, the in-plane angle phi
-  composed with a fixed tool orientation.
+  composed with a fixed tool orientation;
+- ``"planar_position"``: in-plane position only (2 rows), for a 2-joint planar
+  arm, whose out-of-plane row of the ``"position"`` task is identically zero.
 
 Inverse kinematics is closed-form for a planar 3R arm (:func:`ik_planar_3r`,
 selectable elbow branch) and damped least squares on Pinocchio's frame

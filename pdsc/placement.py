@@ -270,7 +270,7 @@ class PlacementSearch:
     min_singular_value: float = 0.02
     limit_margin: float = 0.02
     full_turn_unlimited: bool = True
-    seeds: int = 4
+    seeds: int = 12
     rng_seed: int = 0
 
     def __post_init__(self):
@@ -506,6 +506,10 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
                            f"(use a task with at most {robot.nv}, e.g. 'planar_position' for a 2-joint arm)")
     axis_point, R_master = master_plane(robot)
     R = R_master if search.rotation is None else np.asarray(search.rotation, dtype=float)
+    default = Placement()
+    if np.allclose(R, default.R, rtol=0, atol=1e-12):
+        # The bundled arm's plane, exactly: the paper's placement, bit for bit.
+        R = default.R
     Placement(rotation=tuple(map(tuple, R)))  # validates a user's rotation
     planar = moves_in_plane(robot, R)
     if planar and kind in ("position", "pose"):

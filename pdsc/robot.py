@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import os
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,7 +130,18 @@ REGISTRY: dict[str, RobotSpec] = {
         None,
         description="2-DOF double pendulum with continuous joints (nq = 4, nv = 2)",
     ),
+    "twodofs": RobotSpec("asr_twodof_description/urdf/TwoDofs.urdf", "Tip",
+                         description="ASR 2-DOF planar arm (horizontal plane), tip frame"),
+    # Its jaw joint cannot be locked: Pinocchio's reduction trips over the joint and the
+    # body both named "gripper". The jaw stays the chain's 6th joint.
+    "so100": RobotSpec("so_arm_description/urdf/so100.urdf", "jaw",
+                       description="SO-ARM100, 5 arm joints and the jaw (6 joints)"),
+    "kinova": RobotSpec("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector",
+                        description="Kinova Jaco j2s6s200, 6 DOF, continuous joints 1, 4, 6 (nq = 9, nv = 6)"),
 }
+
+#: ``planar_<N>r`` (N = 2..10, not in :data:`REGISTRY`) names an arm of :mod:`pdsc.urdfgen`.
+PLANAR_NAME = re.compile(r"planar_(\d+)r")
 
 
 class Robot:
@@ -346,11 +358,23 @@ class Robot:
 
 
 def load_robot(urdf=None, ee_frame=None, master=0) -> Robot:
-    """A robot from a registry name, a URDF path, or (default) the bundled 3R arm."""
+    """A robot from a registry name, a URDF path, or (default) the bundled 3R arm.
+
+    ``planar_<N>r`` with N = 2..10 other than the registry's ``planar_3r`` is the
+    N-link planar arm of :func:`pdsc.urdfgen.planar_arm_urdf` with the paper's link
+    parameters (rule ``"scaled"``, the paper's reach and mass); its generated
+    3-link arm has the bundled arm's dynamics.
+    """
     if urdf is None:
         return Robot.from_name("planar_3r", master=master, ee_frame=ee_frame)
     if str(urdf) in REGISTRY:
         return Robot.from_name(str(urdf), master=master, ee_frame=ee_frame)
+    match = PLANAR_NAME.fullmatch(str(urdf))
+    if match and not os.path.exists(urdf):
+        from .urdfgen import PlanarArmParameters, planar_arm_urdf
+        params = PlanarArmParameters.paper(int(match.group(1)))
+        return Robot.from_xml(planar_arm_urdf(params, str(urdf)), ee_frame=ee_frame or "ee", master=master,
+                              name=str(urdf))
     if not os.path.exists(urdf):
         raise RobotModelError(f"URDF file not found: {urdf} (nor a registry name: {', '.join(sorted(REGISTRY))})")
     return Robot.from_urdf(urdf, ee_frame=ee_frame, master=master)

@@ -93,3 +93,9 @@ def test_notebook_runs_top_to_bottom(path, monkeypatch):
     kinds = {key for cell in nb.cells if cell.cell_type == "code"
              for out in cell.outputs if out.output_type in ("display_data", "execute_result") for key in out.data}
     assert kinds & set(RICH), f"{path.name} displayed no figure or scene (output types: {sorted(kinds)})"
+    if any("MeshcatScene(" in cell.source for cell in nb.cells if cell.cell_type == "code"):
+        # A notebook that starts a viewer must stop its server itself (the kernel's exit
+        # would too, later): its last cell reports the server's state after close().
+        last = [cell for cell in nb.cells if cell.cell_type == "code"][-1]
+        text = "".join(out.get("text", "") for out in last.outputs if out.output_type == "stream")
+        assert "server running: False" in text, f"{path.name}: the last cell does not show the server stopped: {text!r}"

@@ -31,7 +31,9 @@ import meshcat.geometry as mg
 import meshcat.visualizer
 import numpy as np
 import pinocchio as pin
+import umsgpack
 import zmq
+from meshcat.commands import CaptureImage
 from pinocchio.visualize import MeshcatVisualizer
 
 from ..errors import PdscError
@@ -136,17 +138,17 @@ class RunTrace:
 
     label: str
     color: str
-    robot: object
-    desired: np.ndarray
-    points: np.ndarray
+    robot: object = field(repr=False)
+    desired: np.ndarray = field(repr=False)
+    points: np.ndarray = field(repr=False)
     pieces: int = 0
     finished: bool = False
-    _visualizer: object = None
-    _data: object = None
-    _visual_data: object = None
-    _seen: int = 0
-    _poses: dict = field(default_factory=dict)
-    _appear: dict = field(default_factory=dict)
+    _visualizer: object = field(default=None, repr=False)
+    _data: object = field(default=None, repr=False)
+    _visual_data: object = field(default=None, repr=False)
+    _seen: int = field(default=0, repr=False)
+    _poses: dict = field(default_factory=dict, repr=False)
+    _appear: dict = field(default_factory=dict, repr=False)
 
     @property
     def path(self) -> str:
@@ -154,12 +156,15 @@ class RunTrace:
 
 
 def _talks_to_server(method):
-    """Turn ZMQ time-outs (a dead or hung server) into an error naming the server."""
+    """Wait for the server to confirm the commands a method sent, and turn ZMQ
+    time-outs (a dead or hung server) into an error naming the server."""
 
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
         try:
-            return method(self, *args, **kwargs)
+            result = method(self, *args, **kwargs)
+            self._window.sync()
+            return result
         except zmq.ZMQError as exc:
             raise MeshcatServerError(
                 f"the meshcat server at {self.zmq_url} does not answer ({exc}); was it stopped?") from None
@@ -168,14 +173,21 @@ def _talks_to_server(method):
 
 
 class _Window(meshcat.visualizer.ViewerWindow):
-    """meshcat's ViewerWindow with time-outs on its socket and a working close().
+    """meshcat's ViewerWindow, pipelined, with time-outs and a working close().
 
-    Upstream's REQ socket waits forever for a reply, so a dead server hangs the
-    simulation; here every send and receive gives up after ``timeout_ms``.
+    Upstream's REQ socket waits for the server's "ok" after every command: drawing
+    the arm (one command per visual) then costs a round trip between processes per
+    link. A DEALER socket talks to the server's REP socket just as well (with the
+    empty delimiter frame REP expects) and lets commands go out back to back; the
+    replies are collected by :meth:`sync`, at the latest when ``max_in_flight``
+    are pending. Every send and receive gives up after ``timeout_ms``, where
+    upstream would hang forever on a dead server.
     """
 
-    def __init__(self, zmq_url, timeout_ms):
+    def __init__(self, zmq_url, timeout_ms, max_in_flight=64):
         self._timeout_ms = int(timeout_ms)
+        self._max_in_flight = int(max_in_flight)
+        self._in_flight = 0
         self.zmq_socket = None
         # The upstream constructor prints the URL; pdsc prints it where it is wanted.
         with contextlib.redirect_stdout(io.StringIO()):
@@ -184,12 +196,49 @@ class _Window(meshcat.visualizer.ViewerWindow):
     def connect_zmq(self):
         if self.zmq_socket is not None:
             self.zmq_socket.close(linger=0)
-        sock = self.context.socket(zmq.REQ)
+        sock = self.context.socket(zmq.DEALER)
         sock.setsockopt(zmq.RCVTIMEO, self._timeout_ms)
         sock.setsockopt(zmq.SNDTIMEO, self._timeout_ms)
         sock.setsockopt(zmq.LINGER, 0)
         sock.connect(self.zmq_url)
         self.zmq_socket = sock
+        self._in_flight = 0
+
+    def send(self, command):
+        data = command.lower()
+        self.zmq_socket.send_multipart([b"", data["type"].encode("utf-8"), data["path"].encode("utf-8"),
+                                        umsgpack.packb(data)])
+        self._in_flight += 1
+        if self._in_flight >= self._max_in_flight:
+            self.sync()
+
+    def sync(self):
+        """Collect the replies to the commands sent; raise if the server refused one."""
+        while self._in_flight:
+            reply = self.zmq_socket.recv_multipart()[-1]
+            self._in_flight -= 1
+            if reply != b"ok":
+                raise MeshcatServerError(f"the meshcat server at {self.zmq_url} refused a command: {reply!r}")
+
+    def _request(self, *frames):
+        self.sync()
+        self.zmq_socket.send_multipart([b"", *frames])
+        return self.zmq_socket.recv_multipart()[-1]
+
+    def request_web_url(self):
+        return self._request(b"url").decode("utf-8")
+
+    def get_scene(self):
+        return self._request(b"get_scene").decode("utf-8")
+
+    def wait(self):
+        return self._request(b"wait").decode("utf-8")
+
+    def get_image(self):
+        from PIL import Image
+
+        data = CaptureImage().lower()
+        return Image.open(io.BytesIO(self._request(data["type"].encode("utf-8"), b"", umsgpack.packb(data))))
 
     def close(self):
         if self.zmq_socket is not None:

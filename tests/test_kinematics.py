@@ -1,0 +1,283 @@
+"""Kinematics (pdsc.kinematics, through pdsc.trajectory): FK of the IK along the paper's contours,
+closed form against DLS, task Jacobians and drifts against finite differences, continuity,
+unreachable contours, and DLS on a 6-DOF arm."""
+
+import functools
+import re
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.optimize import brentq
+
+from pdsc.contours import Contour, TrochoidSegment, paper_contour, quintic
+from pdsc.errors import ContourError, RobotModelError
+from pdsc.kinematics import Placement, Task, ee_jacobian, ee_placement, ik_dls, ik_planar_3r, Planar3R
+from pdsc.robot import load_robot
+from pdsc.trajectory import IKOptions, JointTrajectory
+
+NAMES = ["zigzag", "diamond", "circle", "epitrochoid"]
+L1, L2, L3 = 0.50, 0.50, 0.30  # Table 1
+
+
+@functools.lru_cache(maxsize=None)
+def arm(name=None):
+    return load_robot(name)
+
+
+@functools.lru_cache(maxsize=None)
+def trajectory(name, method="auto", elbow=1):
+    return JointTrajectory(arm(), paper_contour(name), options=IKOptions(method=method, elbow=elbow))
+
+
+def planar_fk(theta):
+    """Hand-written FK of the Table 1 arm: (x, y, phi) in its plane, for angles (N, 3)."""
+    q1, q12, q123 = np.cumsum(np.atleast_2d(theta), axis=1).T
+    x = L1 * np.cos(q1) + L2 * np.cos(q12) + L3 * np.cos(q123)
+    y = L1 * np.sin(q1) + L2 * np.sin(q12) + L3 * np.sin(q123)
+    return np.stack([x, y, q123], 1)
+
+
+def planar_jacobian(theta):
+    """Hand-written 3 x 3 Jacobian of :func:`planar_fk` at one configuration."""
+    q1, q12, q123 = np.cumsum(theta)
+    s = np.array([L1 * np.sin(q1), L2 * np.sin(q12), L3 * np.sin(q123)])
+    c = np.array([L1 * np.cos(q1), L2 * np.cos(q12), L3 * np.cos(q123)])
+    return np.array([-np.cumsum(s[::-1])[::-1], np.cumsum(c[::-1])[::-1], np.ones(3)])
+
+
+def wrap(a):
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def test_table1_lengths_are_read_off_the_model():
+    g = Planar3R.of(arm(), Task())
+    np.testing.assert_allclose([g.l1, g.l2, g.l3], [L1, L2, L3], atol=1e-12)
+
+
+# ---------------------------------------------------------------- FK of IK along the paper's contours
+CASES = [(n, "auto", 1) for n in NAMES] + [(n, "auto", -1) for n in NAMES] + [(n, "dls", 1) for n in NAMES]
+
+
+@pytest.mark.parametrize("name, method, elbow", CASES)
+def test_fk_of_ik_reproduces_the_contour(name, method, elbow):
+    jt = trajectory(name, method, elbow)
+    c = jt.contour
+    rng = np.random.default_rng(4)
+    # Random times are between IK nodes, so this goes through the joint path's interpolation.
+    t = np.concatenate([rng.uniform(0, c.duration, 600), c.boundaries])
+    want = c.pose(t).p
+    theta = jt.sample(t)[0]
+    got = planar_fk(theta)
+    assert np.abs(got[:, :2] - want[:, :2]).max() < 1e-9
+    assert np.abs(wrap(got[:, 2] - want[:, 2])).max() < 1e-9
+    # The same through Pinocchio: the paper's (x, y) is the world's (x, z), phi turns about -y.
+    for th, (x, y, phi) in zip(theta[::20], want[::20]):
+        M = ee_placement(arm(), th)
+        np.testing.assert_allclose(M.translation, [x, 0.0, y], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(M.rotation[:, 0], [np.cos(phi), 0.0, np.sin(phi)], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("elbow", [1, -1])
+def test_elbow_branch_is_kept_and_reported(name, elbow):
+    jt = trajectory(name, "auto", elbow)
+    assert jt.ik_method == "closed_form" and jt.elbow == elbow
+    q2 = jt.sample(np.linspace(0, jt.duration, 4001))[0][:, 1]
+    assert np.all(elbow * np.sin(q2) > 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_closed_form_and_dls_agree(name):
+    cf, dls = trajectory(name), trajectory(name, "dls")
+    assert dls.ik_method == "dls" and dls.elbow is None
+    t = np.linspace(0, cf.duration, 2001)
+    # Same angles, not just the same poses: DLS stays on the turn of its initial guess (0).
+    np.testing.assert_allclose(dls.sample(t)[0], cf.sample(t)[0], rtol=0, atol=1e-9)
+    assert np.abs(dls.sample(0.0)[0]).max() < np.pi
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_joint_paths_are_continuous(name):
+    jt = trajectory(name)
+    dt = 1e-3
+    t = np.arange(0.0, jt.duration + dt / 2, dt)
+    theta, theta_dot, _ = jt.sample(t)
+    step = np.abs(np.diff(theta, axis=0))
+    # A 2 pi wrap or branch flip is a jump of order 1 rad; a continuous path moves at most
+    # (peak speed) * dt per sample.
+    assert step.max() < 1.01 * np.abs(theta_dot).max() * dt + 1e-12
+    assert step.max() < 0.01
+
+
+def test_closed_form_ik_inverts_the_hand_fk():
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(-np.pi, np.pi, (500, 3))
+    theta[:, 1] = rng.uniform(0.05, np.pi - 0.05, 500)
+    got = ik_planar_3r(Planar3R.of(arm(), Task()), planar_fk(theta), elbow=1)
+    # Unwrapped along the sequence: compare modulo 2 pi.
+    np.testing.assert_allclose(wrap(got - theta), 0.0, atol=1e-9)
+
+
+# ---------------------------------------------------------------- Jacobians and drifts
+def _fd_task(robot, task, theta, h=1e-6):
+    """Central differences of the task coordinates, from FK only."""
+    P = task.placement
+
+    def coords(th):
+        M = ee_placement(robot, th)
+        return M.translation, M.rotation
+
+    cols = []
+    for j in range(robot.nv):
+        e = np.zeros(robot.nv)
+        e[j] = h
+        (pp, Rp), (pm, Rm) = coords(theta + e), coords(theta - e)
+        lin = P.R.T @ (pp - pm) / (2 * h)
+        ang = P.R.T @ pin.log3(Rp @ Rm.T) / (2 * h)
+        cols.append(np.concatenate([lin, ang]))
+    J = np.array(cols).T
+    return J[{"planar": [0, 1, 5], "position": [0, 1, 2], "pose": list(range(6))}[task.kind]]
+
+
+@pytest.mark.parametrize("robot_name, kind", [(None, "planar"), ("ur5", "position"), ("ur5", "pose"),
+                                              ("panda", "pose")])
+def test_task_jacobian_matches_finite_differences(robot_name, kind):
+    robot = arm(robot_name)
+    placement = Placement() if robot_name is None else Placement(origin=(0.1, -0.2, 0.3),
+                                                                 rotation=pin.rpy.rpyToMatrix(0.3, -0.4, 0.9))
+    task = Task(kind, placement)
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        theta = robot.random_angles(rng)
+        J = task.jacobian(robot, theta)
+        assert J.shape == (task.dim, robot.nv)
+        np.testing.assert_allclose(J, _fd_task(robot, task, theta), rtol=0, atol=1e-8)
+        if robot_name is None:
+            np.testing.assert_allclose(J, planar_jacobian(theta), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("robot_name, kind", [(None, "planar"), ("ur5", "position"), ("ur5", "pose"),
+                                              ("panda", "pose")])
+def test_task_drift_matches_finite_differences(robot_name, kind):
+    robot = arm(robot_name)
+    task = Task(kind, Placement(rotation=pin.rpy.rpyToMatrix(0.2, 0.1, -0.5)) if robot_name else Placement())
+    rng = np.random.default_rng(7)
+    h = 1e-6
+    for _ in range(5):
+        theta = robot.random_angles(rng)
+        v = rng.normal(0, 1.5, robot.nv)
+        fd = (task.jacobian(robot, theta + h * v) - task.jacobian(robot, theta - h * v)) @ v / (2 * h)
+        drift = task.drift(robot, theta, v)
+        np.testing.assert_allclose(drift, fd, rtol=0, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+# ---------------------------------------------------------------- unreachable contours
+PATTERN = re.compile(r"t = ([-\d.]+) s.*\(x, y, phi\) = \(([-\d.]+), ([-\d.]+), ([-\d.]+)\)")
+
+
+def _reported(exc):
+    m = PATTERN.search(str(exc.value))
+    assert m, f"no time and pose in {exc.value}"
+    return float(m.group(1)), np.array([float(g) for g in m.group(2, 3, 4)])
+
+
+def _node_times(contour, k, n):
+    """Exact times of the IK nodes u = i / (n - 1) of segment k (inverse of the quintic by root finding)."""
+    u = np.linspace(0, 1, n)
+    T, t0 = contour.segments[k].duration, contour.boundaries[k]
+    tau = [0.0] + [brentq(lambda x, ui=ui: quintic(x)[0] - ui, 0, 1, xtol=1e-15) for ui in u[1:-1]] + [1.0]
+    return t0 + T * np.array(tau)
+
+
+@pytest.mark.parametrize("method", ["auto", "dls"])
+def test_polyline_out_of_reach_is_rejected_at_its_first_unreachable_pose(method):
+    phi = 1.0
+    c = Contour.polyline([(0.5, 0.1, phi), (2.0, 0.1, phi)], 1.0, name="far")
+    with pytest.raises(ContourError, match="unreachable") as exc:
+        JointTrajectory(arm(), c, options=IKOptions(method=method))
+    t_rep, pose_rep = _reported(exc)
+    # The wrist (tip minus the last link) leaves the disc of radius l1 + l2 at x*.
+    wy = 0.1 - L3 * np.sin(phi)
+    x_star = L3 * np.cos(phi) + np.sqrt((L1 + L2) ** 2 - wy**2)
+    t_star = brentq(lambda t: quintic(t)[0] - (x_star - 0.5) / 1.5, 0, 1, xtol=1e-15)
+    nodes = _node_times(c, 0, IKOptions().nodes_per_segment)
+    first = nodes[nodes > t_star][0]
+    assert t_rep == pytest.approx(first, abs=1e-3)
+    np.testing.assert_allclose(pose_rep, c.pose(first).p[0], atol=1e-4)
+    assert np.hypot(pose_rep[0] - L3 * np.cos(phi), pose_rep[1] - L3 * np.sin(phi)) > L1 + L2
+
+
+@pytest.mark.parametrize("method", ["auto", "dls"])
+def test_circle_through_the_base_is_rejected_at_the_singularity(method):
+    # Centre (0.3, 0), radius 0.3: the tip passes the base, and with phi = 1.047 the wrist passes
+    # within 4e-5 m of it, where the arm folds (q2 = pi) and the planar task is singular.
+    c = Contour("through_base", (TrochoidSegment(0.2, 0.1, 0.0, 0.3, 0.0, 1.047, 2.0),), "nonlinear")
+    with pytest.raises(ContourError, match="singular") as exc:
+        JointTrajectory(arm(), c, options=IKOptions(method=method))
+    assert "'through_base'" in str(exc.value)
+    t_rep, pose_rep = _reported(exc)
+    n = IKOptions().nodes_per_segment
+    times = _node_times(c, 0, n)
+    poses = c.pose(times).p
+    theta = ik_planar_3r(Planar3R.of(arm(), Task()), poses)
+    sv = np.array([np.linalg.svd(planar_jacobian(th), compute_uv=False)[-1] for th in theta])
+    first = np.flatnonzero(sv < IKOptions().min_singular_value)[0]
+    assert t_rep == pytest.approx(times[first], abs=1e-3)
+    np.testing.assert_allclose(pose_rep, poses[first], atol=1e-4)
+
+
+def test_exactly_singular_pose_is_a_contour_error_for_dls():
+    # The wrist exactly on the base at the start and the end.
+    phi = 1.047
+    cx, cy = L3 * np.cos(phi) - 0.3, L3 * np.sin(phi)
+    c = Contour("fold", (TrochoidSegment(0.2, 0.1, 0.0, cx, cy, phi, 2.0),), "nonlinear")
+    for method in ("auto", "dls"):
+        with pytest.raises(ContourError, match="unreachable"):
+            JointTrajectory(arm(), c, options=IKOptions(method=method))
+
+
+# ---------------------------------------------------------------- DLS on a 6-DOF arm
+def test_dls_on_ur5_follows_a_small_contour_in_its_workspace():
+    robot = arm("ur5")
+    theta0 = np.array([0.3, -1.0, 1.2, -0.5, 0.4, 0.2])
+    start = ee_placement(robot, theta0).translation
+    # A circle of radius 0.05 in a horizontal plane, starting at the end effector's position.
+    placement = Placement(origin=tuple(start - [0.05, 0.0, 0.0]), rotation=np.eye(3))
+    c = Contour("small_circle", (TrochoidSegment(0.04, 0.01, 0.0, 0.0, 0.0, 0.0, 2.0),), "nonlinear")
+    task = Task("position", placement)
+    jt = JointTrajectory(robot, c, task, IKOptions(theta0=tuple(theta0)))
+    assert jt.ik_method == "dls" and jt.elbow is None
+    t = np.random.default_rng(8).uniform(0, c.duration, 300)
+    theta = jt.sample(t)[0]
+    want = placement.to_world(c.pose(t).p[:, :2])
+    got = np.array([ee_placement(robot, th).translation for th in theta])
+    assert np.abs(got - want).max() < 1e-9
+    np.testing.assert_allclose(jt.sample(0.0)[0][0], theta0, atol=1e-6)
+
+
+def test_dls_pose_task_reaches_a_full_pose():
+    robot = arm("ur5")
+    rng = np.random.default_rng(9)
+    target = robot.random_angles(rng, spread=2.0)
+    M = ee_placement(robot, target)
+    # Plane through the target position, tool orientation = the target's (phi = 0).
+    task = Task("pose", Placement(origin=tuple(M.translation), rotation=np.eye(3), tool=M.rotation))
+    theta = ik_dls(robot, task, np.zeros((1, 3)), target + rng.normal(0, 0.1, 6))[0]
+    got = ee_placement(robot, theta)
+    np.testing.assert_allclose(got.translation, M.translation, atol=1e-9)
+    assert np.linalg.norm(pin.log3(got.rotation @ M.rotation.T)) < 1e-9
+
+
+# ---------------------------------------------------------------- bad input
+def test_bad_kinematics_input_is_named():
+    with pytest.raises(ContourError, match="unknown task 'orientation'"):
+        Task("orientation")
+    with pytest.raises(ContourError, match="3x3 rotation matrix"):
+        Placement(rotation=((1, 0, 0), (0, 1, 0), (0, 0, -1)))
+    with pytest.raises(ContourError, match="elbow must be \\+1 or -1; got 0"):
+        JointTrajectory(arm(), paper_contour("circle"), options=IKOptions(elbow=0))
+    with pytest.raises(ContourError, match="unknown IK method 'newton'"):
+        JointTrajectory(arm(), paper_contour("circle"), options=IKOptions(method="newton"))
+    with pytest.raises(RobotModelError, match="ur5_robot.urdf: closed-form IK needs a 3-joint arm"):
+        JointTrajectory(arm("ur5"), paper_contour("circle"), Task("position"), IKOptions(method="closed_form"))

@@ -1,0 +1,153 @@
+"""Joint-space desired trajectories (pdsc.trajectory) and the quintic Hermite interpolant
+(pdsc.interpolation): derivatives against finite differences, the scalar and vectorised paths,
+and the interpolant against SciPy's BPoly."""
+
+import functools
+
+import numpy as np
+import pytest
+from scipy.interpolate import BPoly
+
+from pdsc.contours import Contour, TrochoidSegment, paper_contour
+from pdsc.interpolation import QuinticHermite
+from pdsc.kinematics import Placement, Task, ee_jacobian, ee_placement, ik_planar_3r, Planar3R
+from pdsc.robot import load_robot
+from pdsc.trajectory import IKOptions, JointTrajectory
+
+NAMES = ["zigzag", "diamond", "circle", "epitrochoid"]
+
+
+@functools.lru_cache(maxsize=None)
+def arm(name=None):
+    return load_robot(name)
+
+
+@functools.lru_cache(maxsize=None)
+def trajectory(name):
+    return JointTrajectory(arm(), paper_contour(name))
+
+
+def fd5(f, t, h):
+    """Five-point central differences: first and second derivative, error O(h^4)."""
+    fm2, fm1, f0, fp1, fp2 = (f(t + k * h) for k in (-2, -1, 0, 1, 2))
+    return (fm2 - 8 * fm1 + 8 * fp1 - fp2) / (12 * h), (-fm2 + 16 * fm1 - 30 * f0 + 16 * fp1 - fp2) / (12 * h * h)
+
+
+def interior_times(contour, n, gap, seed):
+    t = np.random.default_rng(seed).uniform(0, contour.duration, n)
+    return t[np.min(np.abs(t[:, None] - contour.boundaries[None, :]), axis=1) > gap]
+
+
+# ---------------------------------------------------------------- joint trajectories
+@pytest.mark.parametrize("name", NAMES)
+def test_sample_derivatives_match_finite_differences_of_positions(name):
+    jt = trajectory(name)
+    h = 1e-3
+    t = interior_times(jt.contour, 300, 3 * h, seed=10)
+    theta, theta_dot, theta_ddot = jt.sample(t)
+    d1, d2 = fd5(lambda x: jt.sample(x)[0], t, h)
+    # Truncation h^4 f^(5) / 30 and h^4 f^(6) / 90, round-off ~eps |theta| / h^2: both far below these.
+    np.testing.assert_allclose(theta_dot, d1, rtol=0, atol=1e-7 * np.abs(theta_dot).max())
+    np.testing.assert_allclose(theta_ddot, d2, rtol=0, atol=1e-6 * np.abs(theta_ddot).max())
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_sample_derivatives_match_finite_differences_of_the_exact_ik(name):
+    # Independent of the interpolant: the closed-form IK of the contour's exact poses.
+    jt = trajectory(name)
+    c = jt.contour
+    geometry = Planar3R.of(arm(), Task())
+    h = 1e-3
+    t = interior_times(c, 200, 3 * h, seed=11)
+    theta, theta_dot, theta_ddot = jt.sample(t)
+    # Solve along t + k h for each t, so the unwrapping is along the stencil.
+    stencils = np.array([ik_planar_3r(geometry, c.pose(ti + h * np.arange(-2, 3)).p) for ti in t])
+    fm2, fm1, f0, fp1, fp2 = np.moveaxis(stencils, 1, 0)
+    shift = 2 * np.pi * np.round((f0 - theta) / (2 * np.pi))
+    np.testing.assert_allclose(f0 - shift, theta, rtol=0, atol=1e-11)
+    d1 = (fm2 - 8 * fm1 + 8 * fp1 - fp2) / (12 * h)
+    d2 = (-fm2 + 16 * fm1 - 30 * f0 + 16 * fp1 - fp2) / (12 * h * h)
+    np.testing.assert_allclose(theta_dot, d1, rtol=0, atol=1e-7 * np.abs(theta_dot).max())
+    np.testing.assert_allclose(theta_ddot, d2, rtol=0, atol=1e-6 * np.abs(theta_ddot).max())
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_segment_boundaries_are_at_rest(name):
+    jt = trajectory(name)
+    _, theta_dot, theta_ddot = jt.sample(jt.contour.boundaries)
+    assert np.abs(theta_dot).max() < 1e-12 and np.abs(theta_ddot).max() < 1e-12
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_at_equals_sample(name):
+    jt = trajectory(name)
+    b = jt.contour.boundaries
+    t = np.concatenate([np.random.default_rng(12).uniform(0, jt.duration, 200), b, b[1:-1] - 1e-12,
+                        b[1:-1] + 1e-12, [-0.5, jt.duration + 0.5]])
+    th, thd, thdd = jt.sample(t)
+    for i, ti in enumerate(t):
+        a = jt.at(float(ti))
+        np.testing.assert_allclose(a[0], th[i], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(a[1], thd[i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a[2], thdd[i], rtol=0, atol=1e-10)
+
+
+def test_redundant_arm_joint_rates_realise_the_contour_rates():
+    # On UR5 (6 joints, 3-D position task) the joint rates are not unique: check the task rates.
+    robot = arm("ur5")
+    theta0 = np.array([0.3, -1.0, 1.2, -0.5, 0.4, 0.2])
+    start = ee_placement(robot, theta0).translation
+    placement = Placement(origin=tuple(start - [0.05, 0.0, 0.0]), rotation=np.eye(3))
+    task = Task("position", placement)
+    small = Contour("small_circle", (TrochoidSegment(0.04, 0.01, 0.0, 0.0, 0.0, 0.0, 2.0),), "nonlinear")
+    jt = JointTrajectory(robot, small, task, IKOptions(theta0=tuple(theta0)))
+    h = 1e-3
+    t = interior_times(jt.contour, 60, 3 * h, seed=13)
+    def ee(times):
+        """End-effector positions along the sampled joint path, to differentiate numerically."""
+        return np.array([ee_placement(robot, th).translation for th in jt.sample(times)[0]])
+
+    v_fd, a_fd = fd5(ee, t, h)
+    s = jt.contour.pose(t)
+    np.testing.assert_allclose(v_fd, np.c_[s.dp[:, :2], np.zeros(len(t))], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(a_fd, np.c_[s.ddp[:, :2], np.zeros(len(t))], rtol=0, atol=1e-6)
+    _, thd, _ = jt.sample(t)
+    for i in range(len(t)):
+        np.testing.assert_allclose(ee_jacobian(robot, jt.sample(t[i])[0][0])[:3] @ thd[i], v_fd[i], atol=1e-7)
+
+
+# ---------------------------------------------------------------- the quintic Hermite interpolant
+def _bpoly(x, y, dy, ddy):
+    return [BPoly.from_derivatives(x, np.stack([y[:, j], dy[:, j], ddy[:, j]], 1)) for j in range(y.shape[1])]
+
+
+def test_quintic_hermite_matches_scipy_bpoly():
+    rng = np.random.default_rng(14)
+    x = np.sort(rng.uniform(-2.0, 3.0, 15))
+    y, dy, ddy = (rng.normal(0, s, (15, 3)) for s in (1.0, 3.0, 10.0))
+    qh = QuinticHermite(x, y, dy, ddy)
+    ref = _bpoly(x, y, dy, ddy)
+    span = x[-1] - x[0]
+    xs = np.concatenate([rng.uniform(x[0], x[-1], 2000), x, x[0] - 0.05 * span * rng.random(20),
+                         x[-1] + 0.05 * span * rng.random(20)])
+    for nu in range(3):
+        want = np.stack([p(xs, nu) for p in ref], 1)
+        got = qh(xs, nu)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+        scalar = np.array([qh.eval3(xi)[nu] for xi in xs])
+        np.testing.assert_allclose(scalar, got, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    # Interpolation: nodal values and derivatives are reproduced.
+    for nu, want in enumerate((y, dy, ddy)):
+        np.testing.assert_allclose(qh(x, nu), want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
+
+
+def test_quintic_hermite_bad_input():
+    y = np.zeros((3, 1))
+    # A repeated node (a corner) is not one interpolant: position-domain references keep a piece per side.
+    for x in ([0.0, 0.5, 0.5], [0.0, 1.0, 0.5], [1.0, 1.0, 1.0]):
+        with pytest.raises(ValueError, match="at least two strictly increasing nodes"):
+            QuinticHermite(x, y, y, y)
+    with pytest.raises(ValueError, match="at least two strictly increasing nodes"):
+        QuinticHermite([0.0], y[:1], y[:1], y[:1])
+    with pytest.raises(ValueError, match="nu must be 0, 1 or 2"):
+        QuinticHermite([0.0, 1.0, 2.0], y, y, y)(0.5, 3)
