@@ -140,6 +140,15 @@ class Task:
         R = self.placement.R
         return np.concatenate([R.T @ a.linear, R.T @ a.angular])[self._rows()]
 
+    def jacobian_rate(self, robot, theta, theta_dot):
+        """Time derivative of the task Jacobian along ``theta_dot`` (dim x nv), in the plane's frame."""
+        q = robot.configuration(theta)
+        pin.computeJointJacobiansTimeVariation(robot.model, robot.data, q, np.asarray(theta_dot, dtype=float))
+        pin.updateFramePlacements(robot.model, robot.data)
+        dJ = pin.getFrameJacobianTimeVariation(robot.model, robot.data, robot.ee_frame_id, LWA)
+        R = self.placement.R
+        return np.vstack([R.T @ dJ[:3], R.T @ dJ[3:]])[self._rows()]
+
     def desired(self, pose, velocity, acceleration):
         """Task-space desired value rates (velocity, acceleration) of plane (x, y, phi) rates."""
         def lift(v):

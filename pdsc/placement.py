@@ -194,14 +194,14 @@ def effective_limits(robot, full_turn_unlimited=True):
     """Joint limits for the placement check.
 
     **Reading**: a revolute joint whose URDF range is a full turn or more
-    (``upper - lower >= 2 pi - 1e-6``) is read as unlimited when
+    (``upper - lower >= 2 pi - 0.01``, so that the common +-3.14 counts) is read as unlimited when
     ``full_turn_unlimited``: such limits (the bundled arm's +-pi, UR's +-2 pi) say
     that the joint turns freely, and the paper's own circle turns the bundled arm's
     joint 1 through 6.3 rad.
     """
     lo, hi = (a.copy() for a in robot.angle_limits)
     if full_turn_unlimited:
-        free = (hi - lo) >= 2 * np.pi - 1e-6
+        free = (hi - lo) >= 2 * np.pi - 0.01
         lo[free], hi[free] = -np.inf, np.inf
     return lo, hi
 
@@ -249,6 +249,10 @@ class PlacementSearch:
         Clearance (rad) kept from the joint limits.
     full_turn_unlimited : bool
         See :func:`effective_limits`.
+    tool : 3x3 nested tuple or None
+        End-effector orientation relative to the in-plane frame, imposed on the
+        ``"planar"`` and ``"pose"`` tasks; default: found by the search (see
+        :func:`place_contour`).
     seeds : int
         Initial guesses tried for the IK at the contour's start (the home angles,
         then random ones): the IK branch is that of the first guess that passes.
@@ -270,6 +274,7 @@ class PlacementSearch:
     min_singular_value: float = 0.02
     limit_margin: float = 0.02
     full_turn_unlimited: bool = True
+    tool: tuple | None = None
     seeds: int = 12
     rng_seed: int = 0
 
@@ -371,6 +376,29 @@ def _limit_clearance(robot, theta, lo, hi, margin, where):
     return c
 
 
+def _flow_rate(robot, task, seg, u, theta):
+    s = seg.path(np.array([u]))
+    return np.linalg.lstsq(task.jacobian(robot, theta), task.desired(s.p[0], s.dp[0], s.ddp[0])[0], rcond=None)[0]
+
+
+def _next_node(robot, task, seg, u0, u1, pose, theta):
+    """The joint path's next node, found as :class:`JointTrajectory` finds it.
+
+    A redundant arm follows the minimum-norm flow theta' = J^+ p'(u) (one RK4
+    step, then DLS to the IK tolerance), any other arm DLS warm-started from the
+    previous node: a candidate that passes here lands on the same IK branch as the
+    study's trajectory.
+    """
+    if task.dim < robot.nv:
+        h = u1 - u0
+        k1 = _flow_rate(robot, task, seg, u0, theta)
+        k2 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k1)
+        k3 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k2)
+        k4 = _flow_rate(robot, task, seg, u1, theta + h * k3)
+        theta = theta + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ik_dls(robot, task, pose[None], theta)[0]
+
+
 def _coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
     """Quick check on a few nodes a segment: IK, limits, singular values, master direction.
 
@@ -385,20 +413,17 @@ def _coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
             raise _Failure("IK failed", str(exc)) from None
         thetas = thetas.reshape(len(samples), len(u), robot.nv)
     theta = np.asarray(theta0, dtype=float)
-    start = None
-    for k, s in enumerate(samples):
+    for k, (seg, s) in enumerate(zip(contour.segments, samples)):
         sign = 0
         for i in range(len(u)):
             if method == "closed_form":
                 theta = thetas[k, i]
-            else:
+            elif i > 0:
                 try:
-                    theta = ik_dls(robot, task, s.p[i:i + 1], theta)[0]
+                    theta = _next_node(robot, task, seg, u[i - 1], u[i], s.p[i], theta)
                 except ContourError:
                     raise _Failure("IK failed", f"IK fails in segment {k + 1} at (x, y) = ({s.p[i, 0]:.4f}, "
                                                 f"{s.p[i, 1]:.4f})") from None
-            if start is None:
-                start = theta.copy()
             _limit_clearance(robot, theta[None], lo, hi, search.limit_margin, f"in segment {k + 1}")
             J = task.jacobian(robot, theta)
             sv = np.linalg.svd(J, compute_uv=False)[-1]
@@ -411,7 +436,7 @@ def _coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
                     raise _Failure("master reverses in a segment",
                                    f"master joint {robot.joint_names[robot.master]!r} reverses in segment {k + 1}")
                 sign = now or sign
-    return start
+    return thetas[0, 0] if method == "closed_form" else np.asarray(theta0, dtype=float)
 
 
 def _full_check(robot, contour, task, theta0, ik, search, lo, hi, lookup_margin, sv_floor):
@@ -460,14 +485,14 @@ def _tool_at(robot, plane: Placement, theta, phi):
 
 
 def place_contour(robot, contour: Contour, kind: str | None = None, search: PlacementSearch = PlacementSearch(),
-                  ik: IKOptions = IKOptions(), tool=None, lookup_margin: float = 1e-3) -> PlacementResult:
+                  ik: IKOptions = IKOptions(), lookup_margin: float = 1e-3) -> PlacementResult:
     """The largest scale, and a plane, height and centre, at which ``contour`` passes every check.
 
-    Candidates, in order: planes (``search.rotation`` or :func:`master_plane`) x
-    heights x centres, the centres being (1) the contour's coordinates scaled about
-    the plane origin (a homothety about the master axis: the paper's contours keep
-    their relation to the base), (2) its coordinates as given, scaled about its own
-    centre, (3) a ring about the axis. Each candidate is tried at the scales of
+    Candidates, in order: heights x centres in the plane (``search.rotation`` or
+    :func:`master_plane`), the centres being (1) the contour's coordinates scaled
+    about the plane origin (a homothety about the master axis: the paper's contours
+    keep their relation to the base), (2) its coordinates as given, scaled about its
+    own centre, (3) its centre on the axis, (4) a ring about the axis. Each candidate is tried at the scales of
     ``search`` from the largest down, skipping scales not larger than the best found
     so far; a candidate passes a quick check on ``search.coarse_nodes`` nodes a
     segment, then the full trajectory and position-domain reference. The largest
@@ -477,7 +502,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     spatial arm, the tool orientation is the one the arm has where the IK of the
     contour's start *position* lands (from the home angles, then random guesses),
     and is then held (``"pose"``) or its in-plane angle follows phi (``"planar"``);
-    pass ``tool`` to impose one. A planar arm uses ``tool`` or the identity.
+    set ``search.tool`` to impose one. A planar arm uses ``search.tool`` or the identity.
 
     Parameters
     ----------
@@ -488,7 +513,6 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     search : PlacementSearch
     ik : IKOptions
         The IK method and elbow branch of the study (the search's guesses replace theta0).
-    tool : 3x3 array_like, optional
     lookup_margin : float
         The study's master lookup margin (for the reference check).
 
@@ -521,7 +545,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     r_max = reach(robot)
     heights = _heights(robot, search, origin, n, r_max, planar)
     c = contour_centre(contour)
-    base_tool = np.eye(3) if tool is None else np.asarray(tool, dtype=float)
+    base_tool = np.eye(3) if search.tool is None else np.asarray(search.tool, dtype=float)
     lo, hi = effective_limits(robot, search.full_turn_unlimited)
     rng = np.random.default_rng(search.rng_seed)
     seeds = [home_angles(robot)] + [robot.random_angles(rng) for _ in range(search.seeds - 1)]
@@ -543,7 +567,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
         task = Task(kind, plane)
         method = _ik_method(robot, task, ik)
         start = scaled.pose(np.array([0.0])).p[0]
-        derive_tool = method == "dls" and not planar and kind in ("planar", "pose") and tool is None
+        derive_tool = method == "dls" and not planar and kind in ("planar", "pose") and search.tool is None
         last = None
         for guess in (seeds if method == "dls" else seeds[:1]):
             try:
@@ -635,7 +659,9 @@ def _heights(robot, search, origin, n, r_max, planar):
 
 def _centre_rules(c, search, r_max, h, n, origin, base_point):
     """Functions scale -> where the contour's centre goes, in plane coordinates about the origin."""
-    rules = [lambda s: s * c, lambda s: c]
+    # The centre on the axis last of the three: a closed contour about its own centre
+    # (the epitrochoid's polar angle grows monotonically) winds the master once.
+    rules = [lambda s: s * c, lambda s: c, lambda s: np.zeros(2)]
     # In-plane reach at this height, from the base.
     off = (origin + h * n - base_point) @ n
     r_plane = np.sqrt(max(r_max**2 - off**2, 0.0))

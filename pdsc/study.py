@@ -1,5 +1,9 @@
 """The paper's simulation study (Sec. 5): contours x controllers on one arm.
 
+:func:`prepare` places a contour for the arm (:mod:`pdsc.placement`: the
+paper's placement on the paper's arm, a searched one elsewhere), builds the
+joint trajectory and position-domain reference and picks the gains (the
+paper's on the paper's arm, :mod:`pdsc.tuning`'s rule on any other).
 :func:`run_case` runs one (contour, controller) pair end to end: trajectory,
 references, controller, closed loop, metrics. :func:`run_study` runs many,
 in parallel over local processes, and :func:`write_outputs` writes the
@@ -21,15 +25,17 @@ from pathlib import Path
 import numpy as np
 
 from .contours import PAPER_CONTOURS, paper_contour
-from .controllers import CONTROLLERS, MasterRateFloor, gain_preset, make_controller
-from .errors import PdscError, SimulationError
+from .controllers import CONTROLLERS, Gains, MasterRateFloor, gain_preset, make_controller
+from .errors import GainError, PdscError, SimulationError
 from .friction import StribeckFriction
-from .kinematics import Task
+from .kinematics import TASKS, Task
 from .metrics import compute_metrics
+from .placement import PlacementResult, PlacementSearch, check_placement, default_task_kind, place_contour
 from .reference import PositionDomainReference
 from .robot import load_robot
 from .simulation import SolverOptions, simulate
 from .trajectory import IKOptions, JointTrajectory
+from .tuning import GainRule, derive_gains, is_paper_arm, override_gains
 
 POSITION_DOMAIN = ("PDC-PD", "PDSC")
 
@@ -60,8 +66,30 @@ class StudyConfig:
     t_end : float or None
         Cut every run at this time (a shortened study, e.g. for tests).
     task : Task
+        With ``placement="given"``, the task and placement used as they are.
     jobs : int
         Local worker processes.
+    placement : {"auto", "given"}
+        ``"auto"`` (default): :func:`pdsc.placement.place_contour` searches the largest
+        scale and a position at which the contour passes every check; on the paper's
+        arm its first candidate is the paper's own placement, which passes, so the
+        paper's set-up is unchanged. ``"given"``: ``task`` as it is, checked by
+        :func:`pdsc.placement.check_placement`.
+    placement_search : PlacementSearch
+        Settings of the checks and the search (plane, heights, scales, margins).
+    task_kind : str or None
+        Task kind of the automatic placement; None: ``task.kind`` if ``task`` is not
+        the default ``Task()``, else :func:`pdsc.placement.default_task_kind`. With
+        ``placement="given"`` it replaces ``task.kind``.
+    gain_source : {"auto", "paper", "rule"}
+        Where the gains come from when ``gains`` has none for the contour kind:
+        ``"auto"`` takes the paper's presets on the paper's arm
+        (:func:`pdsc.tuning.is_paper_arm`) and the rule on any other.
+    gain_rule : GainRule
+        Parameters of the rule (:mod:`pdsc.tuning`).
+    gain_overrides : dict or None
+        Gains replaced after the preset or rule, ``{"Kp": ..., "B": ...}``, as in
+        :func:`pdsc.tuning.override_gains`.
     """
 
     contours: tuple = tuple(PAPER_CONTOURS)
@@ -80,11 +108,66 @@ class StudyConfig:
     t_end: float | None = None
     task: Task = field(default_factory=Task)
     jobs: int = 1
+    placement: str = "auto"
+    placement_search: PlacementSearch = field(default_factory=PlacementSearch)
+    task_kind: str | None = None
+    gain_source: str = "auto"
+    gain_rule: GainRule = field(default_factory=GainRule)
+    gain_overrides: dict | None = None
 
     def __post_init__(self):
         for c in self.controllers:
             if c not in CONTROLLERS:
                 raise PdscError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+        if self.placement not in ("auto", "given"):
+            raise PdscError(f"unknown placement {self.placement!r}; choose 'auto' or 'given'")
+        if self.task_kind is not None and self.task_kind not in TASKS:
+            raise PdscError(f"unknown task {self.task_kind!r}; choose one of {', '.join(TASKS)}")
+        if self.gain_source not in ("auto", "paper", "rule"):
+            raise PdscError(f"unknown gain source {self.gain_source!r}; choose 'auto', 'paper' or 'rule'")
+
+    def task_kind_for(self, robot) -> str:
+        """The task kind of the automatic placement on ``robot`` (see ``task_kind``)."""
+        if self.task_kind is not None:
+            return self.task_kind
+        return self.task.kind if self.task != Task() else default_task_kind(robot)
+
+    def place(self, robot, contour) -> PlacementResult:
+        """The contour placed for ``robot`` as ``placement`` says."""
+        if self.placement == "given":
+            task = self.task if self.task_kind is None else replace(self.task, kind=self.task_kind)
+            return check_placement(robot, contour, task, self.ik, self.placement_search, self.lookup_margin)
+        return place_contour(robot, contour, self.task_kind_for(robot), self.placement_search, self.ik,
+                             self.lookup_margin)
+
+    def case_gains(self, robot, contour, trajectory) -> tuple:
+        """The gains of one contour on ``robot``, and a JSON-able account of where they came from.
+
+        Raises
+        ------
+        GainError
+            For the paper's gains on an arm without 3 joints, or gains of the wrong size.
+        """
+        if self.gains and contour.kind in self.gains:
+            gains, info = self.gains[contour.kind], {"source": "given"}
+        else:
+            source = self.gain_source
+            if source == "auto":
+                source = "paper" if is_paper_arm(robot) else "rule"
+            if source == "paper":
+                if robot.nv != 3:
+                    raise GainError(f"the paper's gains are for its 3 joints; {robot.name} has {robot.nv}: use the "
+                                    "gain rule (gain_source='rule') or give gains")
+                gains, info = gain_preset(contour.kind), {"source": "paper", "preset": contour.kind}
+            else:
+                derivation = derive_gains(robot, trajectory, contour.kind, self.gain_rule, self.friction)
+                gains, info = derivation.gains, derivation.to_dict()
+        if self.gain_overrides:
+            gains = override_gains(gains, robot, **self.gain_overrides)
+            info = {**info, "overrides": {k: (v if isinstance(v, dict) else np.asarray(v).tolist())
+                                          for k, v in self.gain_overrides.items()}}
+        gains.check_size(robot.nv)
+        return gains, {**info, "gains": gains.to_dict()}
 
     def gains_for(self, contour):
         if self.gains and contour.kind in self.gains:
@@ -107,6 +190,11 @@ class StudyConfig:
             "solver": self.solver.to_dict(),
             "task": {"kind": self.task.kind, "placement": asdict(self.task.placement)},
             "t_end": self.t_end,
+            "placement": {"mode": self.placement, "search": self.placement_search.to_dict()},
+            "task_kind": self.task_kind,
+            "gain_source": self.gain_source,
+            "gain_rule": self.gain_rule.to_dict(),
+            "gain_overrides": self.gain_overrides,
         }
 
 
@@ -122,38 +210,83 @@ class CaseResult:
     description: dict
     geometry: object = None
     error: str | None = None
+    placement: PlacementResult | None = None
+    gains: Gains | None = None
+    gain_info: dict | None = None
 
 
-def prepare(config: StudyConfig, contour_name, robot=None):
-    """Robot, contour, joint trajectory and position-domain reference for one contour."""
+@dataclass(frozen=True)
+class PreparedCase:
+    """What the runs of one contour share: the arm, the placed contour, its trajectory,
+    reference and gains. Unpacks as ``robot, contour, trajectory, reference``."""
+
+    robot: object
+    contour: object
+    trajectory: JointTrajectory
+    reference: PositionDomainReference
+    placement: PlacementResult
+    gains: Gains
+    gain_info: dict
+
+    def __iter__(self):
+        return iter((self.robot, self.contour, self.trajectory, self.reference))
+
+
+def prepare(config: StudyConfig, contour_name, robot=None, placement: PlacementResult | None = None) -> PreparedCase:
+    """Place one contour for the arm, then its joint trajectory, position-domain reference and gains.
+
+    Parameters
+    ----------
+    config : StudyConfig
+    contour_name : str or Contour
+    robot : Robot, optional
+        Default: loaded from ``config``.
+    placement : PlacementResult, optional
+        A placement found before (e.g. by the parent of worker processes); its
+        trajectory is rebuilt if it carries none.
+    """
     robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
     contour = paper_contour(contour_name) if isinstance(contour_name, str) else contour_name
-    trajectory = JointTrajectory(robot, contour, config.task, config.ik)
+    placed = placement or config.place(robot, contour)
+    trajectory = placed.trajectory
+    if trajectory is None:
+        trajectory = JointTrajectory(robot, placed.contour, placed.task, replace(config.ik, theta0=placed.theta0))
     reference = PositionDomainReference(trajectory, margin=config.lookup_margin)
-    return robot, contour, trajectory, reference
+    gains, info = config.case_gains(robot, placed.contour, trajectory)
+    return PreparedCase(robot, placed.contour, trajectory, reference, placed, gains, info)
 
 
-def run_case(config: StudyConfig, contour_name, controller_name, observers=(), prepared=None) -> CaseResult:
-    """Run one (contour, controller) pair; a diverged run is returned with its error, not raised."""
+def run_case(config: StudyConfig, contour_name, controller_name, observers=(), prepared=None,
+             placement: PlacementResult | None = None) -> CaseResult:
+    """Run one (contour, controller) pair; a diverged run is returned with its error, not raised.
+
+    ``prepared`` is a :class:`PreparedCase` (or the tuple ``robot, contour,
+    trajectory, reference``, whose gains then come from ``config``); ``placement``
+    is passed on to :func:`prepare` when ``prepared`` is not given.
+    """
     t0 = time.perf_counter()
-    robot, contour, trajectory, reference = prepared or prepare(config, contour_name)
-    ctrl = make_controller(controller_name, config.gains_for(contour), trajectory, reference, config.floor,
-                           config.psc_coupling)
+    prepared = prepared if prepared is not None else prepare(config, contour_name, placement=placement)
+    robot, contour, trajectory, reference = prepared
+    if isinstance(prepared, PreparedCase):
+        gains, gain_info, placed = prepared.gains, prepared.gain_info, prepared.placement
+    else:
+        (gains, gain_info), placed = config.case_gains(robot, contour, trajectory), None
+    ctrl = make_controller(controller_name, gains, trajectory, reference, config.floor, config.psc_coupling)
     error = None
     try:
         sim = simulate(robot, ctrl, trajectory, config.friction, config.solver, observers, t_end=config.t_end)
     except SimulationError as exc:
         sim, error = exc.result, str(exc)
     pd = controller_name in POSITION_DOMAIN
-    metrics = compute_metrics(sim, trajectory, config.task, reference if pd else None,
+    metrics = compute_metrics(sim, trajectory, trajectory.task, reference if pd else None,
                               ctrl.sync_over, config.pd_sampling) if len(sim.t) > 1 else None
     return CaseResult(contour.name, controller_name, sim, metrics, time.perf_counter() - t0, ctrl.describe(), contour,
-                      error)
+                      error, placed, gains, gain_info)
 
 
 def _worker(args):
-    config, contour_name, controller_name = args
-    return run_case(config, contour_name, controller_name)
+    config, contour_name, controller_name, placement = args
+    return run_case(config, contour_name, controller_name, placement=placement)
 
 
 def run_study(config: StudyConfig, progress=None, observers_for=None) -> list:
@@ -180,8 +313,13 @@ def run_study(config: StudyConfig, progress=None, observers_for=None) -> list:
         # small matrices of a run, so spawned workers get one each.
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
+        # Placed once here (a search can take seconds) and handed to the workers without
+        # the trajectory, which each rebuilds from the placement's start angles.
+        robot = load_robot(config.urdf, config.ee_frame, config.master)
+        placements = {c: replace(config.place(robot, paper_contour(c) if isinstance(c, str) else c), trajectory=None)
+                      for c in config.contours}
         with ProcessPoolExecutor(max_workers=config.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for case in pool.map(_worker, [(config, c, k) for c, k in pairs]):
+            for case in pool.map(_worker, [(config, c, k, placements[c]) for c, k in pairs]):
                 results.append(case)
                 if progress:
                     progress(len(results), len(pairs), case)
@@ -262,7 +400,9 @@ def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
         "runs": [{"contour": c.contour, "controller": c.controller, "wall_time_s": round(c.wall_time, 3),
                   "status": c.simulation.status, "error": c.error, "solver_stats": c.simulation.stats,
                   "controller_description": c.description,
-                  "metrics_sampling": c.metrics.sampling if c.metrics else None} for c in results],
+                  "metrics_sampling": c.metrics.sampling if c.metrics else None,
+                  "placement": c.placement.to_dict() if c.placement else None,
+                  "gain_derivation": c.gain_info} for c in results],
         "gains": {kind: (config.gains or {}).get(kind, gain_preset(kind)).to_dict() for kind in ("linear", "nonlinear")},
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
     }

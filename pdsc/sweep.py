@@ -54,6 +54,7 @@ import socket
 import threading
 import time
 import traceback
+import uuid
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -709,11 +710,14 @@ def _run_distributed(todo, stored, scheduler, workers, client, max_in_flight):
         window = max_in_flight or 4 * threads
         pending = iter(todo)
         by_future = {}
+        # A fresh suffix per call: a resumed sweep must not collide with the
+        # cancelled keys of an interrupted one still known to the scheduler.
+        token = uuid.uuid4().hex[:8]
 
         def submit_next():
             params = next(pending, None)
             if params is not None:
-                fut = client.submit(execute, params, key=f"pdsc-run-{params.key}", pure=False)
+                fut = client.submit(execute, params, key=f"pdsc-run-{params.key}-{token}")
                 by_future[fut.key] = params
                 return fut
             return None

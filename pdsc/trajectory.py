@@ -6,7 +6,10 @@ with respect to u follow from the task Jacobian,
 
     theta'  = J^+ p'(u),     theta'' = J^+ (p''(u) - Jdot(theta, theta') theta'),
 
-and a quintic Hermite interpolant in u carries them between nodes. Time
+and a quintic Hermite interpolant in u carries them between nodes. For a
+redundant arm (task dimension < joints) the nodes follow the minimum-norm flow
+theta' = J^+ p'(u), so that positions and derivatives describe one path, and
+theta'' gains that flow's null-space term. Time
 derivatives then come from the chain rule with the timing law's analytic
 derivatives: nothing is differentiated numerically.
 """
@@ -84,11 +87,15 @@ class JointTrajectory:
         samples = [seg.path(u) for seg in c.segments]
         times = np.concatenate([c.time_of(k, u) for k in range(len(c.segments))])
         poses = np.concatenate([s.p for s in samples])
+        redundant = task.dim < robot.nv
         if self.ik_method == "closed_form":
             theta = ik_planar_3r(Planar3R.of(robot, task), poses, opt.elbow, times)
         else:
             theta0 = np.zeros(robot.nv) if opt.theta0 is None else np.asarray(opt.theta0, dtype=float)
-            theta = ik_dls(robot, task, poses, theta0, times)
+            if redundant:
+                theta = self._min_norm_path(samples, times, ik_dls(robot, task, poses[:1], theta0, times[:1])[0])
+            else:
+                theta = ik_dls(robot, task, poses, theta0, times)
         nodes = []
         n = len(u)
         for k, s in enumerate(samples):
@@ -106,9 +113,46 @@ class JointTrajectory:
                 rate, acc = task.desired(s.p[i], s.dp[i], s.ddp[i])
                 d1[i] = np.linalg.lstsq(J, rate, rcond=None)[0]
                 d2[i] = np.linalg.lstsq(J, acc - task.drift(robot, th[i], d1[i]), rcond=None)[0]
+                if redundant:
+                    # d/du (J^+ v) = J^+ (v' - Jdot theta') + (I - J^+ J) Jdot^T (J J^T)^-1 v: the
+                    # minimum-norm flow also turns in the null space.
+                    Jp = np.linalg.pinv(J)
+                    dJ = task.jacobian_rate(robot, th[i], d1[i])
+                    d2[i] += (np.eye(robot.nv) - Jp @ J) @ dJ.T @ np.linalg.solve(J @ J.T, rate)
             nodes.append((u, th, d1, d2))
         self._check_continuity(nodes, times)
         return nodes
+
+    def _min_norm_path(self, samples, times, theta_start):
+        """Joint path of a redundant arm: the minimum-norm flow theta' = J^+ p'(u) from ``theta_start``.
+
+        Pose-by-pose IK warm-started along the path lands each node somewhere on the
+        null-space manifold of its pose, which the nodes' derivatives J^+ p' do not
+        describe: the interpolant then oscillates between nodes (joint accelerations
+        off by percents). Integrating the flow (RK4 between nodes, each node then
+        polished by DLS to the IK tolerance) makes positions and derivatives one path.
+        """
+        robot, task = self.robot, self.task
+
+        def rate(seg, u, theta):
+            s = seg.path(np.array([u]))
+            return np.linalg.lstsq(task.jacobian(robot, theta), task.desired(s.p[0], s.dp[0], s.ddp[0])[0],
+                                   rcond=None)[0]
+
+        theta, out, n = theta_start, [], len(samples[0].p)
+        u = np.linspace(0.0, 1.0, n)
+        for k, (seg, s) in enumerate(zip(self.contour.segments, samples)):
+            out.append(theta)
+            for i in range(1, n):
+                h, a = u[i] - u[i - 1], u[i - 1]
+                k1 = rate(seg, a, theta)
+                k2 = rate(seg, a + h / 2, theta + h / 2 * k1)
+                k3 = rate(seg, a + h / 2, theta + h / 2 * k2)
+                k4 = rate(seg, a + h, theta + h * k3)
+                theta = theta + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                theta = ik_dls(robot, task, s.p[i:i + 1], theta, times[k * n + i:k * n + i + 1])[0]
+                out.append(theta)
+        return np.array(out)
 
     def _check_continuity(self, nodes, times):
         # A branch flip or 2 pi jump shows as a step between nodes far larger than the

@@ -109,6 +109,13 @@ class Chromium:
 
     # ------------------------------------------------------------------ life cycle
     def start(self) -> Chromium:
+        try:
+            return self._start()
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self) -> Chromium:
         self._profile = Path(tempfile.mkdtemp(prefix="pdsc-chromium-"))
         log = open(self._profile / "chromium.log", "w")
         args = [str(self.executable), *CHROMIUM_FLAGS, f"--user-data-dir={self._profile / 'profile'}",
@@ -121,7 +128,6 @@ class Chromium:
         while not (port_file.is_file() and len(port_file.read_text().split()) >= 2):
             if self._proc.poll() is not None or time.monotonic() > deadline:
                 output = (self._profile / "chromium.log").read_text(errors="replace")[-3000:]
-                self.close()
                 raise RuntimeError(f"Chromium did not open its DevTools port; its output:\n{output}")
             time.sleep(0.05)
         port, path = port_file.read_text().split()[:2]

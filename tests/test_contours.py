@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pdsc.contours import (Contour, LineSegment, TrochoidSegment, circle, diamond, epitrochoid, paper_contour,
+from pdsc.contours import (Contour, LineSegment, circle, diamond, epitrochoid, paper_contour,
                            quintic, zigzag)
 from pdsc.errors import ContourError
 

@@ -12,7 +12,7 @@ from scipy.optimize import brentq
 
 from pdsc.contours import Contour, TrochoidSegment, paper_contour, quintic
 from pdsc.errors import ContourError, RobotModelError
-from pdsc.kinematics import Placement, Task, ee_jacobian, ee_placement, ik_dls, ik_planar_3r, Planar3R
+from pdsc.kinematics import Placement, Planar3R, Task, ee_placement, ik_dls, ik_planar_3r
 from pdsc.robot import load_robot
 from pdsc.trajectory import IKOptions, JointTrajectory
 
@@ -170,6 +170,21 @@ def test_task_drift_matches_finite_differences(robot_name, kind):
         fd = (task.jacobian(robot, theta + h * v) - task.jacobian(robot, theta - h * v)) @ v / (2 * h)
         drift = task.drift(robot, theta, v)
         np.testing.assert_allclose(drift, fd, rtol=0, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+@pytest.mark.parametrize("robot_name, kind", [(None, "planar"), ("ur5", "position"), ("panda", "pose")])
+def test_task_jacobian_rate_matches_finite_differences(robot_name, kind):
+    robot = arm(robot_name)
+    task = Task(kind, Placement(rotation=pin.rpy.rpyToMatrix(-0.3, 0.7, 0.2)) if robot_name else Placement())
+    rng = np.random.default_rng(17)
+    h = 1e-6
+    for _ in range(5):
+        theta = robot.random_angles(rng)
+        v = rng.normal(0, 1.5, robot.nv)
+        fd = (task.jacobian(robot, theta + h * v) - task.jacobian(robot, theta - h * v)) / (2 * h)
+        rate = task.jacobian_rate(robot, theta, v)
+        np.testing.assert_allclose(rate, fd, rtol=0, atol=1e-7 * max(1.0, np.abs(fd).max()))
+        np.testing.assert_allclose(rate @ v, task.drift(robot, theta, v), rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------- unreachable contours

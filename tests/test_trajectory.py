@@ -10,7 +10,7 @@ from scipy.interpolate import BPoly
 
 from pdsc.contours import Contour, TrochoidSegment, paper_contour
 from pdsc.interpolation import QuinticHermite
-from pdsc.kinematics import Placement, Task, ee_jacobian, ee_placement, ik_planar_3r, Planar3R
+from pdsc.kinematics import Placement, Planar3R, Task, ee_placement, ik_planar_3r
 from pdsc.robot import load_robot
 from pdsc.trajectory import IKOptions, JointTrajectory
 
@@ -92,28 +92,38 @@ def test_at_equals_sample(name):
         np.testing.assert_allclose(a[2], thdd[i], rtol=0, atol=1e-10)
 
 
-def test_redundant_arm_joint_rates_realise_the_contour_rates():
-    # On UR5 (6 joints, 3-D position task) the joint rates are not unique: check the task rates.
-    robot = arm("ur5")
-    theta0 = np.array([0.3, -1.0, 1.2, -0.5, 0.4, 0.2])
-    start = ee_placement(robot, theta0).translation
-    placement = Placement(origin=tuple(start - [0.05, 0.0, 0.0]), rotation=np.eye(3))
-    task = Task("position", placement)
+@functools.lru_cache(maxsize=None)
+def redundant(robot_name, kind):
+    """A small circle in a horizontal plane through a well-conditioned configuration of a redundant arm."""
+    robot = arm(robot_name)
+    theta0 = robot.random_angles(np.random.default_rng(11), spread=1.0)
+    M = ee_placement(robot, theta0)
+    placement = Placement(origin=tuple(M.translation - [0.05, 0.0, 0.0]), rotation=np.eye(3), tool=M.rotation)
     small = Contour("small_circle", (TrochoidSegment(0.04, 0.01, 0.0, 0.0, 0.0, 0.0, 2.0),), "nonlinear")
-    jt = JointTrajectory(robot, small, task, IKOptions(theta0=tuple(theta0)))
-    h = 1e-3
-    t = interior_times(jt.contour, 60, 3 * h, seed=13)
-    def ee(times):
-        """End-effector positions along the sampled joint path, to differentiate numerically."""
-        return np.array([ee_placement(robot, th).translation for th in jt.sample(times)[0]])
+    return JointTrajectory(robot, small, Task(kind, placement), IKOptions(theta0=tuple(theta0)))
 
-    v_fd, a_fd = fd5(ee, t, h)
+
+@pytest.mark.parametrize("robot_name, kind", [("ur5", "position"), ("panda", "pose")])
+def test_redundant_arm_trajectory_is_one_consistent_path(robot_name, kind):
+    # Joint rates of a redundant arm are not unique; whichever path is chosen, its sampled
+    # velocities and accelerations must be the derivatives of its sampled positions.
+    jt = redundant(robot_name, kind)
+    robot, task = jt.robot, jt.task
+    assert task.dim < robot.nv and jt.ik_method == "dls"
+    h = 1e-3
+    t = interior_times(jt.contour, 100, 3 * h, seed=13)
+    theta, theta_dot, theta_ddot = jt.sample(t)
+    d1, d2 = fd5(lambda x: jt.sample(x)[0], t, h)
+    np.testing.assert_allclose(theta_dot, d1, rtol=0, atol=1e-7 * np.abs(theta_dot).max())
+    np.testing.assert_allclose(theta_ddot, d2, rtol=0, atol=1e-6 * np.abs(theta_ddot).max())
+    # and it realises the contour's task rates (J theta_dot = v, J theta_ddot + Jdot theta_dot = a).
     s = jt.contour.pose(t)
-    np.testing.assert_allclose(v_fd, np.c_[s.dp[:, :2], np.zeros(len(t))], rtol=0, atol=1e-7)
-    np.testing.assert_allclose(a_fd, np.c_[s.ddp[:, :2], np.zeros(len(t))], rtol=0, atol=1e-6)
-    _, thd, _ = jt.sample(t)
     for i in range(len(t)):
-        np.testing.assert_allclose(ee_jacobian(robot, jt.sample(t[i])[0][0])[:3] @ thd[i], v_fd[i], atol=1e-7)
+        v, a = task.desired(s.p[i], s.dp[i], s.ddp[i])
+        J = task.jacobian(robot, theta[i])
+        np.testing.assert_allclose(J @ theta_dot[i], v, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(J @ theta_ddot[i] + task.drift(robot, theta[i], theta_dot[i]), a, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(task.residual(robot, theta[i], s.p[i]), 0.0, atol=1e-9)
 
 
 # ---------------------------------------------------------------- the quintic Hermite interpolant

@@ -230,7 +230,7 @@ def scene_commands(html):
 
 
 # ---------------------------------------------------------------------- server
-def http_ok(url, timeout=2.0):
+def http_ok(url, timeout=10.0):
     try:
         with urllib.request.urlopen(url, timeout=timeout) as reply:
             return reply.status == 200 and b"MeshCat" in reply.read()
@@ -348,6 +348,24 @@ def test_serve_until_interrupt_prints_the_url_and_stops_on_ctrl_c(no_leftover_pr
     assert proc.returncode == 0, err
     assert rest.splitlines() == ["Stopped.", "returned True"]
     assert not http_ok(url, timeout=0.5)
+
+
+def test_missing_browser_skips_but_fails_under_ci(monkeypatch, tmp_path):
+    missing = tmp_path / "no-chromium"
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="headless Chromium not found at .*no-chromium"):
+        require_chromium(missing)
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI=true but headless Chromium not found"):
+        require_chromium(missing)
+
+
+def test_a_browser_that_fails_to_start_leaves_nothing(tmp_path):
+    fake = tmp_path / "chromium"
+    fake.write_text("#!/bin/sh\necho 'no display' >&2\nsleep 0.2\nexit 3\n")
+    fake.chmod(0o755)
+    with pytest.raises(RuntimeError, match="no display"):
+        Chromium(executable=fake, timeout=10).start()
 
 
 # ---------------------------------------------------------------------- geometry and camera

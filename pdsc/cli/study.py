@@ -6,10 +6,16 @@ import sys
 import time
 from dataclasses import replace
 
+import numpy as np
+
 from ..contours import PAPER_CONTOURS
 from ..controllers import CONTROLLERS, MasterRateFloor
+from ..errors import PdscError
+from ..kinematics import TASKS, Placement, Task
+from ..placement import PlacementSearch
 from ..simulation import SolverOptions
 from ..trajectory import IKOptions
+from ..tuning import GainRule
 
 
 def register(sub):
@@ -19,7 +25,8 @@ def register(sub):
     p.add_argument("--out", default="results/study", help="output folder (default: results/study)")
     p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=list(PAPER_CONTOURS))
     p.add_argument("--controller", nargs="+", choices=list(CONTROLLERS), default=list(CONTROLLERS))
-    p.add_argument("--urdf", default=None, help="URDF file or registry name (default: the bundled 3R arm)")
+    p.add_argument("--urdf", default=None,
+                   help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled 3R arm)")
     p.add_argument("--ee-frame", default=None)
     p.add_argument("--master", default="0", help="master joint: index (0-based) or name")
     p.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2)")
@@ -34,17 +41,96 @@ def register(sub):
     p.add_argument("--t-end", type=float, default=None, help="cut every run at this time (a shortened study)")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--meshcat", action="store_true", help="show the runs live in Meshcat (runs serially)")
+    place = p.add_argument_group("task and contour placement (pdsc.placement)")
+    place.add_argument("--task", choices=TASKS, default=None,
+                       help="end-effector coordinates the contour prescribes (default: planar for a planar arm "
+                            "with >= 3 joints, planar_position with 2, pose for a spatial arm with >= 6, else position)")
+    place.add_argument("--placement", choices=["auto", "given"], default="auto",
+                       help="auto: search the largest scale and a position that pass every check (the paper's "
+                            "placement on the paper's arm); given: the plane of --origin/--plane-x/--plane-y as is")
+    place.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+                       help="origin of the contour's plane (m, world)")
+    place.add_argument("--plane-x", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+                       help="direction of the contour's x axis in the world")
+    place.add_argument("--plane-y", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+                       help="direction of the contour's y axis in the world (made orthogonal to --plane-x)")
+    place.add_argument("--scale", type=float, default=None, help="fixed contour scale (about its centre)")
+    place.add_argument("--max-scale", type=float, default=PlacementSearch.max_scale)
+    place.add_argument("--min-scale", type=float, default=PlacementSearch.min_scale)
+    place.add_argument("--duration-power", type=float, default=PlacementSearch.duration_power,
+                       help="segment durations scale as scale**P (0 keeps them, 1 keeps the speeds)")
+    gains = p.add_argument_group("gains (pdsc.tuning)")
+    gains.add_argument("--gains", dest="gain_source", choices=["auto", "paper", "rule"], default="auto",
+                       help="auto: the paper's on the paper's arm, the inertia rule on any other")
+    gains.add_argument("--omega-n", type=float, default=GainRule.omega_n, help="rule: natural frequency (rad/s)")
+    gains.add_argument("--zeta", type=float, default=GainRule.zeta, help="rule: damping ratio")
+    gains.add_argument("--max-static-error", type=float, default=GainRule.max_static_error,
+                       help="rule: static error under gravity + friction (rad); 0 turns the floor off")
+    gains.add_argument("--sync-gain", type=float, default=None, help="rule: B of every joint")
+    gains.add_argument("--ks-ratio", type=float, default=None, help="rule: Ks / Kp")
+    for name in ("Kp", "Kd", "Ks", "B"):
+        gains.add_argument(f"--{name.lower()}", dest=f"override_{name}", type=float, nargs="+", default=None,
+                           metavar="V", help=f"override {name}: one value for every joint or one per joint")
     p.set_defaults(func=run)
+
+
+def _rotation(plane_x, plane_y):
+    e1 = np.asarray(plane_x, dtype=float)
+    e2 = np.asarray(plane_y, dtype=float)
+    if np.linalg.norm(e1) == 0 or np.linalg.norm(e2) == 0:
+        raise PdscError("--plane-x and --plane-y must be non-zero vectors")
+    e1 = e1 / np.linalg.norm(e1)
+    e2 = e2 - (e2 @ e1) * e1
+    if np.linalg.norm(e2) < 1e-9:
+        raise PdscError(f"--plane-y {list(plane_y)} is parallel to --plane-x {list(plane_x)}")
+    e2 = e2 / np.linalg.norm(e2)
+    return tuple(map(tuple, np.column_stack([e1, e2, np.cross(e1, e2)]).tolist()))
+
+
+def _placement_options(args):
+    if (args.plane_x is None) != (args.plane_y is None):
+        raise PdscError("give both --plane-x and --plane-y (or neither)")
+    rotation = _rotation(args.plane_x, args.plane_y) if args.plane_x is not None else None
+    origin = tuple(args.origin) if args.origin is not None else None
+    search = PlacementSearch(rotation=rotation, origin=origin, scale=args.scale, max_scale=args.max_scale,
+                             min_scale=args.min_scale, duration_power=args.duration_power)
+    task = Task()
+    if args.placement == "given":
+        default = Placement()
+        task = Task(args.task or "planar", Placement(origin or default.origin, rotation or default.rotation))
+    return search, task
 
 
 def config_from_args(args):
     from ..study import StudyConfig
     master = int(args.master) if str(args.master).lstrip("-").isdigit() else args.master
+    search, task = _placement_options(args)
+    rule = GainRule(omega_n=args.omega_n, zeta=args.zeta,
+                    max_static_error=args.max_static_error if args.max_static_error else None,
+                    B=args.sync_gain, ks_ratio=args.ks_ratio)
+    overrides = {name: getattr(args, f"override_{name}") for name in ("Kp", "Kd", "Ks", "B")
+                 if getattr(args, f"override_{name}") is not None}
     return StudyConfig(
         contours=tuple(args.contour), controllers=tuple(args.controller), urdf=args.urdf, ee_frame=args.ee_frame,
         master=master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
-        ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end, jobs=args.jobs)
+        ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end, jobs=args.jobs,
+        task=task, placement=args.placement, placement_search=search, task_kind=args.task,
+        gain_source=args.gain_source, gain_rule=rule, gain_overrides=overrides or None)
+
+
+def _describe_setup(results) -> str:
+    """Placement and gains of each contour, one line each."""
+    lines = ["\nplacement and gains per contour:"]
+    for case in {c.contour: c for c in results}.values():
+        p = case.placement.to_dict() if case.placement else {}
+        R = np.asarray(p.get("rotation", np.eye(3)))
+        g = case.gain_info or {}
+        lines.append(f"  {case.contour:<12} {p.get('mode', '?')} placement, {p.get('task', '?')} task, scale "
+                     f"{p.get('scale', float('nan')):.4f}, origin {np.round(p.get('origin', [np.nan] * 3), 4).tolist()}, "
+                     f"normal {np.round(R[:, 2], 4).tolist()}; gains: {g.get('source', '?')}, "
+                     f"Kp {np.round(g.get('gains', {}).get('Kp', []), 1).tolist()}")
+    return "\n".join(lines)
 
 
 def run(args):
@@ -70,6 +156,7 @@ def run(args):
         scene, observers_for = study_observers()
     results = run_study(config, progress, observers_for)
     print(format_tables(results))
+    print(_describe_setup(results))
     out = write_outputs(config, results, args.out, figures=not args.no_figures)
     print(f"\nwall time {time.perf_counter() - t0:.1f} s; results in {out}/ (summary.csv, metadata.json, "
           f"figures/, runs/)")

@@ -301,7 +301,11 @@ class MeshcatScene:
         self._colors: dict[str, int] = {}
         self._frame_points = np.zeros((0, 3))
         self.frame: CameraFrame | None = None
-        self._setup(clear)
+        try:
+            self._setup(clear)
+        except BaseException:
+            self.close()
+            raise
 
     # ------------------------------------------------------------------ set-up
     @_talks_to_server
@@ -448,6 +452,8 @@ class MeshcatScene:
     @_talks_to_server
     def finish_run(self, label, t, theta) -> None:
         """Redraw a run from its complete log and load the replay animation.
+
+        The camera is refitted if the arm left the picture during the run.
 
         Parameters
         ----------

@@ -1,0 +1,92 @@
+"""``pdsc sweep``: a parameter sweep, in parallel, resumable."""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import fields
+
+
+def register(sub):
+    p = sub.add_parser(
+        "sweep", help="run a parameter sweep (perturbations, gains, controllers) in parallel, resumably",
+        description="Run every run of a sweep spec (YAML, or a .py file defining SPEC) on a local Dask cluster "
+                    "(default), on the Dask scheduler at --scheduler, or serially; every finished run is stored in "
+                    "--out/runs/ as it arrives, and --resume continues an interrupted sweep without redoing "
+                    "finished runs. Writes results.csv (and results.parquet with pyarrow), summary.md and figures/.")
+    p.add_argument("spec", nargs="?", help="sweep spec file (.yaml, .yml or .py)")
+    p.add_argument("--out", default=None, help="results folder (default: results/sweeps/<spec name>)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local cluster (default: the CPU count)")
+    p.add_argument("--serial", action="store_true", help="run in this process, one run after another (no Dask)")
+    p.add_argument("--resume", action="store_true", help="continue the sweep stored in --out")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--params", action="store_true", help="list the sweep parameters and exit")
+    p.set_defaults(func=run)
+
+
+def parameter_table() -> str:
+    from ..sweep import RunParams
+    lines = [f"{'parameter':<22} {'kind':<7} {'unit':<6} {'default':<14} description"]
+    for f in fields(RunParams):
+        choices = f.metadata["choices"]
+        doc = f.metadata["doc"] + (f" ({', '.join(map(str, choices))})" if choices else "")
+        lines.append(f"{f.name:<22} {f.metadata['kind']:<7} {f.metadata['unit']:<6} {str(f.default):<14} {doc}")
+    return "\n".join(lines)
+
+
+def _fmt_time(seconds):
+    if not math.isfinite(seconds):
+        return "?"
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m}m{s:02d}s" if m else f"{s}s"
+
+
+def run(args):
+    from ..errors import PdscError
+    from ..sweep import SweepSpec, run_sweep
+    if args.params:
+        print(parameter_table())
+        return 0
+    if not args.spec:
+        raise PdscError("give a sweep spec file (or --params to list the parameters)")
+    if args.scheduler and args.serial:
+        raise PdscError("--scheduler and --serial exclude each other")
+    if args.workers is not None and args.workers < 1:
+        raise PdscError(f"--workers {args.workers}: need at least 1 worker")
+    spec = SweepSpec.from_file(args.spec)
+    out = args.out or f"results/sweeps/{spec.name}"
+    varied = spec.varied()
+    where = ("serially" if args.serial else f"on the Dask scheduler at {args.scheduler}" if args.scheduler
+             else f"on a local Dask cluster of {args.workers or 'all CPU'} worker(s)")
+    print(f"pdsc sweep {spec.name}: {len(spec.runs)} runs varying {', '.join(varied) or 'nothing'}, {where}; "
+          f"results in {out}/", flush=True)
+    started = {}
+
+    def progress(done, total, record, elapsed):
+        started.setdefault("done0", done - 1)
+        ran = done - started["done0"]
+        eta = elapsed / ran * (total - done) if ran else math.nan
+        p = record["params"]
+        label = " ".join(f"{k}={p[k]}" for k in varied)
+        status = record["status"]
+        print(f"  [{done:{len(str(total))}d}/{total}] {100 * done / total:3.0f}% {status:<8} "
+              f"{record['wall_time']:6.2f} s  {label}   (elapsed {_fmt_time(elapsed)}, ETA {_fmt_time(eta)})",
+              flush=True)
+        if status != "ok" and record["error"]:
+            print(f"      {record['error'].splitlines()[0]}", flush=True)
+
+    try:
+        outcome = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, serial=args.serial,
+                            resume=args.resume, progress=progress, figures=not args.no_figures)
+    except KeyboardInterrupt:
+        print(f"pdsc sweep: interrupted; finished runs are stored in {out}/ - continue with\n"
+              f"  pdsc sweep {args.spec} --out {out} --resume", file=sys.stderr)
+        return 130
+    print()
+    print(outcome.summary())
+    print(f"{outcome.n_executed} run(s) executed, {outcome.n_skipped} already stored, {outcome.n_failed} not ok; "
+          f"wall time {outcome.wall_time:.1f} s; table {out}/results.csv")
+    return 0

@@ -1,0 +1,228 @@
+"""Position-domain references (pdsc.reference): the lookup against the time-domain trajectory
+(Eqs. 1-4), where the master is split, stalling/reversing masters, and the smooth saturation."""
+
+import functools
+import re
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from pdsc.contours import Contour, FunctionSegment, paper_contour, quintic
+from pdsc.errors import SegmentError
+from pdsc.kinematics import Planar3R, Task, ik_planar_3r
+from pdsc.reference import PositionDomainReference
+from pdsc.robot import load_robot
+from pdsc.trajectory import IKOptions, JointTrajectory
+
+NAMES = ["zigzag", "diamond", "circle", "epitrochoid"]
+L1, L2, L3 = 0.50, 0.50, 0.30  # Table 1
+
+
+@functools.lru_cache(maxsize=None)
+def arm():
+    return load_robot()
+
+
+@functools.lru_cache(maxsize=None)
+def reference(name, nodes=801):
+    jt = JointTrajectory(arm(), paper_contour(name), options=IKOptions(nodes_per_segment=nodes))
+    return PositionDomainReference(jt)
+
+
+def node_times(contour, n):
+    """Exact times of the IK nodes u = i / (n - 1) of every segment (the quintic inverted by root finding)."""
+    u = np.linspace(0, 1, n)
+    tau = np.array([0.0] + [brentq(lambda x, ui=ui: quintic(x)[0] - ui, 0, 1, xtol=1e-16) for ui in u[1:-1]] + [1.0])
+    return np.concatenate([b + seg.duration * tau for b, seg in zip(contour.boundaries, contour.segments)])
+
+
+def residuals(ref, t):
+    """Eqs. (1), (3), (4) along the desired motion: lookup at the desired master angle vs the time domain."""
+    theta, theta_dot, theta_ddot = ref.trajectory.sample(t)
+    q_sd, d1, d2, sigma = ref.sample(t, theta[:, 0])
+    qd_m, qdd_m = theta_dot[:, [0]], theta_ddot[:, [0]]
+    return (q_sd - theta[:, 1:],
+            d1 * qd_m - theta_dot[:, 1:],
+            d2 * qd_m**2 + qdd_m * d1 - theta_ddot[:, 1:],
+            theta, theta_dot, theta_ddot, sigma)
+
+
+def master_velocity_fd(contour, t, elbow=1, h=1e-5):
+    """The master's velocity from central differences of the closed-form IK of the exact poses."""
+    g = Planar3R.of(arm(), Task())
+    out = []
+    for ti in np.atleast_1d(t):
+        th = ik_planar_3r(g, contour.pose(np.array([ti - h, ti + h])).p, elbow)
+        out.append((th[1, 0] - th[0, 0]) / (2 * h))
+    return np.array(out)
+
+
+# ---------------------------------------------------------------- lookup consistency
+@pytest.mark.parametrize("name", NAMES)
+def test_lookup_is_exact_at_the_nodes(name):
+    ref = reference(name)
+    t = node_times(ref.trajectory.contour, IKOptions().nodes_per_segment)
+    e0, e1, e2, _, theta_dot, theta_ddot, _ = residuals(ref, t)
+    assert np.abs(e0).max() < 1e-12
+    assert np.abs(e1).max() < 1e-11 * np.abs(theta_dot).max()
+    assert np.abs(e2).max() < 1e-9 * np.abs(theta_ddot).max()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_lookup_is_consistent_along_the_whole_contour(name):
+    ref = reference(name)
+    t = np.linspace(0.0, ref.trajectory.duration, 4001)
+    e0, e1, e2, theta, theta_dot, theta_ddot, sigma = residuals(ref, t)
+    # Between nodes the lookup interpolates in q_m, the trajectory in u: errors of a quintic
+    # Hermite, O(h^6), O(h^5), O(h^4) (the convergence test below); the epitrochoid, whose master
+    # nearly stalls near t = 1.6 s (q_s'' ~ 2400), is the worst at 1e-10, 1.3e-7, 3e-4 of these scales.
+    assert np.abs(e0).max() < 1e-9
+    assert np.abs(e1).max() < 1e-6 * np.abs(theta_dot).max()
+    assert np.abs(e2).max() < 1e-4 * np.abs(theta_ddot).max()
+    # The reported direction is the sign of qd_m wherever the master moves.
+    moving = np.abs(theta_dot[:, 0]) > 1e-6
+    assert np.all(sigma[moving] == np.sign(theta_dot[moving, 0]))
+    # Scalar and vectorised lookups agree.
+    for i in range(0, len(t), 97):
+        _, v, d, dd, dsat = ref.lookup(t[i], theta[i, 0])
+        np.testing.assert_allclose(np.concatenate([v, d, dd]),
+                                   np.concatenate(ref.sample(t[i], theta[i, 0])[:3]).ravel(), rtol=1e-12, atol=1e-12)
+        assert dsat == 1.0
+
+
+def test_lookup_error_converges_as_a_quintic_hermite():
+    errs = []
+    for n in (401, 801):
+        e0, e1, e2, *_ = residuals(reference("epitrochoid", n), np.linspace(0.0, 4.0, 4001))
+        errs.append([np.abs(e).max() for e in (e0, e1, e2)])
+    ratio = np.array(errs[0]) / np.array(errs[1])
+    # Halving the node spacing: 2^6, 2^5, 2^4 in theory; at least half of each.
+    assert ratio[0] > 32 and ratio[1] > 16 and ratio[2] > 8
+
+
+# ---------------------------------------------------------------- where the master is split
+SPLITS = {  # contour: (time intervals, contour segments merged) of the master segments
+    "zigzag": ([(0, 1), (1, 2), (2, 3), (3, 4)], [(0,), (1,), (2,), (3,)]),
+    "diamond": ([(0, 3), (3, 6)], [(0, 1), (2, 3)]),
+    "circle": ([(0, 8)], [(0,)]),
+    "epitrochoid": ([(0, 4)], [(0,)]),
+}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_master_is_split_where_it_reverses(name):
+    ref = reference(name)
+    c = ref.trajectory.contour
+    intervals, merged = SPLITS[name]
+    assert [(s.t_start, s.t_end) for s in ref.segments] == intervals
+    assert [s.contour_segments for s in ref.segments] == merged
+    for s in ref.segments:
+        # Independently: the sign of the master's velocity from the exact IK, inside the interval.
+        t = np.linspace(s.t_start, s.t_end, 2003)[1:-1]
+        t = t[np.min(np.abs(t[:, None] - c.boundaries[None, :]), axis=1) > 1e-3]
+        assert np.all(np.sign(master_velocity_fd(c, t)) == s.direction)
+        q_m = ref.trajectory.sample(np.linspace(s.t_start, s.t_end, 20001))[0][:, 0]
+        assert s.q_min == pytest.approx(q_m.min(), abs=1e-12) and s.q_max == pytest.approx(q_m.max(), abs=1e-12)
+    # Consecutive master segments have opposite directions (merging is complete).
+    d = [s.direction for s in ref.segments]
+    assert all(a != b for a, b in zip(d, d[1:]))
+    assert ref.describe().count("\n") == len(ref.segments) - 1
+
+
+def test_segment_schedule_is_by_time():
+    ref = reference("zigzag")
+    assert [ref.segment_at(t) for t in (-1.0, 0.0, 0.999, 1.0, 2.5, 3.0, 4.0, 9.0)] == [0, 0, 0, 1, 2, 3, 3, 3]
+    # A master angle that belongs to another segment's range does not switch the segment.
+    seg, *_ = ref.lookup(0.5, ref.segments[3].q_max)
+    assert seg is ref.segments[0]
+
+
+@pytest.mark.parametrize("name, segment, interval", [("diamond", 2, "1.500 .. 3.000"),
+                                                     ("epitrochoid", 1, "0.000 .. 4.000")])
+def test_master_reversing_inside_a_segment_is_an_error_naming_it(name, segment, interval):
+    c = paper_contour(name)
+    jt = JointTrajectory(arm(), c, options=IKOptions(elbow=-1))
+    with pytest.raises(SegmentError, match=rf"reverses inside contour segment {segment} \(t = {interval} s\)") as exc:
+        PositionDomainReference(jt)
+    t_near = float(re.search(r"near t = ([\d.]+) s", str(exc.value)).group(1))
+    # The turning point, found independently: the root of the exact IK's master velocity.
+    t0, t1 = c.boundaries[segment - 1], c.boundaries[segment]
+    t = np.linspace(t0, t1, 801)[1:-1]
+    v = master_velocity_fd(c, t, elbow=-1)
+    i = np.flatnonzero(np.sign(v) != np.sign(v[0]))[0]
+    t_turn = brentq(lambda x: master_velocity_fd(c, x, elbow=-1)[0], t[i - 1], t[i])
+    assert t_near == pytest.approx(t_turn, abs=5e-3)
+
+
+def _still_master_path(u, q1=0.3):
+    """Poses of the Table 1 arm with joint 1 at ``q1`` while joints 2 and 3 move (by hand-written FK)."""
+    u = np.asarray(u, dtype=float)
+    q12 = q1 + 1.0 + 0.6 * u
+    q123 = q12 - 0.5 - 0.4 * u
+    x = L1 * np.cos(q1) + L2 * np.cos(q12) + L3 * np.cos(q123)
+    y = L1 * np.sin(q1) + L2 * np.sin(q12) + L3 * np.sin(q123)
+    return np.stack([x, y, q123], 1)
+
+
+def test_master_that_does_not_move_is_an_error_naming_the_interval():
+    still = FunctionSegment(_still_master_path, 1.5)
+    jt = JointTrajectory(arm(), Contour("still", (still,)))
+    assert np.abs(jt.sample(np.linspace(0, 1.5, 101))[1][:, 0]).max() < 1e-8
+    with pytest.raises(SegmentError, match=r"'joint1' does not move in contour segment 1 \(t = 0.000 .. 1.500 s\)"):
+        PositionDomainReference(jt)
+    # The same stretch after a segment in which the master turns joint 1 from 0.1 to 0.3 rad: segment 2.
+    lead_in = FunctionSegment(lambda u: _still_master_path(np.zeros_like(u), q1=0.1 + 0.2 * np.asarray(u)), 0.8)
+    jt = JointTrajectory(arm(), Contour("moves_then_still", (lead_in, still)))
+    with pytest.raises(SegmentError, match=r"does not move in contour segment 2 \(t = 0.800 .. 2.300 s\)"):
+        PositionDomainReference(jt)
+
+
+# ---------------------------------------------------------------- saturation beyond the range
+@pytest.mark.parametrize("name", NAMES)
+def test_saturation_stays_within_margin(name):
+    ref = reference(name)
+    w = ref.margin
+    for s in ref.segments:
+        t = 0.5 * (s.t_start + s.t_end)
+        for q in (s.q_max + 1e-4, s.q_max + 0.1, s.q_max + 100.0, s.q_min - 1e-4, s.q_min - 100.0):
+            x, dsat = ref.saturate(s, q)
+            assert s.q_min - w <= x <= s.q_max + w and 0.0 <= dsat <= 1.0
+            _, v, d, dd, dsat2 = ref.lookup(t, q)
+            piece = s.pieces[int(s.piece_at(x))]
+            np.testing.assert_allclose(v, piece(x)[0], atol=1e-15)
+            np.testing.assert_allclose(ref.sample(t, q)[0][0], v, atol=1e-15)
+            assert dsat2 == dsat
+        inside = 0.5 * (s.q_min + s.q_max)
+        assert ref.saturate(s, inside) == (inside, 1.0)
+
+
+@pytest.mark.parametrize("name", ["zigzag", "circle"])
+def test_saturated_lookup_is_c2_at_the_bounds(name):
+    ref = reference(name)
+    for s in ref.segments:
+        t = 0.5 * (s.t_start + s.t_end)
+
+        def g(q):
+            """q_sd and d q_sd / d q_m (chain rule through the saturation) at a measured master angle."""
+            _, v, d, _, dsat = ref.lookup(t, q)
+            return v, d * dsat
+
+        for bound, out in ((s.q_max, +1), (s.q_min, -1)):
+            # Inside the range the lookup is the interpolant itself.
+            _, v_in, d_in, dd_in, _ = ref.lookup(t, bound)
+            eps = 1e-9
+            v_out, g1_out = g(bound + out * eps)
+            _, g1_far = g(bound + out * 2 * eps)
+            scale = np.abs(v_in).max() + np.abs(d_in).max() + np.abs(dd_in).max()
+            # C0 and C1: value and slope just outside approach those at the bound.
+            np.testing.assert_allclose(v_out, v_in, atol=1e-8 * scale)
+            np.testing.assert_allclose(g1_out, d_in, atol=1e-6 * scale)
+            # C2: the outside slope changes at the inside curvature (the saturation's own second
+            # derivative vanishes at the bound; its third, -2 / margin^2, enters at O(eps / margin^2)).
+            np.testing.assert_allclose((g1_far - g1_out) / (out * eps), dd_in, atol=1e-2 * scale)
+            # The reported d(saturated)/d(q_m) is the saturation's derivative.
+            h = 1e-7
+            x_p, _ = ref.saturate(s, bound + out * (5e-4 + h))
+            x_m, _ = ref.saturate(s, bound + out * (5e-4 - h))
+            assert ref.saturate(s, bound + out * 5e-4)[1] == pytest.approx((x_p - x_m) / (2 * h * out), rel=1e-6)
