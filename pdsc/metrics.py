@@ -2,7 +2,8 @@
 
 Each is summarised by the mean and standard deviation of its absolute value
 and its maximum absolute value, over all samples of the whole contour
-(``psc-law.md``).
+(``psc-law.md``). The SD is the population one (ddof = 0): the samples are the
+whole run, not a draw from it.
 
 **Reading** (Sec. 5 of the paper): the time-domain controllers are sampled at
 the log rate (1 kHz); the position-domain controllers "sample the master

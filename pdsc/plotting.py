@@ -14,11 +14,11 @@ import numpy as np
 COLORS = {"TDC-PD": "tab:blue", "PSC": "tab:orange", "PDC-PD": "tab:green", "PDSC": "tab:red"}
 
 
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    return plt
+def _figure(**kwargs):
+    # A bare Figure, not pyplot's: no backend is switched (a Jupyter kernel keeps its
+    # inline backend) and nothing is left registered with pyplot after saving.
+    from matplotlib.figure import Figure
+    return Figure(**kwargs)
 
 
 def error_figure(cases, quantity, title):
@@ -27,10 +27,10 @@ def error_figure(cases, quantity, title):
     Controllers whose errors cover different joints (PSC's synchronization errors
     span all joints, the position-domain ones the slaves) share the subplots by joint.
     """
-    plt = _plt()
     series = [getattr(c.metrics, quantity) for c in cases]
     joints = list(dict.fromkeys(j for s in series for j in s.joints))
-    fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.2 * len(joints) + 0.6), sharex=True, squeeze=False)
+    fig = _figure(figsize=(8, 2.2 * len(joints) + 0.6))
+    axes = fig.subplots(len(joints), 1, sharex=True, squeeze=False)
     for c, s in zip(cases, series):
         for i, j in enumerate(s.joints):
             axes[joints.index(j), 0].plot(c.metrics.t, s.values[:, i], lw=0.8, color=COLORS.get(c.controller),
@@ -48,8 +48,8 @@ def error_figure(cases, quantity, title):
 
 def path_figure(cases, contour, amplification=50.0):
     """Desired path and each controller's actual path, with the error scaled by ``amplification``."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig = _figure(figsize=(6, 6))
+    ax = fig.subplots()
     path = contour.sample_path()
     ax.plot(path[:, 0], path[:, 1], "k-", lw=1.5, label="desired")
     for c in cases:
@@ -69,7 +69,6 @@ def path_figure(cases, contour, amplification=50.0):
 
 def study_figures(results, config, out_dir):
     """Write the figures of every contour of a study to ``out_dir``; returns the paths."""
-    plt = _plt()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -86,7 +85,6 @@ def study_figures(results, config, out_dir):
         for kind, fig in figs.items():
             p = out / f"{name}_{kind}.png"
             fig.savefig(p, dpi=110)
-            plt.close(fig)
             written.append(p)
     return written
 

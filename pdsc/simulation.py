@@ -51,8 +51,10 @@ class SolverOptions:
     max_steps : int
         Solver steps after which the run is declared stalled.
     zoh_rate : float or None
-        If given, the controller is sampled at this rate (Hz) and held between
-        samples (zero-order hold) instead of acting in continuous time.
+        If given, the controller's torque is sampled at this rate (Hz) and held
+        between samples (zero-order hold) instead of acting in continuous time. A
+        controller's internal state (PSC's integral coupling) keeps integrating
+        continuously between samples: the hold is of the torque only.
     """
 
     method: str = "Radau"

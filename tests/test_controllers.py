@@ -55,7 +55,7 @@ def desired(traj, t):
     return q[0], v[0]
 
 
-def slave_law(gains, traj, ref, t, theta, theta_dot, v_min=0.05, B=None, form="max"):
+def slave_law(gains, ref, t, theta, theta_dot, v_min=0.05, B=None, form="max"):
     """Eq. (12) with the divisor of psc-law.md: Kps (I+BT) e_s + Kds (I+BT) ed_s / w."""
     Kp, Kd = np.asarray(gains.Kp), np.asarray(gains.Kd)
     B = np.asarray(gains.B if B is None else B, dtype=float)
@@ -212,7 +212,7 @@ def test_pdsc_one_step_eq12_and_eq13_increasing_master(zigzag, t):
     assert theta_dot[0] > 0.2  # the first zigzag segment: master increasing, well above the floor
     pdsc = PositionDomainSynchronizationControl(g, traj, ref)
     tau = pdsc.torque(t, theta, theta_dot, np.zeros(0))
-    expected_s, (e_s, ed_s, sigma, IBT) = slave_law(g, traj, ref, t, theta, theta_dot)
+    expected_s, (e_s, ed_s, sigma, IBT) = slave_law(g, ref, t, theta, theta_dot)
     assert sigma == 1
     np.testing.assert_allclose(tau[1:], expected_s, rtol=1e-9)
     # Eq. (13): tau_s = Kps e*_s + Kds ed*_s / qd_m with e* = e + B eps, eps = T e.
@@ -233,7 +233,7 @@ def test_pdsc_decreasing_master_divides_by_its_progress(zigzag, t):
     assert theta_dot[0] < -0.2
     pdsc = PositionDomainSynchronizationControl(g, traj, ref)
     tau = pdsc.torque(t, theta, theta_dot, np.zeros(0))
-    expected_s, (e_s, ed_s, sigma, IBT) = slave_law(g, traj, ref, t, theta, theta_dot)
+    expected_s, (e_s, ed_s, sigma, IBT) = slave_law(g, ref, t, theta, theta_dot)
     assert sigma == -1
     np.testing.assert_allclose(tau[1:], expected_s, rtol=1e-9)
     # w = -qd_m = |qd_m|: Eq. (13)'s derivative term times sigma = -1.
@@ -256,7 +256,7 @@ def test_master_rate_floor(zigzag, t, qd_m, divisor):
     theta_dot[0] = qd_m
     pdsc = PositionDomainSynchronizationControl(g, traj, ref, MasterRateFloor(v_min=0.05))
     tau = pdsc.torque(t, theta, theta_dot, np.zeros(0))
-    _, (e_s, ed_s, _, IBT) = slave_law(g, traj, ref, t, theta, theta_dot)
+    _, (e_s, ed_s, _, IBT) = slave_law(g, ref, t, theta, theta_dot)
     expected = np.diag(g.Kp[1:]) @ IBT @ e_s + np.diag(g.Kd[1:]) @ IBT @ ed_s / divisor
     np.testing.assert_allclose(tau[1:], expected, rtol=1e-9)
 
@@ -288,7 +288,7 @@ def test_smooth_floor_form(zigzag, qd_m):
     theta, theta_dot = perturbed_state(traj, 0.5, np.random.default_rng(8))
     theta_dot[0] = qd_m
     pdsc = PositionDomainSynchronizationControl(g, traj, ref, MasterRateFloor(v_min=0.05, form="smooth"))
-    expected, _ = slave_law(g, traj, ref, 0.5, theta, theta_dot, form="smooth")
+    expected, _ = slave_law(g, ref, 0.5, theta, theta_dot, form="smooth")
     np.testing.assert_allclose(pdsc.torque(0.5, theta, theta_dot, np.zeros(0))[1:], expected, rtol=1e-9)
 
 
@@ -306,7 +306,7 @@ def test_pdc_pd_is_pdsc_with_zero_B(zigzag, t):
     for a, b in zip(pdc.partials(t, theta, theta_dot, np.zeros(0)), zero_B.partials(t, theta, theta_dot, np.zeros(0))):
         np.testing.assert_array_equal(a, b)
     # PDC-PD's law: tau_s = Kps e_s + Kds e_s', master on the time-domain PD.
-    _, (e_s, ed_s, sigma, _) = slave_law(g, traj, ref, t, theta, theta_dot)
+    _, (e_s, ed_s, sigma, _) = slave_law(g, ref, t, theta, theta_dot)
     w = max(sigma * theta_dot[0], 0.05)
     np.testing.assert_allclose(tau[1:], np.diag(g.Kp[1:]) @ e_s + np.diag(g.Kd[1:]) @ ed_s / w, rtol=1e-9)
     assert tau[0] == pytest.approx(master_law(g, traj, t, theta, theta_dot), rel=1e-10)

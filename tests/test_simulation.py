@@ -161,12 +161,17 @@ def test_tdc_pd_agrees_with_an_independent_tight_integration(robot, contours):
 
 # ------------------------------------------------------------------ default tolerances
 @pytest.mark.slow
-@pytest.mark.parametrize("contour", ["zigzag", "epitrochoid"])
-def test_statistics_stable_when_tolerances_are_tightened_100x(contour):
+@pytest.mark.parametrize("contour, controllers", [
+    ("zigzag", CONTROLLERS),
+    ("epitrochoid", CONTROLLERS),
+    # Merged master segments: the position-domain lookup switches pieces at a junction.
+    ("diamond", ("PDC-PD", "PDSC")),
+], ids=["zigzag", "epitrochoid", "diamond-position-domain"])
+def test_statistics_stable_when_tolerances_are_tightened_100x(contour, controllers):
     config = StudyConfig()
     prepared = prepare(config, contour)
     tight = replace(config, solver=config.solver.tightened(100.0))
-    for name in CONTROLLERS:
+    for name in controllers:
         a = run_case(config, contour, name, prepared=prepared)
         b = run_case(tight, contour, name, prepared=prepared)
         assert a.error is None and b.error is None

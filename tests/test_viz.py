@@ -20,10 +20,10 @@ import subprocess
 import sys
 import textwrap
 import time
+import types
 import urllib.error
 import urllib.request
 import uuid
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -31,12 +31,13 @@ import pytest
 import umsgpack
 from matplotlib.colors import rgb_to_hsv
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from browser import TAG_VARIABLE, Chromium, require_chromium, tagged_processes
 from pdsc.errors import PdscError
 from pdsc.robot import load_robot
 from pdsc.viz import (CameraView, LiveDrawing, MeshcatScene, MeshcatServer, MeshcatServerError, MeshcatTrace,
-                      SceneStyle, serve_until_interrupt, tube_mesh)
+                      SceneStyle, study_observers, tube_mesh)
 from pdsc.viz.geometry import parse_color
 
 W, H = 800, 600
@@ -221,6 +222,15 @@ def wait_pieces(browser, label, pieces, probe=None):
         expr = expr.replace("viewer.", probe + ".")
     browser.wait_for(f"{expr} === {pieces}")
     browser.next_frames()
+
+
+def track(clip, name):
+    """Key times and values of a track of an animation clip (flat arrays or typed arrays)."""
+    (tr,) = [tr for tr in clip["tracks"] if tr["name"] == name]
+    times, values = (np.frombuffer(x.data, dtype=np.float32) if isinstance(x, umsgpack.Ext) else np.asarray(x)
+                     for x in (tr["times"], tr["values"]))
+    values = values.reshape(len(times), -1)
+    return times, values[:, 0] if values.shape[1] == 1 else values
 
 
 def scene_commands(html):
@@ -452,7 +462,7 @@ def test_bad_run_input_names_what_is_wrong(robot):
             scene.extend_trace("A", [[0.0, 0.0]])
         with pytest.raises(PdscError, match=r"on_log got 2 times and joint angles of shape \(1, 3\)"):
             observer.on_log([0.0, 0.001], [[0.0, 0.0, 0.0]])
-        with pytest.raises(PdscError, match=r"no run labelled 'B' in the scene \(runs: A\)"):
+        with pytest.raises(PdscError, match=r"no run 'B' in the scene \(runs: A\)"):
             scene.extend_trace("B", [[0.0, 0.0, 0.0]])
         with pytest.raises(PdscError, match="3 log times but 2 rows"):
             observer.on_finish([0, 1, 2], np.zeros((2, 3)))
@@ -465,8 +475,9 @@ class RecordingScene:
     def __init__(self):
         self.calls = []
 
-    def add_run(self, robot, desired, label):
+    def add_run(self, robot, desired, label, group=None):
         self.calls.append(("add", label))
+        return types.SimpleNamespace(key=label)
 
     def extend_trace(self, label, theta):
         self.calls.append(("extend", np.array(theta)))
@@ -551,26 +562,29 @@ def test_finished_run_redraws_the_whole_log_and_loads_a_growing_replay(robot):
     (anim,) = [c for c in commands if c["type"] == "set_animation"]
     assert anim["options"]["play"] is False
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
+    assert {c["fps"] for c in clips.values()} == {20}
     # Pieces appear one after another as the replay goes.
     appear = []
     for p in pieces:
-        keys = {tr["name"]: tr["keys"] for tr in clips[p]["tracks"]}[".visible"]
-        shown = [k["time"] for k in keys if k["value"]]
-        assert len(shown) == 1 and all(not k["value"] for k in keys if k["time"] < shown[0])
-        appear.append(shown[0])
+        times, shown = track(clips[p], ".visible")
+        assert shown[-1] and not np.any(shown[:-1]) and np.all(np.diff(times) > 0)
+        appear.append(times[-1])
     assert appear == sorted(appear) and appear[-1] == n_frames - 1 and appear[0] <= 1
     # The last link moves as the log says: its placement at each frame time.
-    last = [p for p in clips if p.endswith("/robot/visuals/" + robot.visual_model.geometryObjects[-1].name)]
-    (path,) = last
-    tracks = {tr["name"]: tr["keys"] for tr in clips[path]["tracks"]}
+    (path,) = [p for p in clips if p.endswith("/robot/visuals/" + robot.visual_model.geometryObjects[-1].name)]
+    frames, position = track(clips[path], ".position")
+    _, quaternion = track(clips[path], ".quaternion")
+    np.testing.assert_array_equal(frames, np.arange(n_frames))
     data = robot.model.createData()
     gdata = robot.visual_model.createData()
-    for key in tracks[".position"][::7]:
-        tk = min(key["time"] / 20.0, t[-6])
-        th = np.array([np.interp(tk, t[:-5], theta[:-5, j]) for j in range(3)])
+    for k in range(0, n_frames, 7):
+        tk = min(k / 20.0, t[valid - 1])
+        th = np.array([np.interp(tk, t[:valid], theta[:valid, j]) for j in range(3)])
         pin.forwardKinematics(robot.model, data, robot.configuration(th))
         pin.updateGeometryPlacements(robot.model, data, robot.visual_model, gdata)
-        np.testing.assert_allclose(key["value"], gdata.oMg[len(gdata.oMg) - 1].translation, atol=1e-6)
+        placement = gdata.oMg[len(gdata.oMg) - 1]
+        np.testing.assert_allclose(position[k], placement.translation, atol=1e-6)
+        np.testing.assert_allclose(Rotation.from_quat(quaternion[k]).as_matrix(), placement.rotation, atol=1e-6)
 
 
 def test_runs_get_their_own_colours_and_earlier_arms_are_hidden(robot):
@@ -589,6 +603,47 @@ def test_runs_get_their_own_colours_and_earlier_arms_are_hidden(robot):
     colours = {c["path"].split("/")[4]: c["object"]["materials"][0]["color"] for c in commands
                if c["type"] == "set_object" and "/trace/" in c["path"]}
     assert colours == {"PDSC": 0xD62728, "TDC-PD": 0x000080, "PSC": 0x9467BD}
+
+
+def test_a_study_draws_each_contour_as_a_group_with_one_colour_per_controller(robot):
+    from pdsc.study import StudyConfig, run_study
+
+    config = StudyConfig(contours=("zigzag", "circle"), controllers=("PDSC", "TDC-PD"), t_end=0.3, jobs=1)
+    out = []
+    scene, observers_for = study_observers(MeshcatScene(), stream=_Lines(out))
+    with scene:
+        results = run_study(config, observers_for=observers_for)
+        assert out == [f"Meshcat viewer: {scene.url}\n"]
+        assert list(scene.runs) == ["zigzag/PDSC", "zigzag/TDC-PD", "circle/PDSC", "circle/TDC-PD"]
+        assert scene.legend() == {"PDSC": RED, "TDC-PD": PURPLE}
+        for case in results:
+            run = scene.runs[f"{case.contour}/{case.controller}"]
+            assert run.finished and run.pieces > 0
+            theta = case.simulation.theta
+            kept = np.union1d(np.arange(0, len(theta), scene.style.trace_stride), [len(theta) - 1])
+            np.testing.assert_allclose(run.points, ee_path(robot, theta[kept]), atol=1e-9)
+        commands = scene_commands(scene.static_html())
+    visibility = [(c["path"], c["value"]) for c in commands
+                  if c["type"] == "set_property" and c["property"] == "visible" and c["path"].count("/") == 4]
+    assert visibility == [("/meshcat/pdsc/runs/zigzag", False)]
+    animated = {a["path"].split("/")[4] for c in commands if c["type"] == "set_animation" for a in c["animations"]}
+    assert animated == {"zigzag", "circle"}
+
+
+class _Lines:
+    """A write()-able that collects printed lines into a list."""
+
+    def __init__(self, lines):
+        self.lines, self._buffer = lines, ""
+
+    def write(self, text):
+        self._buffer += text
+        while "\n" in self._buffer:
+            line, self._buffer = self._buffer.split("\n", 1)
+            self.lines.append(line + "\n")
+
+    def flush(self):
+        pass
 
 
 # ---------------------------------------------------------------------- in the browser

@@ -5,6 +5,7 @@
   them as a Meshcat animation, exports static HTML and notebook cells;
 - :class:`MeshcatTrace` is the simulation observer (``on_start``, ``on_log``,
   ``on_finish``) that draws a run while it is computed;
+- :func:`study_observers` gives :func:`pdsc.study.run_study` a live viewer;
 - :func:`serve_until_interrupt` keeps the viewer up for the user until Ctrl-C.
 """
 
@@ -31,12 +32,47 @@ __all__ = [
     "RunTrace",
     "SceneStyle",
     "serve_until_interrupt",
+    "study_observers",
     "tube_mesh",
 ]
 
 
+def study_observers(scene: MeshcatScene | None = None, live: LiveDrawing = LiveDrawing(), stream=None):
+    """A viewer for a study: the scene, and the ``observers_for`` that ``run_study`` takes.
+
+    Each (contour, controller) run is drawn by its own :class:`MeshcatTrace`,
+    grouped by contour: a controller keeps its colour on every contour, and the
+    viewer shows the contour being run (the others stay in its scene tree).
+
+    Parameters
+    ----------
+    scene : MeshcatScene, optional
+        Default: a new scene with its own server.
+    live : LiveDrawing
+    stream : file, optional
+        Where the viewer's URL is printed, right away so that the runs can be
+        watched (default ``sys.stdout``).
+
+    Returns
+    -------
+    scene : MeshcatScene
+    observers_for : callable
+        ``observers_for(contour, controller) -> [MeshcatTrace]``; the contour may be
+        a name or an object with a ``name``.
+    """
+    scene = MeshcatScene() if scene is None else scene
+    print(f"Meshcat viewer: {scene.url}", file=sys.stdout if stream is None else stream, flush=True)
+
+    def observers_for(contour, controller):
+        return [MeshcatTrace(scene, live, group=contour if isinstance(contour, str) else contour.name)]
+
+    return scene, observers_for
+
+
 def serve_until_interrupt(scene: MeshcatScene, stream=None, poll_interval=0.5) -> bool:
     """Print the viewer's URL and keep the server up until Ctrl-C, then close the scene.
+
+    The replay animation of the finished runs is loaded first (not playing).
 
     Parameters
     ----------
@@ -53,6 +89,7 @@ def serve_until_interrupt(scene: MeshcatScene, stream=None, poll_interval=0.5) -
         itself (it was killed, say).
     """
     out = sys.stdout if stream is None else stream
+    scene.replay(play=False)
     print(f"Meshcat viewer: {scene.url}", file=out)
     for label, color in scene.legend().items():
         print(f"  {label}: {color}", file=out)

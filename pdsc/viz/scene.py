@@ -2,18 +2,22 @@
 
 Layout of the scene tree (under ``/meshcat/pdsc``)::
 
-    runs/<label>/desired      the desired contour, a one-pixel line
-    runs/<label>/trace/...    the end-effector trace, tube pieces in the run's colour
-    runs/<label>/robot/...    the arm (Pinocchio's MeshcatVisualizer, URDF visuals)
+    runs/[<group>/]<label>/desired      the desired contour, a one-pixel line
+    runs/[<group>/]<label>/trace/...    the end-effector trace, tube pieces in the label's colour
+    runs/[<group>/]<label>/robot/...    the arm (Pinocchio's MeshcatVisualizer, URDF visuals)
 
-Each run has its own colour and its own arm; starting a run hides the arms of
-the earlier ones (they stay in the viewer's scene tree, where they can be
-switched back on) and keeps their traces, so that controllers overlay. While a
-run goes, :meth:`MeshcatScene.extend_trace` adds a piece of trace and moves the
-arm; :meth:`MeshcatScene.finish_run` redraws the whole trace from the complete
-log, in as many pieces as the replay animation needs to make it grow, and
-loads the animation of every finished run (without playing it, so that a
-static export shows the final picture).
+A run is named by its label (the controller) and optionally a group (the
+contour): the colour belongs to the label, so a controller has the same colour
+on every contour. Each run has its own arm; starting a run hides the arms of
+the earlier ones and the groups other than its own (all stay in the viewer's
+scene tree, where they can be switched back on) and keeps the traces of its
+group, so that controllers overlay. While a run goes,
+:meth:`MeshcatScene.extend_trace` adds a piece of trace and moves the arm;
+:meth:`MeshcatScene.finish_run` redraws the whole trace from the complete log,
+in as many pieces as the replay animation needs to make it grow. The replay
+animation of all finished runs is loaded when asked for (:meth:`MeshcatScene.replay`)
+and before a static export, without playing there, so that the export shows
+the final picture.
 """
 
 from __future__ import annotations
@@ -26,7 +30,6 @@ from pathlib import Path
 from typing import Mapping
 
 import meshcat
-import meshcat.animation
 import meshcat.geometry as mg
 import meshcat.visualizer
 import numpy as np
@@ -91,7 +94,7 @@ class SceneStyle:
     show_axes: bool = False
     replay_fps: int = 30
     replay_speed: float = 1.0
-    max_replay_segments: int = 200
+    max_replay_segments: int = 60
 
     def __post_init__(self):
         if not self.trace_radius > 0:
@@ -123,6 +126,7 @@ class RunTrace:
     Attributes
     ----------
     label : str
+    group : str or None
     color : str
         ``"#rrggbb"`` of its trace.
     robot : pdsc.robot.Robot
@@ -137,6 +141,7 @@ class RunTrace:
     """
 
     label: str
+    group: str | None
     color: str
     robot: object = field(repr=False)
     desired: np.ndarray = field(repr=False)
@@ -147,12 +152,16 @@ class RunTrace:
     _data: object = field(default=None, repr=False)
     _visual_data: object = field(default=None, repr=False)
     _seen: int = field(default=0, repr=False)
-    _poses: dict = field(default_factory=dict, repr=False)
-    _appear: dict = field(default_factory=dict, repr=False)
+    _tracks: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def key(self) -> str:
+        """The run's name in :attr:`MeshcatScene.runs`: ``label`` or ``group/label``."""
+        return self.label if self.group is None else f"{self.group}/{self.label}"
 
     @property
     def path(self) -> str:
-        return f"{ROOT}/runs/{self.label}"
+        return f"{ROOT}/runs/{self.key}"
 
 
 def _talks_to_server(method):
@@ -246,6 +255,27 @@ class _Window(meshcat.visualizer.ViewerWindow):
             self.zmq_socket = None
 
 
+class _SetAnimation:
+    """A ``set_animation`` command with its key frames as typed arrays.
+
+    meshcat's own Animation sends every key as a ``{time, value}`` map, which takes
+    seconds to pack for a study's runs; three.js also reads a track given as flat
+    ``times`` and ``values`` arrays (its own JSON form), which the viewer's
+    msgpack decoder turns into Float32Arrays directly.
+    """
+
+    def __init__(self, animations, play, repetitions):
+        self.animations, self.play, self.repetitions = animations, bool(play), int(repetitions)
+
+    def lower(self):
+        return {"type": "set_animation", "path": "", "animations": self.animations,
+                "options": {"play": self.play, "repetitions": self.repetitions}}
+
+
+def _float32(values):
+    return umsgpack.Ext(0x17, np.ascontiguousarray(values, dtype=np.float32).tobytes())
+
+
 class MeshcatScene:
     """A Meshcat viewer showing robot runs; owns its server unless given one.
 
@@ -298,6 +328,8 @@ class MeshcatScene:
         self.vis = meshcat.Visualizer(window=self._window)
         self.web_url = self._window.web_url
         self.runs: dict[str, RunTrace] = {}
+        self._replay_loaded = True
+        self._hidden_groups: set[str] = set()
         self._colors: dict[str, int] = {}
         self._frame_points = np.zeros((0, 3))
         self.frame: CameraFrame | None = None
@@ -337,7 +369,7 @@ class MeshcatScene:
 
     def legend(self) -> dict[str, str]:
         """Label -> trace colour of every run in the scene."""
-        return {label: run.color for label, run in self.runs.items()}
+        return {run.label: run.color for run in self.runs.values()}
 
     # ------------------------------------------------------------------ camera
     @_talks_to_server
@@ -371,10 +403,10 @@ class MeshcatScene:
 
     # ------------------------------------------------------------------ runs
     @_talks_to_server
-    def add_run(self, robot, desired_path_world, label) -> RunTrace:
+    def add_run(self, robot, desired_path_world, label, group=None) -> RunTrace:
         """Start drawing a run: its desired contour, and its arm (no trace yet).
 
-        A run with the same label replaces the earlier one.
+        A run with the same label and group replaces the earlier one.
 
         Parameters
         ----------
@@ -382,10 +414,18 @@ class MeshcatScene:
         desired_path_world : (N, 3) array
             Desired end-effector positions, world frame.
         label : str
-            Name of the run (the controller's); it is a node of the scene tree, so it
-            cannot contain '/'.
+            Name of the run (the controller's); it gives the trace its colour. It is a
+            node of the scene tree, so it cannot contain '/'.
+        group : str, optional
+            What the run belongs to (the contour); runs of other groups are hidden.
+
+        Returns
+        -------
+        RunTrace
+            Its ``key`` names the run in :meth:`extend_trace` and :meth:`finish_run`.
         """
-        label = _check_label(label)
+        label = _check_name(label, "run label")
+        group = None if group is None else _check_name(group, "run group")
         desired = np.asarray(desired_path_world, dtype=float)
         if desired.ndim != 2 or desired.shape[1] != 3 or len(desired) < 2:
             raise PdscError(f"desired path of run {label!r} must be an (N, 3) array with N >= 2, "
@@ -393,12 +433,19 @@ class MeshcatScene:
         if not np.all(np.isfinite(desired)):
             bad = int(np.argmax(~np.all(np.isfinite(desired), axis=1)))
             raise PdscError(f"desired path of run {label!r} has a non-finite point at row {bad}: {desired[bad]}")
-        if label in self.runs:
-            self.vis[self.runs[label].path].delete()
+        run = RunTrace(label, group, self.color_of(label), robot, desired, np.zeros((0, 3)))
+        if run.key in self.runs:
+            self.vis[run.path].delete()
+            del self.runs[run.key]
         for other in self.runs.values():
-            if other.label != label:
-                self.vis[f"{other.path}/robot"].set_property("visible", False)
-        run = RunTrace(label, self.color_of(label), robot, desired, np.zeros((0, 3)))
+            self.vis[f"{other.path}/robot"].set_property("visible", False)
+        groups = {r.group for r in self.runs.values() if r.group is not None}
+        for g in sorted(groups - {group} - self._hidden_groups):
+            self.vis[f"{ROOT}/runs/{g}"].set_property("visible", False)
+            self._hidden_groups.add(g)
+        if group in self._hidden_groups:
+            self.vis[f"{ROOT}/runs/{group}"].set_property("visible", True)
+            self._hidden_groups.discard(group)
         run._data = robot.model.createData()
         if robot.visual_model is not None and robot.visual_model.ngeoms > 0:
             viz = MeshcatVisualizer(robot.model, None, robot.visual_model, data=run._data)
@@ -406,7 +453,7 @@ class MeshcatScene:
             viz.loadViewerModel(rootNodeName=f"{run.path}/robot")
             run._visualizer = viz
             run._visual_data = viz.visual_data
-        self.runs[label] = run
+        self.runs[run.key] = run
         # Until the first samples come, the arm stands in its neutral configuration
         # (not with every link piled up at the origin).
         pin.framesForwardKinematics(robot.model, run._data, robot.q0)
@@ -419,17 +466,18 @@ class MeshcatScene:
         return run
 
     @_talks_to_server
-    def extend_trace(self, label, theta) -> None:
+    def extend_trace(self, key, theta) -> None:
         """Draw the trace of newly logged samples and move the arm to the last one.
 
         Parameters
         ----------
-        label : str
+        key : str
+            The run's :attr:`RunTrace.key` (its label when it has no group).
         theta : (k, nv) array
             Joint angles of consecutive log samples; rows with a non-finite entry are
             skipped.
         """
-        run = self._run(label)
+        run = self._run(key)
         theta = _angles(run, theta)
         first = run._seen
         run._seen += len(theta)
@@ -450,32 +498,33 @@ class MeshcatScene:
             self._include_in_frame(self._robot_extent(run))
 
     @_talks_to_server
-    def finish_run(self, label, t, theta) -> None:
-        """Redraw a run from its complete log and load the replay animation.
+    def finish_run(self, key, t, theta) -> None:
+        """Redraw a run from its complete log and prepare its replay animation.
 
         The camera is refitted if the arm left the picture during the run.
 
         Parameters
         ----------
-        label : str
+        key : str
+            The run's :attr:`RunTrace.key`.
         t : (K,) array
             Log times (s).
         theta : (K, nv) array
             Joint angles; samples with a non-finite time or angle (a diverged run) are
             left out.
         """
-        run = self._run(label)
+        run = self._run(key)
         theta = _angles(run, theta)
         t = np.asarray(t, dtype=float).reshape(-1)
         if len(t) != len(theta):
-            raise PdscError(f"run {label!r}: {len(t)} log times but {len(theta)} rows of joint angles")
+            raise PdscError(f"run {key!r}: {len(t)} log times but {len(theta)} rows of joint angles")
         ok = np.isfinite(t) & np.all(np.isfinite(theta), axis=1)
         t, theta = t[ok], theta[ok]
         self.vis[f"{run.path}/trace"].delete()
-        run.pieces, run.points, run._poses, run._appear = 0, np.zeros((0, 3)), {}, {}
+        run.pieces, run.points, run._tracks = 0, np.zeros((0, 3)), {}
         run.finished = True
+        self._replay_loaded = False
         if len(t) == 0:
-            self._send_replay(play=False)
             return
         fps, speed = int(self.style.replay_fps), float(self.style.replay_speed)
         n_frames = int(np.ceil((t[-1] - t[0]) * fps / speed)) + 1
@@ -495,21 +544,31 @@ class MeshcatScene:
             name = f"{run.pieces:04d}"
             if self._draw_piece(run, name, piece):
                 run.pieces += 1
-                run._appear[f"{run.path}/trace/{name}"] = min(
-                    n_frames - 1, int(np.ceil((edges[s + 1] - t[0]) * fps / speed - 1e-9)))
+                frame = min(n_frames - 1, int(np.ceil((edges[s + 1] - t[0]) * fps / speed - 1e-9)))
+                times, values = ([0], [True]) if frame == 0 else ([0, frame], [False, True])
+                run._tracks[f"{run.path}/trace/{name}"] = [
+                    {"name": ".visible", "type": "boolean", "times": times, "values": values}]
         run.points = points
         if run._visualizer is not None:
             times = np.minimum(t[0] + np.arange(n_frames) * speed / fps, t[-1])
             frames = np.column_stack([np.interp(times, t, theta[:, j]) for j in range(theta.shape[1])])
             model, vmodel = run.robot.model, run.robot.visual_model
-            names = [run._visualizer.getViewerNodeName(g, pin.GeometryType.VISUAL) for g in vmodel.geometryObjects]
-            poses = {name: [] for name in names}
-            for th in frames:
+            n_geom = vmodel.ngeoms
+            position = np.empty((n_geom, n_frames, 3))
+            quaternion = np.empty((n_geom, n_frames, 4))
+            for k, th in enumerate(frames):
                 pin.forwardKinematics(model, run._data, run.robot.configuration(th))
                 pin.updateGeometryPlacements(model, run._data, vmodel, run._visual_data)
-                for name, placement in zip(names, run._visual_data.oMg):
-                    poses[name].append(placement.homogeneous)
-            run._poses = poses
+                for i, placement in enumerate(run._visual_data.oMg):
+                    position[i, k] = placement.translation
+                    quaternion[i, k] = pin.Quaternion(placement.rotation).coeffs()   # x, y, z, w as three.js
+            key_times = _float32(np.arange(n_frames))
+            for i, g in enumerate(vmodel.geometryObjects):
+                name = run._visualizer.getViewerNodeName(g, pin.GeometryType.VISUAL)
+                run._tracks[name] = [
+                    {"name": ".position", "type": "vector3", "times": key_times, "values": _float32(position[i])},
+                    {"name": ".quaternion", "type": "quaternion", "times": key_times,
+                     "values": _float32(quaternion[i])}]
         # Frame the whole motion (the arm at a score of instants), not only its start.
         extent = [points]
         for th in theta[np.linspace(0, len(theta) - 1, min(len(theta), 20)).astype(int)]:
@@ -518,13 +577,12 @@ class MeshcatScene:
         self._include_in_frame(np.vstack(extent))
         self._ee_positions(run, theta[-1:])
         self._show_pose(run)
-        self._send_replay(play=False)
 
-    def _run(self, label) -> RunTrace:
-        if label not in self.runs:
-            raise PdscError(f"no run labelled {label!r} in the scene (runs: {', '.join(self.runs) or 'none'}); "
+    def _run(self, key) -> RunTrace:
+        if key not in self.runs:
+            raise PdscError(f"no run {key!r} in the scene (runs: {', '.join(self.runs) or 'none'}); "
                             "start it with add_run")
-        return self.runs[label]
+        return self.runs[key]
 
     def _ee_positions(self, run, theta):
         """End-effector positions of rows of angles; leaves run._data at the last row."""
@@ -575,34 +633,30 @@ class MeshcatScene:
     # ------------------------------------------------------------------ replay
     @_talks_to_server
     def replay(self, play=True, repetitions=1) -> None:
-        """(Re)load the animation of all finished runs, and play it.
+        """Load the animation of all finished runs into the viewer, and play it.
 
         The arms move as logged and each trace grows behind its end effector, at
         ``style.replay_speed`` simulated seconds per second; the viewer's
-        "Animations" panel has play/pause and a time slider.
+        "Animations" panel has play/pause and a time slider. With ``play=False``
+        the animation is loaded and waits there.
         """
-        self._send_replay(play=play, repetitions=repetitions)
-
-    def _send_replay(self, play, repetitions=1):
-        fps = int(self.style.replay_fps)
-        anim = meshcat.animation.Animation(default_framerate=fps)
-        for run in self.runs.values():
-            if not run.finished:
-                continue
-            for name, matrices in run._poses.items():
-                for k, matrix in enumerate(matrices):
-                    anim.at_frame(self.vis, k)[name].set_transform(matrix)
-            for name, frame in run._appear.items():
-                anim.at_frame(self.vis, 0)[name].set_property("visible", "boolean", frame == 0)
-                if frame > 0:
-                    anim.at_frame(self.vis, frame)[name].set_property("visible", "boolean", True)
-        if anim.clips:
-            self.vis.set_animation(anim, play=play, repetitions=repetitions)
+        animations = [{"path": self.vis[name].path.lower(),
+                       "clip": {"fps": int(self.style.replay_fps), "name": "default", "tracks": tracks}}
+                      for run in self.runs.values() if run.finished for name, tracks in run._tracks.items()]
+        if animations:
+            self._window.send(_SetAnimation(animations, play, repetitions))
+        self._replay_loaded = True
 
     # ------------------------------------------------------------------ export
     @_talks_to_server
     def static_html(self) -> str:
-        """A self-contained HTML page of the scene as it is now (viewer code included)."""
+        """A self-contained HTML page of the scene as it is now (viewer code included).
+
+        It holds the replay animation of the finished runs, not playing (the
+        "Animations" panel starts it).
+        """
+        if not self._replay_loaded:
+            self.replay(play=False)
         return self.vis.static_html()
 
     def save_html(self, path) -> Path:
@@ -622,6 +676,8 @@ class MeshcatScene:
     @_talks_to_server
     def static_cell(self, height=400):
         """A notebook cell embedding the scene as it is now (works with remote kernels)."""
+        if not self._replay_loaded:
+            self.replay(play=False)
         return self.vis.render_static(height=height)
 
     # ------------------------------------------------------------------ life cycle
@@ -644,12 +700,12 @@ class MeshcatScene:
         return f"MeshcatScene({self.web_url}, runs: {', '.join(self.runs) or 'none'})"
 
 
-def _check_label(label) -> str:
-    if not isinstance(label, str) or not label.strip():
-        raise PdscError(f"run label {label!r} must be a non-empty string")
-    if "/" in label:
-        raise PdscError(f"run label {label!r} contains '/', which Meshcat reads as a path separator")
-    return label
+def _check_name(name, what) -> str:
+    if not isinstance(name, str) or not name.strip():
+        raise PdscError(f"{what} {name!r} must be a non-empty string")
+    if "/" in name:
+        raise PdscError(f"{what} {name!r} contains '/', which Meshcat reads as a path separator")
+    return name
 
 
 def _angles(run, theta):
@@ -657,6 +713,6 @@ def _angles(run, theta):
     if theta.ndim == 1 and run.robot.nv == 1:
         theta = theta[:, None]
     if theta.ndim != 2 or theta.shape[1] != run.robot.nv:
-        raise PdscError(f"run {run.label!r}: joint angles must be a (k, {run.robot.nv}) array for "
+        raise PdscError(f"run {run.key!r}: joint angles must be a (k, {run.robot.nv}) array for "
                         f"{run.robot.name}, got shape {theta.shape}")
     return theta

@@ -58,19 +58,22 @@ class MeshcatTrace:
     ----------
     scene : MeshcatScene
     live : LiveDrawing
+    group : str, optional
+        Group of the runs in the scene (the contour), see :meth:`MeshcatScene.add_run`.
     clock : callable
         Wall clock in seconds (``time.perf_counter``); replaceable for tests.
     sleep : callable
         Used for real-time pacing (``time.sleep``).
     """
 
-    def __init__(self, scene: MeshcatScene, live: LiveDrawing = LiveDrawing(), clock=time.perf_counter,
+    def __init__(self, scene: MeshcatScene, live: LiveDrawing = LiveDrawing(), group=None, clock=time.perf_counter,
                  sleep=time.sleep):
         self.scene = scene
         self.live = live
+        self.group = group
         self._clock = clock
         self._sleep = sleep
-        self.label: str | None = None
+        self.key: str | None = None
         self.redraws = 0
         self._pending: list[np.ndarray] = []
         self._n_pending = 0
@@ -80,8 +83,7 @@ class MeshcatTrace:
 
     def on_start(self, robot, desired_path_world, label) -> None:
         """Begin a run: draw its desired contour and its arm."""
-        self.scene.add_run(robot, desired_path_world, label)
-        self.label = label
+        self.key = self.scene.add_run(robot, desired_path_world, label, self.group).key
         self.redraws = 0
         self._pending, self._n_pending = [], 0
         self._wall0 = self._last_redraw = self._clock()
@@ -89,12 +91,12 @@ class MeshcatTrace:
 
     def on_log(self, t, theta) -> None:
         """Take newly logged samples; redraw the trace and the arm when due."""
-        if self.label is None:
+        if self.key is None:
             raise PdscError("MeshcatTrace.on_log called before on_start")
         t = np.asarray(t, dtype=float).reshape(-1)
         theta = np.asarray(theta, dtype=float)
         if theta.ndim != 2 or len(theta) != len(t):
-            raise PdscError(f"run {self.label!r}: on_log got {len(t)} times and joint angles of shape "
+            raise PdscError(f"run {self.key!r}: on_log got {len(t)} times and joint angles of shape "
                             f"{theta.shape}; expected a (k, nv) array with k = {len(t)}")
         if len(t) == 0:
             return
@@ -120,13 +122,13 @@ class MeshcatTrace:
             return
         theta = np.vstack(self._pending)
         self._pending, self._n_pending = [], 0
-        self.scene.extend_trace(self.label, theta)
+        self.scene.extend_trace(self.key, theta)
         self.redraws += 1
         self._last_redraw = self._clock()
 
     def on_finish(self, t, theta) -> None:
-        """Redraw the run from its whole log and load the replay animation."""
-        if self.label is None:
+        """Redraw the run from its whole log (and prepare its replay animation)."""
+        if self.key is None:
             raise PdscError("MeshcatTrace.on_finish called before on_start")
         self._pending, self._n_pending = [], 0
-        self.scene.finish_run(self.label, t, theta)
+        self.scene.finish_run(self.key, t, theta)
