@@ -199,6 +199,14 @@ class Planar3R:
             raise RobotModelError(f"{robot.source}: not a planar 3R arm with joint axes normal to the task plane")
         pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(th0))
         origins = [robot.data.oMi[j].translation for j in (1, 2, 3)] + [robot.data.oMf[robot.ee_frame_id].translation]
+        # The closed form measures (x, y) from joint 1 with the stretched arm along the
+        # plane's x axis and phi = q1 + q2 + q3: a plane placed elsewhere needs DLS.
+        xy = task.placement.to_plane(np.array(origins))
+        steps = np.diff(xy, axis=0)
+        phi0 = task.planar_angle(robot.data.oMf[robot.ee_frame_id].rotation)
+        if np.abs(xy[0]).max() > 1e-9 or np.abs(steps[:, 1]).max() > 1e-9 or steps[:, 0].min() <= 0 or abs(phi0) > 1e-9:
+            raise RobotModelError(f"{robot.source}: the task plane's origin is not on joint 1's axis, or its x axis "
+                                  "not along the stretched arm: no closed-form IK")
         l = [float(np.linalg.norm(b - a)) for a, b in zip(origins[:-1], origins[1:])]
         return cls(*l)
 

@@ -73,7 +73,7 @@ class BandLimitedNoise:
 
     **Reading**: a random-phase sum of sinusoids (Shinozuka's spectral method)
     stands in for sampled white noise, which an ODE solver cannot integrate.
-    The signal repeats with period N / B (10.24 s with the defaults, longer
+    The signal repeats with period N / B (20.48 s with the defaults, longer
     than every paper contour).
 
     Parameters
@@ -490,6 +490,16 @@ class PerturbedController(Controller):
             zz[n_in:, n_in:] = dv_dx * np.eye(nv)
         return rate, zq, zv, zz
 
+    def reset(self):
+        self.inner.reset()
+
+    def switching_surface(self, t, theta):
+        # The inner law's discrete mode follows what it measures, like its torque.
+        return self.inner.switching_surface(t, self._angles(t, np.asarray(theta, dtype=float))[0])
+
+    def switch(self, t):
+        self.inner.switch(t)
+
     def describe(self):
         return {**self.inner.describe(),
                 "perturbations": {"measurement": self.measurement.describe(),
@@ -589,18 +599,19 @@ class Perturbation:
     model_error: ModelError = field(default_factory=ModelError)
 
     @property
+    def acts_on_controller(self) -> bool:
+        """True if the controller must be wrapped (measurement, actuators or disturbances)."""
+        return not (self.measurement.is_exact and self.torque_limit is None and not self.disturbances)
+
+    @property
     def is_nominal(self) -> bool:
-        return (self.measurement.is_exact and self.torque_limit is None and not self.disturbances
-                and self.model_error.is_nominal)
+        return not self.acts_on_controller and self.model_error.is_nominal
 
     def apply(self, robot, controller, friction):
-        """(plant robot, controller as the plant sees it, plant friction)."""
-        plant = self.model_error.plant(robot)
-        plant_friction = self.model_error.plant_friction(friction)
-        if self.measurement.is_exact and self.torque_limit is None and not self.disturbances:
-            return plant, controller, plant_friction
-        return plant, PerturbedController(controller, self.measurement, self.torque_limit, self.disturbances), \
-            plant_friction
+        """(plant robot, controller as the plant sees it, plant friction); unchanged parts are returned as given."""
+        if self.acts_on_controller:
+            controller = PerturbedController(controller, self.measurement, self.torque_limit, self.disturbances)
+        return self.model_error.plant(robot), controller, self.model_error.plant_friction(friction)
 
     def describe(self) -> dict:
         return {"measurement": self.measurement.describe(),

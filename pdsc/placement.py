@@ -10,9 +10,10 @@ to the arm's base. Another arm needs them
   the task holds (the ``tool`` of the placement);
 - **checked** (:func:`check_placement`): inverse kinematics along the whole
   path succeeds, the joints stay inside their limits, the task Jacobian stays
-  away from singularities, and the master joint moves monotonically inside
-  every contour segment (else :class:`~pdsc.reference.PositionDomainReference`
-  would raise :class:`~pdsc.errors.SegmentError`).
+  away from singularities, the master joint moves monotonically inside every
+  contour segment (else :class:`~pdsc.reference.PositionDomainReference` would
+  raise :class:`~pdsc.errors.SegmentError`), and no slave races the master
+  (bounded |dq_s/dq_m|).
 
 :func:`place_contour` searches candidate planes, heights, centres and scales for
 the largest scale at which a placement passes every check, and raises
@@ -247,6 +248,12 @@ class PlacementSearch:
         contours on the paper's arm stay above 0.12.
     limit_margin : float
         Clearance (rad) kept from the joint limits.
+    max_relative_rate : float
+        Largest |dq_s/dq_m| (Eq. 1) accepted along the path. Where it is large the
+        master hardly moves while a slave does, and the position-domain loops, whose
+        derivative action is Kds / qd_m, become ill-conditioned (the SO-100 zigzag at
+        389 diverges at its first corner). The paper's contours on the paper's arm
+        reach 12.3 (the epitrochoid).
     full_turn_unlimited : bool
         See :func:`effective_limits`.
     tool : 3x3 nested tuple or None
@@ -273,6 +280,7 @@ class PlacementSearch:
     coarse_nodes: int = 24
     min_singular_value: float = 0.02
     limit_margin: float = 0.02
+    max_relative_rate: float = 25.0
     full_turn_unlimited: bool = True
     tool: tuple | None = None
     seeds: int = 12
@@ -376,6 +384,19 @@ def _limit_clearance(robot, theta, lo, hi, margin, where):
     return c
 
 
+def _relative_rate(robot, d1, where, limit):
+    """Largest |dq_s/dq_m| over joint-path derivatives ``d1`` (N, nv); raises _Failure above ``limit``."""
+    m, sl = robot.master, robot.slaves
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.abs(d1[:, sl] / d1[:, [m]])
+    rel = np.where(np.isnan(rel), 0.0, rel)
+    i, j = np.unravel_index(np.argmax(rel), rel.shape)
+    if rel[i, j] > limit:
+        raise _Failure("slaves race the master",
+                       f"|dq_s/dq_m| of {robot.joint_names[sl[j]]!r} reaches {rel[i, j]:.3g} {where} (limit {limit:g})")
+    return float(rel[i, j])
+
+
 def _flow_rate(robot, task, seg, u, theta):
     s = seg.path(np.array([u]))
     return np.linalg.lstsq(task.jacobian(robot, theta), task.desired(s.p[0], s.dp[0], s.ddp[0])[0], rcond=None)[0]
@@ -429,9 +450,10 @@ def _coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
             sv = np.linalg.svd(J, compute_uv=False)[-1]
             if sv < search.min_singular_value:
                 raise _Failure("near a singularity", f"task Jacobian singular value {sv:.3g} in segment {k + 1}")
+            d1 = np.linalg.lstsq(J, task.desired(s.p[i], s.dp[i], s.ddp[i])[0], rcond=None)[0]
+            _relative_rate(robot, d1[None], f"in segment {k + 1}", search.max_relative_rate)
             if 0 < i < len(u) - 1:
-                rate = np.linalg.lstsq(J, task.desired(s.p[i], s.dp[i], s.ddp[i])[0], rcond=None)[0][robot.master]
-                now = int(np.sign(rate))
+                now = int(np.sign(d1[robot.master]))
                 if sign and now != sign:
                     raise _Failure("master reverses in a segment",
                                    f"master joint {robot.joint_names[robot.master]!r} reverses in segment {k + 1}")
@@ -443,6 +465,8 @@ def _full_check(robot, contour, task, theta0, ik, search, lo, hi, lookup_margin,
     """The study's own trajectory and position-domain reference, then limits and singular values on every node."""
     traj = JointTrajectory(robot, contour, task, replace(ik, theta0=tuple(float(x) for x in theta0)))
     PositionDomainReference(traj, margin=lookup_margin)
+    for k, (_, _, d1, _) in enumerate(traj.nodes):
+        _relative_rate(robot, d1, f"in segment {k + 1}", search.max_relative_rate)
     nodes = np.concatenate([th for _, th, _, _ in traj.nodes])
     clearance = _limit_clearance(robot, nodes, lo, hi, search.limit_margin, "along the path")
     sv = min(np.linalg.svd(task.jacobian(robot, th), compute_uv=False)[-1] for th in nodes)
@@ -456,7 +480,8 @@ def check_placement(robot, contour: Contour, task: Task, ik: IKOptions = IKOptio
     """Check a given placement (``search.scale`` applied, default 1) with the study's own trajectory.
 
     The trajectory starts from ``ik.theta0`` (or zero angles) as the study's would;
-    the joint limits are checked with ``search.limit_margin``; singularities with
+    the joint limits are checked with ``search.limit_margin``, the relative
+    derivatives with ``search.max_relative_rate``, singularities with
     ``ik.min_singular_value`` (the trajectory's own test).
 
     Raises
@@ -476,11 +501,16 @@ def check_placement(robot, contour: Contour, task: Task, ik: IKOptions = IKOptio
     return PlacementResult(placed, task, scale, tuple(float(x) for x in start), "given", sv, clearance, 1, traj)
 
 
+def _nested(R):
+    """A 3x3 array as the nested tuple of floats a :class:`Placement` holds."""
+    return tuple(tuple(float(x) for x in row) for row in np.asarray(R, dtype=float))
+
+
 def _tool_at(robot, plane: Placement, theta, phi):
     """The tool orientation that makes ``theta`` hold in-plane angle ``phi``: (R Rz(phi))^T R_ee."""
     pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(theta))
     R_ee = robot.data.oMf[robot.ee_frame_id].rotation
-    R_phi = replace(plane, tool=tuple(map(tuple, np.eye(3)))).orientation(phi)
+    R_phi = replace(plane, tool=_nested(np.eye(3))).orientation(phi)
     return R_phi.T @ R_ee
 
 
@@ -491,12 +521,14 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     Candidates, in order: heights x centres in the plane (``search.rotation`` or
     :func:`master_plane`), the centres being (1) the contour's coordinates scaled
     about the plane origin (a homothety about the master axis: the paper's contours
-    keep their relation to the base), (2) its coordinates as given, scaled about its
-    own centre, (3) its centre on the axis, (4) a ring about the axis. Each candidate is tried at the scales of
-    ``search`` from the largest down, skipping scales not larger than the best found
-    so far; a candidate passes a quick check on ``search.coarse_nodes`` nodes a
-    segment, then the full trajectory and position-domain reference. The largest
-    passing scale is then refined by bisection.
+    keep their relation to the base), (2) its coordinates as given, scaled about
+    its own centre, (3) its centre on the axis, (4) a ring about the axis. Each
+    candidate is tried at the scales of ``search`` from the largest down, skipping
+    scales not larger than the best found so far, so every candidate has failed at
+    every grid scale above the result's; a candidate passes a quick check on
+    ``search.coarse_nodes`` nodes a segment, then the full trajectory and
+    position-domain reference. The largest passing scale is then refined by
+    bisection towards the next grid scale.
 
     The end-effector orientation: for the ``"planar"`` and ``"pose"`` tasks on a
     spatial arm, the tool orientation is the one the arm has where the IK of the
@@ -534,7 +566,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     if np.allclose(R, default.R, rtol=0, atol=1e-12):
         # The bundled arm's plane, exactly: the paper's placement, bit for bit.
         R = default.R
-    Placement(rotation=tuple(map(tuple, R)))  # validates a user's rotation
+    Placement(rotation=_nested(R))  # validates a user's rotation
     planar = moves_in_plane(robot, R)
     if planar and kind in ("position", "pose"):
         raise ContourError(f"{robot.name} moves only in its plane, where the {kind!r} task (3-D position"
@@ -559,7 +591,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
         scaled = scale_contour(contour, s, c, search.duration_power) if s != 1.0 else contour
         centre = centre_of(s)
         o = origin + h * n + R[:, :2] @ (centre - c)
-        plane = Placement(tuple(float(x) for x in o), tuple(map(tuple, R)), tuple(map(tuple, base_tool)))
+        plane = Placement(tuple(float(x) for x in o), _nested(R), _nested(base_tool))
         pts = plane.to_world(scaled.sample_path(50)[:, :2])
         far = np.linalg.norm(pts - base_point, axis=1).max()
         if far > r_max * (1 - 1e-3):
@@ -581,7 +613,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
                                                                  f"({start[0]:.4f}, {start[1]:.4f})") from None
                     if derive_tool:
                         R_tool = _tool_at(robot, plane, at_start, start[2])
-                        task_k = Task(kind, replace(plane, tool=tuple(map(tuple, R_tool))))
+                        task_k = Task(kind, replace(plane, tool=_nested(R_tool)))
                 theta0 = _coarse_check(robot, scaled, task_k, at_start, method, ik, search, lo, hi)
                 if not full:
                     return None
@@ -659,8 +691,8 @@ def _heights(robot, search, origin, n, r_max, planar):
 
 def _centre_rules(c, search, r_max, h, n, origin, base_point):
     """Functions scale -> where the contour's centre goes, in plane coordinates about the origin."""
-    # The centre on the axis last of the three: a closed contour about its own centre
-    # (the epitrochoid's polar angle grows monotonically) winds the master once.
+    # With its centre on the axis a closed contour winds once around it (about its
+    # own centre the epitrochoid's polar angle grows monotonically).
     rules = [lambda s: s * c, lambda s: c, lambda s: np.zeros(2)]
     # In-plane reach at this height, from the base.
     off = (origin + h * n - base_point) @ n

@@ -403,7 +403,11 @@ def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
                   "metrics_sampling": c.metrics.sampling if c.metrics else None,
                   "placement": c.placement.to_dict() if c.placement else None,
                   "gain_derivation": c.gain_info} for c in results],
-        "gains": {kind: (config.gains or {}).get(kind, gain_preset(kind)).to_dict() for kind in ("linear", "nonlinear")},
+        # The presets (or the user's gains) when every run used them; the rule's are per run.
+        "gains": ({kind: (config.gains or {}).get(kind, gain_preset(kind)).to_dict()
+                   for kind in ("linear", "nonlinear")}
+                  if all((c.gain_info or {"source": "paper"})["source"] in ("paper", "given") for c in results)
+                  else "per run: runs[].gain_derivation"),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
     }
     (out / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 import itertools
 import json
 import math
@@ -61,16 +62,15 @@ from pathlib import Path
 import numpy as np
 
 from .contours import PAPER_CONTOURS
-from .controllers import CONTROLLERS, Gains, MasterRateFloor, gain_preset, make_controller
+from .controllers import CONTROLLERS, Gains, MasterRateFloor, make_controller
 from .errors import PdscError, SimulationError
 from .friction import StribeckFriction
-from .perturbations import (VELOCITY_ESTIMATES, SATURATIONS, BandLimitedNoise, Measurement, ModelError,
+from .metrics import compute_metrics
+from .perturbations import (SATURATIONS, VELOCITY_ESTIMATES, BandLimitedNoise, Measurement, ModelError,
                             NoiseDisturbance, Perturbation, Quantizer, SineDisturbance, StepDisturbance, TorqueLimit)
-from .simulation import SOLVERS, SolverOptions
-from .study import StudyConfig, prepare
+from .simulation import SOLVERS, SolverOptions, simulate
+from .study import POSITION_DOMAIN, StudyConfig, prepare
 from .trajectory import IKOptions
-
-POSITION_DOMAIN = ("PDC-PD", "PDSC")
 
 
 def _param(default, kind, unit="", doc="", choices=None):
@@ -89,10 +89,10 @@ class RunParams:
     contour: str = _param("zigzag", "str", "", "paper contour", PAPER_CONTOURS)
     controller: str = _param("PDSC", "str", "", "controller", CONTROLLERS)
     t_end: float | None = _param(None, "float?", "s", "cut the run at this time (null: the whole contour)")
-    gain_scale: float = _param(1.0, "float", "", "factor on the paper's Kp and Kd")
+    gain_scale: float = _param(1.0, "float", "", "factor on the study's Kp and Kd (the paper's on its arm)")
     kp_scale: float = _param(1.0, "float", "", "further factor on Kp")
     kd_scale: float = _param(1.0, "float", "", "further factor on Kd")
-    B: float | tuple | None = _param(None, "vec?", "", "synchronization gain B (PSC, PDSC; null: the paper's)")
+    B: float | tuple | None = _param(None, "vec?", "", "synchronization gain B (PSC, PDSC; null: the study's)")
     v_min: float = _param(MasterRateFloor.v_min, "float", "rad/s", "master-rate floor of the relative derivative")
     floor_form: str = _param(MasterRateFloor.form, "str", "", "master-rate floor form", ("max", "smooth"))
     psc_coupling: str = _param("proportional", "str", "", "PSC coupling", ("proportional", "integral"))
@@ -124,6 +124,7 @@ class RunParams:
     method: str = _param(SolverOptions.method, "str", "", "ODE solver", tuple(SOLVERS))
     rtol: float = _param(SolverOptions.rtol, "float", "", "solver relative tolerance")
     atol: float = _param(SolverOptions.atol, "float", "", "solver absolute tolerance")
+    max_steps: int = _param(SolverOptions.max_steps, "int", "", "solver steps after which a run is 'stalled'")
     pd_sampling: str = _param("master", "str", "", "sampling of the position-domain metrics", ("master", "time"))
     urdf: str | None = _param(None, "str?", "", "robot (null: the bundled 3R arm)")
 
@@ -151,8 +152,8 @@ class RunParams:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     # ------------------------------------------------------------------ the parts of the run
-    def gains(self, contour) -> Gains:
-        g = gain_preset(contour.kind)
+    def gains(self, g: Gains) -> Gains:
+        """The run's gains from the study's for its arm and contour (the paper's on the paper's arm)."""
         B = g.B if self.B is None else tuple(np.broadcast_to(np.asarray(self.B, dtype=float), (g.n,)))
         return Gains(Kp=tuple(np.asarray(g.Kp) * self.gain_scale * self.kp_scale),
                      Kd=tuple(np.asarray(g.Kd) * self.gain_scale * self.kd_scale), Ks=g.Ks, B=B)
@@ -179,7 +180,7 @@ class RunParams:
                                    self.friction_scale, self.viscous_scale))
 
     def solver(self) -> SolverOptions:
-        return SolverOptions(method=self.method, rtol=self.rtol, atol=self.atol)
+        return SolverOptions(method=self.method, rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
 
 
 def _coerce(f, value, where):
@@ -353,18 +354,21 @@ def execute(params: RunParams) -> dict:
         The store record: ``key``, ``params``, ``status`` ("ok", "diverged",
         "stalled" or "error"), ``error``, ``rows`` ([quantity, joint, mean, sd,
         max], joint None for the contour error), ``wall_time``, ``t_simulated``,
-        ``solver`` (the solver's counters) and ``worker``. A diverged run keeps
-        the metrics of what it simulated.
+        ``solver`` (the solver's counters), ``description`` (the controller's
+        readings and gains, the perturbations, the plant's friction) and
+        ``worker``. A diverged run keeps the metrics of what it simulated.
     """
-    from .metrics import compute_metrics
-    from .simulation import simulate
     t0 = time.perf_counter()
-    status, error, rows, stats, t_sim = "ok", None, [], {}, 0.0
+    status, error, rows, stats, t_sim, description = "ok", None, [], {}, 0.0, None
     try:
-        robot, contour, trajectory, reference = _prepared(params.urdf, params.contour, params.elbow)
-        controller = make_controller(params.controller, params.gains(contour), trajectory, reference,
+        prepared = _prepared(params.urdf, params.contour, params.elbow)
+        robot, _, trajectory, reference = prepared
+        controller = make_controller(params.controller, params.gains(prepared.gains), trajectory, reference,
                                      MasterRateFloor(params.v_min, params.floor_form), params.psc_coupling)
-        plant, perturbed, friction = params.perturbation().apply(robot, controller, StribeckFriction())
+        perturbation = params.perturbation()
+        plant, perturbed, friction = perturbation.apply(robot, controller, StribeckFriction())
+        description = {"controller": controller.describe(), "perturbation": perturbation.describe(),
+                       "plant_friction": friction.describe()}
         try:
             sim = simulate(plant, perturbed, trajectory, friction, params.solver(), t_end=params.t_end)
         except SimulationError as exc:
@@ -372,17 +376,16 @@ def execute(params: RunParams) -> dict:
         status, stats = sim.status, sim.stats
         t_sim = float(sim.t[-1]) if len(sim.t) else 0.0
         if len(sim.t) > 1:
-            from .kinematics import Task
             pd = params.controller in POSITION_DOMAIN
-            metrics = compute_metrics(sim, trajectory, Task(), reference if pd else None, controller.sync_over,
-                                      params.pd_sampling)
+            metrics = compute_metrics(sim, trajectory, trajectory.task, reference if pd else None,
+                                      controller.sync_over, params.pd_sampling)
             rows = [[q, None if j == "" else int(j), mean, sd, mx] for _, _, q, j, mean, sd, mx in metrics.rows()]
     except Exception as exc:  # a failing run is a result of the sweep, not its end
         status = "error"
         error = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exc(limit=-3))
     return {"key": params.key, "params": params.to_dict(), "status": status, "error": error, "rows": rows,
             "wall_time": time.perf_counter() - t0, "t_simulated": t_sim, "solver": stats,
-            "worker": worker_info()["worker"], "finished": time.time()}
+            "description": description, "worker": worker_info()["worker"], "finished": time.time()}
 
 
 # ------------------------------------------------------------------------ the store
@@ -493,9 +496,7 @@ def write_table(frame, out_dir) -> list:
     out = Path(out_dir)
     paths = [out / "results.csv"]
     frame.to_csv(paths[0], index=False)
-    try:
-        import pyarrow  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("pyarrow") is None:
         return paths
     frame.to_parquet(out / "results.parquet", index=False)
     paths.append(out / "results.parquet")
@@ -507,10 +508,12 @@ def group_summary(spec: SweepSpec, frame, group: str, quantity="contour_error"):
 
     Returns a DataFrame indexed by (contour, level) with one column per
     controller; levels averaged over seeds (and over any other varied axis of the
-    group). A failed run's cell is NaN. ``frame.attrs["axis"]`` names the axis.
+    group) unless the seed is the group's only axis. A failed run's cell is NaN.
+    ``frame.attrs["axis"]`` names the axis.
     """
     axes, keys = spec.groups[group]
-    axis = next((a for a in axes if a not in ("controller", "contour", "seed")), None)
+    # A group varying only the seed shows one row per seed: the spread a noise realisation makes.
+    axis = next((a for a in axes if a not in ("controller", "contour", "seed")), "seed" if "seed" in axes else None)
     sel = frame[frame["key"].isin(keys) & (frame["quantity"] == quantity)].copy()
     sel.loc[sel["status"] != "ok", "mean"] = np.nan
     by = ["contour"] + ([axis] if axis else [])
@@ -545,8 +548,7 @@ def summary_markdown(spec: SweepSpec, frame) -> str:
 
 def summary_figures(spec: SweepSpec, frame, out_dir) -> list:
     """Contour error against each group's varied level, one line per controller; one PNG per group and contour."""
-    from .plotting import COLORS, _plt
-    plt = _plt()
+    from .plotting import COLORS, _figure
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -557,7 +559,8 @@ def summary_figures(spec: SweepSpec, frame, out_dir) -> list:
             continue
         for contour in table.index.get_level_values("contour").unique():
             sub = table.xs(contour, level="contour")
-            fig, ax = plt.subplots(figsize=(6, 4))
+            fig = _figure(figsize=(6, 4))
+            ax = fig.subplots()
             for ctrl in sub.columns:
                 ax.plot(sub.index, sub[ctrl] * 1e3, "o-", color=COLORS.get(ctrl), label=ctrl)
             x = np.asarray(sub.index, dtype=float)
@@ -573,7 +576,6 @@ def summary_figures(spec: SweepSpec, frame, out_dir) -> list:
             fig.tight_layout()
             path = out / f"{group}_{contour}_{axis}.png"
             fig.savefig(path, dpi=110)
-            plt.close(fig)
             written.append(path)
     return written
 
@@ -697,9 +699,9 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
 
 def _run_distributed(todo, stored, scheduler, workers, client, max_in_flight):
     from dask.distributed import as_completed
-    own = None
-    if client is None:
-        client, own = _connect(scheduler, workers)
+    owned = client is None
+    if owned:
+        client, cluster = _connect(scheduler, workers)
     try:
         try:
             client.submit(worker_info, pure=False).result(timeout=60)
@@ -744,6 +746,7 @@ def _run_distributed(todo, stored, scheduler, workers, client, max_in_flight):
             client.cancel(list(futures.futures))
             raise
     finally:
-        if own is not None:
+        if owned:
             client.close()
-            own.close()
+            if cluster is not None:
+                cluster.close()

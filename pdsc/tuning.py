@@ -23,10 +23,14 @@ Kd_i / Kp_i = 2 zeta / omega_n = 1 s as in the paper.
 and friction set the error budget (``psc-law.md``). A PD holds a constant
 disturbance d_i with static error d_i / Kp_i; a light distal joint (a wrist)
 would get a Kp too small to hold the paper's 5 N m of static friction. With
-``max_static_error`` set, m_i is raised to d_i / (max_static_error omega_n^2),
-d_i = max |G_i| + max |F_i(qd_d,i)| along the trajectory. On the paper's arm the
-floor acts on joints 2 and 3 and the rule gives Kp = (2.6e4, 1.1e4, 6.4e3),
-Kd = Kp s: the paper's order (its Kp = (9090, 8300, 6720)).
+``max_static_error`` set (default 1e-3 rad), m_i is raised to
+d_i / (max_static_error omega_n^2), d_i = max |G_i| + max |F_i| along the
+trajectory (friction at the desired and at creeping speeds). On the paper's
+arm along the zigzag the floor acts on joints 2 and 3 and the rule gives
+Kp = (2.6e4, 1.1e4, 7.4e3) N m/rad and Kd = Kp x 1 s (the paper's Kp = (9090,
+8300, 6720)); over the four contours the rule's Kp, Kd and Ks are 0.9 to 5.6
+times the paper's, joint by joint (the largest: joint 1's Kd on the circle,
+where the paper's 4850 is its smallest gain).
 
 Synchronization gains: B_i = the mean of the paper's B for the contour kind
 (B is dimensionless: e* = e + B T e); Ks_i = r Kp_i with r the geometric mean of
@@ -155,11 +159,20 @@ def joint_inertias(robot, trajectory, how="max", n_samples=400) -> np.ndarray:
     return diag.max(axis=0) if how == "max" else diag.mean(axis=0)
 
 
+#: Creeping speeds (rad/s) at which friction is evaluated besides the desired ones.
+CREEP_SPEEDS = np.geomspace(1e-4, 1.0, 41)
+
+
 def joint_disturbances(robot, trajectory, friction=StribeckFriction(), n_samples=400) -> np.ndarray:
-    """d_i = max |G_i| + max |F_i(qd_d,i)| over the desired trajectory: what a model-free PD must hold."""
+    """d_i = max |G_i| + max |F_i| over the desired trajectory: what a model-free PD must hold.
+
+    Friction is taken at the desired speeds and at creeping speeds (:data:`CREEP_SPEEDS`),
+    so that a joint the trajectory holds still is still given its static friction.
+    """
     theta, theta_dot = _samples(trajectory, n_samples)
     g = np.abs(np.array([gravity(robot, th) for th in theta])).max(axis=0)
-    f = np.abs(friction.torque(theta_dot)).max(axis=0)
+    speeds = np.vstack([theta_dot, np.repeat(CREEP_SPEEDS[:, None], robot.nv, axis=1)])
+    f = np.abs(friction.torque(speeds)).max(axis=0)
     return g + f
 
 

@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 
 from pdsc.cli import main
-from pdsc.contours import Contour, LineSegment, TrochoidSegment, paper_contour
+from pdsc.contours import Contour, paper_contour
 from pdsc.controllers import GAIN_PRESETS, gain_preset, make_controller
 from pdsc.dynamics import gravity, mass_matrix
 from pdsc.errors import ContourError, GainError, RobotModelError
@@ -143,6 +143,10 @@ def check_placed_trajectory(robot, placed, search=PlacementSearch()):
         assert sv > search.min_singular_value
     lo, hi = effective_limits(robot)
     assert np.all(theta >= lo + search.limit_margin - 1e-6) and np.all(theta <= hi - search.limit_margin + 1e-6)
+    # No slave races the master: |dq_s/dq_m| = |qd_s / qd_m| bounded (away from the resting ends).
+    moving = np.abs(theta_dot[:, robot.master]) > 1e-3
+    rel = np.abs(theta_dot[moving][:, robot.slaves] / theta_dot[moving][:, [robot.master]])
+    assert rel.max() <= search.max_relative_rate * (1 + 1e-3)
     # The master moves one way inside every contour segment (away from its resting ends).
     for a, b in zip(contour.boundaries[:-1], contour.boundaries[1:]):
         inner = (t > a + 0.02 * (b - a)) & (t < b - 0.02 * (b - a))
@@ -153,6 +157,7 @@ def check_placed_trajectory(robot, placed, search=PlacementSearch()):
 @pytest.mark.parametrize("urdf, contour, kind", [
     ("ur5", "zigzag", "pose"), ("ur5", "circle", "pose"), ("panda", "zigzag", "pose"),
     ("planar_2r", "zigzag", "planar_position"), ("planar_5r", "circle", "planar"), ("kinova", "diamond", "pose"),
+    ("so100", "zigzag", "pose"), ("planar_3r", "epitrochoid", "planar"),
 ])
 def test_automatic_placement_keeps_its_promises(urdf, contour, kind):
     config, case = prepared_case(urdf, contour)
@@ -181,6 +186,19 @@ def test_a_given_placement_is_used_as_it_is():
     assert case.placement.mode == "given" and case.placement.task == Task("planar_position", plane)
     assert case.contour == paper_contour("zigzag")
     check_placed_trajectory(robot, case.placement, replace(PlacementSearch(), min_singular_value=0.0))
+
+
+def test_a_slave_racing_the_master_is_refused():
+    robot, contour = load_robot(), paper_contour("epitrochoid")
+    traj = JointTrajectory(robot, contour)
+    theta_dot = traj.sample(np.linspace(0.01, 3.99, 4000))[1]
+    worst = np.abs(theta_dot[:, 1:] / theta_dot[:, [0]]).max()
+    assert 10 < worst < 25  # the default limit lets the paper's own contour pass
+    with pytest.raises(ContourError, match=r"contour 'epitrochoid' at the given placement on planar_3r: \|dq_s/dq_m\| "
+                                           r"of 'joint\d' reaches ([\d.]+) in segment 1 \(limit 10\)") as exc:
+        StudyConfig(placement="given", placement_search=PlacementSearch(max_relative_rate=10)).place(robot, contour)
+    reported = float(str(exc.value).split("reaches ")[1].split()[0])
+    assert reported == pytest.approx(worst, rel=0.01)
 
 
 def test_contours_that_cannot_be_placed_get_a_clear_error():
@@ -240,7 +258,10 @@ def test_the_rule_is_its_formula_on_closed_form_dynamics(n, contour):
     theta, theta_dot, _ = traj.sample(t)
     MG = [planar_closed_form(params, th) for th in theta]
     m = np.max([np.diag(M) for M, _ in MG], axis=0)
-    dist = np.max([np.abs(G) for _, G in MG], axis=0) + np.abs(friction.torque(theta_dot)).max(axis=0)
+    # With f_t = 100 rad/s friction grows with |v| at these speeds, so its largest value over the
+    # desired speeds and the creeping ones up to 1 rad/s is at the larger of the two.
+    v_top = np.maximum(np.abs(theta_dot).max(axis=0), 1.0)
+    dist = np.max([np.abs(G) for _, G in MG], axis=0) + friction.torque(v_top)
     m_eff = np.maximum(m, dist / (rule.max_static_error * rule.omega_n**2))
     kind = paper_contour(contour).kind
     np.testing.assert_allclose(d.gains.Kp, m_eff * 160.0**2, rtol=1e-10)
@@ -269,11 +290,11 @@ def test_the_rule_defaults_fit_the_papers_gains_on_the_papers_arm(name):
     omega = np.sqrt(gm(np.asarray(paper.Kp) / m))
     zeta = gm(np.asarray(paper.Kd) / m) / (2 * omega)
     assert abs(omega / GainRule.omega_n - 1) < 0.06 and abs(zeta / GainRule.zeta - 1) < 0.12
-    # And the rule's gains are the paper's order on every joint.
+    # And the rule's gains are the paper's order on every joint: 0.9 to 5.6 times, as documented.
     rule = derive_gains(robot, traj, kind).gains
     for name_ in ("Kp", "Kd", "Ks"):
         ratio = np.asarray(getattr(rule, name_)) / np.asarray(getattr(paper, name_))
-        assert np.all((ratio > 0.2) & (ratio < 5)), (name_, ratio)
+        assert np.all((ratio > 0.85) & (ratio < 5.7)), (name_, ratio)
 
 
 def test_gain_overrides_and_their_errors():
@@ -478,6 +499,18 @@ def test_cli_study_on_a_generated_arm_with_gain_overrides(tmp_path, capsys):
         assert run["gain_derivation"]["gains"]["B"] == [3.0, 3.0]
         assert run["gain_derivation"]["overrides"] == {"Kp": [5000.0, 6000.0], "B": [3.0]}
     assert meta["readings"]["placement"]["mode"] == "auto"
+
+
+def test_cli_given_placement(tmp_path, capsys):
+    out = tmp_path / "given"
+    code = main(["study", "--urdf", "planar_2r", "--contour", "zigzag", "--controller", "PDSC", "--t-end", "0.2",
+                 "--out", str(out), "--no-figures", "--jobs", "1", "--placement", "given", "--task", "planar_position",
+                 "--origin", "0.1", "0", "0.05", "--plane-x", "1", "0", "0", "--plane-y", "0", "0", "2"])
+    assert code == 0, capsys.readouterr()
+    placement = json.loads((out / "metadata.json").read_text())["runs"][0]["placement"]
+    assert placement["mode"] == "given" and placement["task"] == "planar_position" and placement["scale"] == 1.0
+    assert placement["origin"] == [0.1, 0.0, 0.05]
+    np.testing.assert_allclose(placement["rotation"], Placement().rotation, atol=0)
 
 
 def test_cli_bad_task_and_gains_get_clear_errors(tmp_path, capsys):

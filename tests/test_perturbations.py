@@ -22,7 +22,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pdsc.contours import paper_contour
-from pdsc.controllers import MasterRateFloor, Gains, gain_preset, make_controller
+from pdsc.controllers import MasterRateFloor, gain_preset, make_controller
 from pdsc.dynamics import gravity, mass_matrix
 from pdsc.errors import PdscError
 from pdsc.friction import NoFriction, StribeckFriction
@@ -451,3 +451,17 @@ def test_model_error_per_link_length_is_checked(robot):
 def test_measurement_bad_velocity_estimate():
     with pytest.raises(PdscError, match="unknown velocity estimate 'kalman'; choose one of direct, filtered"):
         Measurement(velocity="kalman")
+
+
+def test_wrapper_passes_on_the_inner_laws_switching(robot):
+    # The diamond's merged master segments switch PDSC's lookup piece at a junction
+    # (t = 1.5 s); a wrapper that is transparent must switch it too.
+    traj = JointTrajectory(robot, paper_contour("diamond"))
+    ref = PositionDomainReference(traj)
+    bare = make_controller("PDSC", gain_preset("linear"), traj, ref)
+    wrapped = PerturbedController(make_controller("PDSC", gain_preset("linear"), traj, ref),
+                                  torque_limit=TorqueLimit(1e9))
+    runs = [simulate(robot, c, traj, StribeckFriction(), t_end=1.8) for c in (bare, wrapped)]
+    assert bare.pieces != [0] * len(ref.segments)
+    assert wrapped.inner.pieces == bare.pieces
+    np.testing.assert_allclose(runs[1].theta, runs[0].theta, rtol=0, atol=1e-12)

@@ -254,8 +254,9 @@ def test_server_starts_serves_and_stops(no_leftover_processes):
         assert re.fullmatch(r"tcp://127\.0\.0\.1:\d+", server.zmq_url)
         assert http_ok(server.web_url)
         assert [pid for pid, _ in tagged_processes(no_leftover_processes)] == [server.pid]
-        url = server.web_url
-    assert not server.running and server.pid is None
+        url, log = server.web_url, server.log_path
+        assert log.is_file()
+    assert not server.running and server.pid is None and not log.exists()
     assert tagged_processes(no_leftover_processes) == []
     assert not http_ok(url, timeout=0.5)
 
@@ -288,15 +289,16 @@ def test_server_exits_when_its_parent_dies(no_leftover_processes):
         import os, time
         from pdsc.viz import MeshcatServer
         server = MeshcatServer().start()
-        print(server.pid, flush=True)
+        print(server.pid, server.log_path, flush=True)
         os._exit(0)   # no atexit handlers: as if killed
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    pid = int(out.stdout.split()[0])
+    pid, log = out.stdout.split()
     deadline = time.monotonic() + 10
-    while pid in [p for p, _ in tagged_processes(no_leftover_processes)] and time.monotonic() < deadline:
+    while int(pid) in [p for p, _ in tagged_processes(no_leftover_processes)] and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert pid not in [p for p, _ in tagged_processes(no_leftover_processes)]
+    assert int(pid) not in [p for p, _ in tagged_processes(no_leftover_processes)]
+    assert not os.path.exists(log)
 
 
 def test_scene_reuses_a_server_and_stops_only_its_own(robot):

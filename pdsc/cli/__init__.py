@@ -3,7 +3,7 @@
 Each subcommand lives in its own module of this package and defines
 ``register(subparsers)``, which adds its parser and sets ``func`` to the
 function that runs it; modules are discovered, so adding a command means adding
-a file.
+a file. Modules whose names start with ``_`` hold shared helpers, not commands.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="pdsc", description="Position domain synchronization control (Ouyang & Pano 2014) on Pinocchio.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
+        if info.name.startswith("_"):
+            continue
         module = importlib.import_module(f"{__name__}.{info.name}")
         module.register(sub)
     return parser

@@ -44,7 +44,8 @@ def register(sub):
     place = p.add_argument_group("task and contour placement (pdsc.placement)")
     place.add_argument("--task", choices=TASKS, default=None,
                        help="end-effector coordinates the contour prescribes (default: planar for a planar arm "
-                            "with >= 3 joints, planar_position with 2, pose for a spatial arm with >= 6, else position)")
+                            "with >= 3 joints, planar_position with 2, pose for a spatial arm with >= 6, "
+                            "else position)")
     place.add_argument("--placement", choices=["auto", "given"], default="auto",
                        help="auto: search the largest scale and a position that pass every check (the paper's "
                             "placement on the paper's arm); given: the plane of --origin/--plane-x/--plane-y as is")
@@ -123,13 +124,11 @@ def _describe_setup(results) -> str:
     """Placement and gains of each contour, one line each."""
     lines = ["\nplacement and gains per contour:"]
     for case in {c.contour: c for c in results}.values():
-        p = case.placement.to_dict() if case.placement else {}
-        R = np.asarray(p.get("rotation", np.eye(3)))
-        g = case.gain_info or {}
-        lines.append(f"  {case.contour:<12} {p.get('mode', '?')} placement, {p.get('task', '?')} task, scale "
-                     f"{p.get('scale', float('nan')):.4f}, origin {np.round(p.get('origin', [np.nan] * 3), 4).tolist()}, "
-                     f"normal {np.round(R[:, 2], 4).tolist()}; gains: {g.get('source', '?')}, "
-                     f"Kp {np.round(g.get('gains', {}).get('Kp', []), 1).tolist()}")
+        p, g = case.placement.to_dict(), case.gain_info
+        normal = np.asarray(p["rotation"])[:, 2]
+        lines.append(f"  {case.contour:<12} {p['mode']} placement, {p['task']} task, scale {p['scale']:.4f}, "
+                     f"origin {np.round(p['origin'], 4).tolist()}, normal {np.round(normal, 4).tolist()}; "
+                     f"gains: {g['source']}, Kp {np.round(g['gains']['Kp'], 1).tolist()}")
     return "\n".join(lines)
 
 

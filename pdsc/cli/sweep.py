@@ -54,6 +54,8 @@ def run(args):
         raise PdscError("give a sweep spec file (or --params to list the parameters)")
     if args.scheduler and args.serial:
         raise PdscError("--scheduler and --serial exclude each other")
+    if args.workers is not None and (args.scheduler or args.serial):
+        raise PdscError("--workers sizes the local cluster; it does not go with --scheduler or --serial")
     if args.workers is not None and args.workers < 1:
         raise PdscError(f"--workers {args.workers}: need at least 1 worker")
     spec = SweepSpec.from_file(args.spec)

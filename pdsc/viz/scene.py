@@ -164,15 +164,22 @@ class RunTrace:
         return f"{ROOT}/runs/{self.key}"
 
 
-def _talks_to_server(method):
-    """Wait for the server to confirm the commands a method sent, and turn ZMQ
-    time-outs (a dead or hung server) into an error naming the server."""
+def _talks_to_server(method=None, *, wait=True):
+    """Decorate a method that sends commands: collect the replies the server owes
+    (from earlier calls) first, and with ``wait`` also those of this call, so that
+    the server has them all when it returns. Without ``wait`` (the calls made many
+    times during a run) the server works through them while the simulation goes
+    on. ZMQ time-outs (a dead or hung server) become an error naming the server."""
+    if method is None:
+        return functools.partial(_talks_to_server, wait=wait)
 
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
         try:
-            result = method(self, *args, **kwargs)
             self._window.sync()
+            result = method(self, *args, **kwargs)
+            if wait:
+                self._window.sync()
             return result
         except zmq.ZMQError as exc:
             raise MeshcatServerError(
@@ -253,6 +260,7 @@ class _Window(meshcat.visualizer.ViewerWindow):
         if self.zmq_socket is not None:
             self.zmq_socket.close(linger=0)
             self.zmq_socket = None
+        self._in_flight = 0
 
 
 class _SetAnimation:
@@ -294,6 +302,14 @@ class MeshcatScene:
         Seconds to wait for the server to answer a command.
     clear : bool
         Delete what an earlier session left under ``/meshcat/pdsc`` of a reused server.
+
+    Notes
+    -----
+    Commands go to the server without waiting for each reply. Most methods return
+    once the server has confirmed everything; :meth:`extend_trace` and
+    :meth:`finish_run`, called during runs, return at once and their replies are
+    collected by the next call, so the server works in parallel with the
+    simulation (a dead server is then reported by that next call).
 
     Examples
     --------
@@ -465,7 +481,7 @@ class MeshcatScene:
         self._include_in_frame(np.vstack([desired, base]))
         return run
 
-    @_talks_to_server
+    @_talks_to_server(wait=False)
     def extend_trace(self, key, theta) -> None:
         """Draw the trace of newly logged samples and move the arm to the last one.
 
@@ -497,7 +513,7 @@ class MeshcatScene:
         if first == 0:
             self._include_in_frame(self._robot_extent(run))
 
-    @_talks_to_server
+    @_talks_to_server(wait=False)
     def finish_run(self, key, t, theta) -> None:
         """Redraw a run from its complete log and prepare its replay animation.
 
@@ -682,7 +698,10 @@ class MeshcatScene:
 
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
-        """Disconnect, and stop the server if this scene started it."""
+        """Disconnect (once the server has every command), and stop the server if this scene started it."""
+        if self.server is None or self.server.running:
+            with contextlib.suppress(zmq.ZMQError, MeshcatServerError):
+                self._window.sync()
         self._window.close()
         self._stop_owned_server()
 

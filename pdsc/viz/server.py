@@ -33,13 +33,18 @@ _SERVER_CODE = """
 import os, sys
 import tornado.ioloop
 from meshcat.servers.zmqserver import ZMQWebSocketBridge
-zmq_url, port, parent = sys.argv[1] or None, int(sys.argv[2]) if sys.argv[2] else None, int(sys.argv[3])
+zmq_url, port, parent, log = sys.argv[1] or None, int(sys.argv[2]) if sys.argv[2] else None, int(sys.argv[3]), sys.argv[4]
 bridge = ZMQWebSocketBridge(zmq_url=zmq_url, port=port)
 print("zmq_url=" + bridge.zmq_url, flush=True)
 print("web_url=" + bridge.web_url, flush=True)
 if parent:
     def check_parent():
         if os.getppid() != parent:
+            # Nobody is left to clean up after this server but itself.
+            try:
+                os.unlink(log)
+            except OSError:
+                pass
             bridge.ioloop.stop()
     tornado.ioloop.PeriodicCallback(check_parent, 500).start()
 try:
@@ -111,7 +116,7 @@ class MeshcatServer:
         self.log_path = Path(log_name)
         args = [sys.executable, "-u", "-c", _SERVER_CODE, self.requested_zmq_url or "",
                 "" if self.requested_web_port is None else str(self.requested_web_port),
-                str(os.getpid()) if self.exit_with_parent else "0"]
+                str(os.getpid()) if self.exit_with_parent else "0", str(self.log_path)]
         # Own session: a Ctrl-C in the terminal or a notebook interrupt must not kill the
         # server behind the user's back, and stop() can signal exactly its process group.
         with os.fdopen(fd, "w") as log:

@@ -1,0 +1,262 @@
+"""Sweeps: spec expansion, the run record, the store, resuming, and Dask execution.
+
+Independent checks: a nominal sweep run gives exactly the metrics of the study runner
+(:func:`pdsc.study.run_case`, a separate code path); the table of a run on a real local
+Dask cluster (scheduler and two worker processes on loopback) equals the serial table; after
+a worker is killed mid-sweep, the driver is interrupted (Ctrl-C) or killed (SIGKILL), a
+resumed sweep completes, and the store's execution log shows every run stored exactly once.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pdsc.cli import main
+from pdsc.errors import PdscError
+from pdsc.study import StudyConfig, run_case
+from pdsc.sweep import ResultStore, RunParams, SweepSpec, execute, run_sweep
+
+CONTROLLERS = ["TDC-PD", "PSC", "PDC-PD", "PDSC"]
+SPEC = {"name": "payload", "base": {"contour": "zigzag", "t_end": 0.3},
+        "grid": {"controller": CONTROLLERS, "payload_mass": [0.0, 1.0]}}
+VOLATILE = ["wall_time", "worker"]
+
+
+def stable(frame):
+    """The table without what depends on where and how fast a run went."""
+    return frame.drop(columns=VOLATILE).reset_index(drop=True)
+
+
+def final_executions(store):
+    return [e["key"] for e in store.executions() if e["status"] != "lost"]
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return SweepSpec.from_dict(SPEC)
+
+
+@pytest.fixture(scope="module")
+def serial(spec, tmp_path_factory):
+    return run_sweep(spec, tmp_path_factory.mktemp("serial"), serial=True, figures=False)
+
+
+@pytest.fixture(scope="module")
+def client():
+    distributed = pytest.importorskip("dask.distributed")
+    cluster = distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                                       dashboard_address=None)
+    with distributed.Client(cluster) as c:
+        yield c
+    cluster.close()
+
+
+# ------------------------------------------------------------------ spec
+def test_grid_expands_to_the_product_and_groups_share_runs():
+    spec = SweepSpec.from_dict({"base": {"t_end": 0.2}, "sweeps": [
+        {"name": "noise", "grid": {"controller": ["PDSC", "PSC"], "noise_sigma": [0.0, 1e-4, 1e-3]}},
+        {"name": "payload", "grid": {"controller": ["PDSC", "PSC"], "payload_mass": [0.0, 2]}}]})
+    # The nominal runs (noise 0, payload 0) belong to both groups and run once.
+    assert len(spec.runs) == 6 + 4 - 2
+    assert len(spec.groups["noise"][1]) == 6 and len(spec.groups["payload"][1]) == 4
+    assert set(spec.groups["noise"][1]) & set(spec.groups["payload"][1]) == {
+        RunParams(controller=c, t_end=0.2).key for c in ("PDSC", "PSC")}
+    assert spec.varied() == ["controller", "noise_sigma", "payload_mass"]
+    assert all(r.t_end == 0.2 for r in spec.runs)
+
+
+def test_key_depends_on_values_not_on_spelling():
+    a = RunParams.from_dict({"payload_mass": 1, "controller": "PSC", "B": [1, 2, 3]})
+    b = RunParams.from_dict({"B": (1.0, 2.0, 3.0), "controller": "PSC", "payload_mass": 1.0})
+    assert a.key == b.key
+    assert a.key != RunParams.from_dict({"payload_mass": 1.0 + 1e-12, "controller": "PSC", "B": [1, 2, 3]}).key
+
+
+def test_yaml_and_python_specs_give_the_same_runs(tmp_path):
+    import yaml
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(SPEC))
+    (tmp_path / "s.py").write_text(f"SPEC = {SPEC!r}\n")
+    runs = [SweepSpec.from_file(tmp_path / name).runs for name in ("s.yaml", "s.py")]
+    assert runs[0] == runs[1] == SweepSpec.from_dict(SPEC).runs
+
+
+@pytest.mark.parametrize("spec, message", [
+    ({"grid": {"noise_sgima": [0.0]}}, "x.yaml: grid: unknown sweep parameter 'noise_sgima'"),
+    ({"grid": {"noise_sigma": 0.1}}, "x.yaml: grid: grid levels of 'noise_sigma' must be a non-empty list, got 0.1"),
+    ({"grid": {"noise_sigma": ["a"]}}, "parameter noise_sigma = 'a' must be a number or a list of numbers"),
+    ({"base": {"controller": "PDCS"}}, "parameter controller = 'PDCS' is not one of TDC-PD, PSC, PDC-PD, PDSC"),
+    ({"base": {"encoder_bits": 12.5}}, "parameter encoder_bits = 12.5 must be an integer"),
+    ({"gird": {}}, "x.yaml: unknown spec key 'gird'"),
+    ({"sweeps": [{"name": "a", "levels": {}}]}, "x.yaml: sweeps[0]: unknown key 'levels'"),
+])
+def test_bad_specs_are_named(tmp_path, spec, message):
+    import yaml
+    path = tmp_path / "x.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    with pytest.raises(PdscError) as info:
+        SweepSpec.from_file(path)
+    assert message in str(info.value).replace(str(tmp_path) + os.sep, "")
+
+
+def test_spec_file_errors(tmp_path):
+    with pytest.raises(PdscError, match="sweep spec not found: .*nope.yaml"):
+        SweepSpec.from_file(tmp_path / "nope.yaml")
+    (tmp_path / "s.json").write_text("{}")
+    with pytest.raises(PdscError, match="is a .yaml, .yml or .py file"):
+        SweepSpec.from_file(tmp_path / "s.json")
+    (tmp_path / "s.py").write_text("X = 1\n")
+    with pytest.raises(PdscError, match="must define SPEC"):
+        SweepSpec.from_file(tmp_path / "s.py")
+
+
+# ------------------------------------------------------------------ one run
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_nominal_run_has_the_study_runners_metrics(controller):
+    record = execute(RunParams(contour="zigzag", controller=controller, t_end=0.3))
+    case = run_case(StudyConfig(t_end=0.3), "zigzag", controller)
+    expected = [[q, None if j == "" else j, mean, sd, mx] for _, _, q, j, mean, sd, mx in case.metrics.rows()]
+    assert record["status"] == "ok" and record["error"] is None
+    assert record["rows"] == expected
+
+
+def test_failing_runs_are_recorded_and_do_not_stop_the_sweep(tmp_path):
+    spec = SweepSpec.from_dict({"base": {"controller": "PDSC", "t_end": 0.2}, "sweeps": [
+        {"name": "floor", "grid": {"v_min": [-1.0, 0.05]}},
+        {"name": "noise", "grid": {"noise_sigma": [0.3]}}]})
+    out = run_sweep(spec, tmp_path, serial=True, figures=False)
+    runs = out.frame.drop_duplicates("key").set_index("key")
+    key = {name: RunParams(controller="PDSC", t_end=0.2, **kw).key for name, kw in
+           (("raises", dict(v_min=-1.0)), ("ok", {}), ("diverges", dict(noise_sigma=0.3)))}
+    assert [runs.loc[key[n], "status"] for n in ("raises", "ok", "diverges")] == ["error", "ok", "diverged"]
+    assert "GainError: the master-rate floor v_min = -1.0 must be > 0 (rad/s)" in runs.loc[key["raises"], "error"]
+    assert "PDSC on zigzag: joint" in runs.loc[key["diverges"], "error"]
+    assert out.n_failed == 2 and out.n_executed == 3
+    failed_row = out.frame[out.frame["status"] == "error"]
+    assert len(failed_row) == 1 and failed_row["quantity"].isna().all()
+    assert "| -1 | failed |" not in out.summary()  # the error run has no metrics, so no table row
+    assert "2 run(s) did not finish ok" in out.summary()
+
+
+# ------------------------------------------------------------------ store and resume
+def test_table_files_and_store(serial, spec):
+    frame = serial.frame
+    assert len(frame.drop_duplicates("key")) == len(spec.runs) == 8
+    # Per run: 1 contour error, 3 tracking and 3 (PSC, TDC-PD) or 2 (position domain) sync errors,
+    # plus 2 slave errors for the position-domain controllers.
+    counts = frame.groupby("controller")["quantity"].size() // 2
+    assert counts.to_dict() == {"TDC-PD": 7, "PSC": 7, "PDC-PD": 8, "PDSC": 8}
+    assert (frame["status"] == "ok").all()
+    on_disk = pd.read_csv(serial.out / "results.csv")
+    np.testing.assert_allclose(on_disk["mean"], frame["mean"], rtol=1e-12)
+    if (serial.out / "results.parquet").exists():
+        pd.testing.assert_frame_equal(pd.read_parquet(serial.out / "results.parquet"), frame)
+    store = ResultStore(serial.out)
+    assert store.keys() == {r.key for r in spec.runs}
+    assert sorted(final_executions(store)) == sorted(r.key for r in spec.runs)
+    assert json.loads((serial.out / "sweep.json").read_text())["runs"] == 8
+
+
+def test_a_full_store_needs_resume_and_resume_runs_only_what_is_missing(tmp_path):
+    spec = SweepSpec.from_dict({"base": {"t_end": 0.2}, "grid": {"controller": ["PSC", "TDC-PD"]}})
+    small = SweepSpec.from_dict({"base": {"t_end": 0.2}, "grid": {"controller": ["PSC"]}})
+    run_sweep(small, tmp_path, serial=True, figures=False)
+    with pytest.raises(PdscError, match="already holds 1 stored run"):
+        run_sweep(spec, tmp_path, serial=True, figures=False)
+    # A run the cluster lost is rerun; a finished one is not.
+    store = ResultStore(tmp_path)
+    lost = spec.runs[1]
+    store.write({"key": lost.key, "params": lost.to_dict(), "status": "lost", "error": "KilledWorker: ...",
+                 "rows": [], "wall_time": float("nan"), "t_simulated": 0.0, "solver": {}, "worker": None,
+                 "finished": time.time()})
+    out = run_sweep(spec, tmp_path, serial=True, resume=True, figures=False)
+    assert (out.n_skipped, out.n_executed, out.n_failed) == (1, 1, 0)
+    assert final_executions(store) == [spec.runs[0].key, lost.key]
+
+
+# ------------------------------------------------------------------ Dask
+def test_local_dask_cluster_gives_the_serial_table(client, spec, serial, tmp_path):
+    # Through the scheduler's address, as `pdsc sweep --scheduler ADDRESS` connects to any cluster.
+    out = run_sweep(spec, tmp_path, scheduler=client.scheduler.address, figures=False)
+    pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+    workers = set(out.frame["worker"])
+    assert len(workers) == 2 and not workers & set(serial.frame["worker"])
+
+
+def test_killed_worker_and_interrupted_driver_resume_without_loss_or_repeats(client, spec, serial, tmp_path):
+    killed = {}
+
+    def progress(done, total, record, elapsed):
+        if done == 2:
+            pid = next(iter(client.run(os.getpid).values()))
+            os.kill(pid, signal.SIGKILL)
+            killed["pid"] = pid
+        if done == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path, client=client, progress=progress, figures=False, max_in_flight=8)
+    store = ResultStore(tmp_path)
+    first = final_executions(store)
+    assert len(first) == 5
+    out = run_sweep(spec, tmp_path, client=client, resume=True, figures=False)
+    assert (out.n_skipped, out.n_executed) == (5, 3)
+    runs = final_executions(store)
+    assert sorted(runs) == sorted(r.key for r in spec.runs)  # nothing lost, nothing twice
+    assert killed["pid"] not in client.run(os.getpid).values()
+    pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+
+
+# ------------------------------------------------------------------ command line
+def test_cli_sweep_serial_resume_and_params(tmp_path, capsys):
+    import yaml
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"name": "cli", "base": {"t_end": 0.2},
+                                    "grid": {"controller": ["PSC", "PDSC"], "payload_mass": [0.0, 0.5]}}))
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 0
+    text = capsys.readouterr().out
+    assert "4 runs varying controller, payload_mass, serially" in text and "[4/4] 100% ok" in text
+    assert "| payload_mass | PSC | PDSC |" in text
+    for name in ("results.csv", "summary.md", "sweep.json", "figures/grid_zigzag_payload_mass.png"):
+        assert (out / name).is_file(), name
+    assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
+    assert "already holds 4 stored run(s); pass --resume" in capsys.readouterr().err
+    assert main(["sweep", str(path), "--out", str(out), "--serial", "--resume", "--no-figures"]) == 0
+    assert "0 run(s) executed, 4 already stored" in capsys.readouterr().out
+    assert main(["sweep", "--params"]) == 0
+    assert "noise_sigma" in capsys.readouterr().out
+    assert main(["sweep", str(tmp_path / "missing.yaml")]) == 2
+    assert "sweep spec not found" in capsys.readouterr().err
+
+
+def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path):
+    import yaml
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(SPEC))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "pdsc", "sweep", str(path), "--out", str(out), "--serial",
+                             "--no-figures"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = out / "runs"
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(runs.glob("*.json")) if runs.is_dir() else []) < 2:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = {p.name: p.read_bytes() for p in runs.glob("*.json")}
+    assert 2 <= len(before) < 8
+    store = ResultStore(out)
+    logged = len(store.executions())
+    spec = SweepSpec.from_file(path)
+    result = run_sweep(spec, out, serial=True, resume=True, figures=False)
+    assert result.n_executed == 8 - len(before)
+    assert all((runs / name).read_bytes() == data for name, data in before.items())
+    resumed = [e["key"] for e in store.executions()[logged:]]
+    assert sorted(resumed) == sorted({r.key for r in spec.runs} - {Path(n).stem for n in before})
