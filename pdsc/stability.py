@@ -1147,3 +1147,60 @@ def analyse_run(robot, t, theta, theta_dot, theta_ddot, q_sd, dq_sd, ddq_sd, Kps
                         _readonly(de), _readonly(dde), _readonly(rho), _readonly(V), _readonly(dV),
                         _readonly(dV_numeric), _readonly(bound), _readonly(bound_e), _readonly(bound_de),
                         float(bu_e), float(bu_de), report, rho_from, float(qd_m_min))
+
+
+# ------------------------------------------------------------------ on the study's objects
+def conditions_along(trajectory, gains, K="auto", reading="derived", rate=1000.0):
+    """The theorem's conditions along a :class:`~pdsc.trajectory.JointTrajectory`.
+
+    Parameters
+    ----------
+    trajectory : JointTrajectory
+        The desired motion, sampled at ``rate`` Hz.
+    gains : pdsc.controllers.Gains
+        Full-arm gains; the slave entries give Kps, Kds, B.
+    K : float or "auto"
+        K = K I, or the K = k I that :func:`suggest_K` picks.
+
+    Returns
+    -------
+    report : StabilityReport
+    k : float
+    suggestion : KSuggestion or None
+    """
+    robot = trajectory.robot
+    gains.check_size(robot.nv)
+    s = robot.slaves
+    t = np.arange(0.0, trajectory.duration + 0.5 / rate, 1.0 / rate)
+    t[-1] = min(t[-1], trajectory.duration)
+    theta, theta_dot, theta_ddot = trajectory.sample(t)
+    samples = TheoremSamples.from_robot(robot, t, theta, theta_dot, theta_ddot[:, robot.master])
+    theorem_gains = TheoremGains.from_values(np.take(gains.Kp, s), np.take(gains.Kd, s), np.take(gains.B, s), 1.0,
+                                             robot.n_slaves)
+    if K == "auto":
+        suggestion = samples.suggest_K(theorem_gains, reading)
+        return suggestion.report, suggestion.k, suggestion
+    return samples.check(theorem_gains.with_K(K), reading), float(K), None
+
+
+def analyse_simulation(sim, trajectory, reference, gains, friction, K, reading="derived", qd_m_min=0.1):
+    """:func:`analyse_run` on a logged :class:`~pdsc.simulation.SimulationResult` of PDSC.
+
+    Accelerations are the plant's own (ABA at the logged torques and friction),
+    the desired slave values are looked up at the measured master angle, and
+    samples with ``|qd_m| < qd_m_min`` (rad/s) are excluded: near the master's
+    stops the position domain is singular and the applied law is the regularised
+    one, not Eq. (12) (see :class:`pdsc.controllers.MasterRateFloor`).
+    """
+    import pinocchio as pin
+
+    robot = trajectory.robot
+    s = robot.slaves
+    F = friction.torque(sim.theta_dot)
+    data = robot.model.createData()
+    theta_ddot = np.array([pin.aba(robot.model, data, robot.configuration(th), v, tau - f)
+                           for th, v, tau, f in zip(sim.theta, sim.theta_dot, sim.tau, F)])
+    q_sd, dq_sd, ddq_sd, _ = reference.sample(sim.t, sim.theta[:, robot.master])
+    return analyse_run(robot, sim.t, sim.theta, sim.theta_dot, theta_ddot, q_sd, dq_sd, ddq_sd,
+                       np.take(gains.Kp, s), np.take(gains.Kd, s), np.take(gains.B, s), K,
+                       friction_s=F[:, s], reading=reading, qd_m_min=qd_m_min)

@@ -414,4 +414,39 @@ def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
     if figures:
         from .plotting import study_figures
         study_figures(results, config, out / "figures")
+    stability_section(config, results, out, figures)
     return out
+
+
+def stability_section(config: StudyConfig, results, out_dir, figures=True):
+    """``stability.json`` (and a figure per run): the theorem along each PDSC run.
+
+    For each PDSC run: the conditions of Eq. (15) along the desired trajectory
+    with the K = k I that :func:`pdsc.stability.suggest_K` picks, and along the
+    run V (Eq. 28), dV/dq_m, rho and the ultimate bounds (Eq. 39) beside the
+    measured errors (:func:`pdsc.stability.analyse_simulation`).
+    """
+    from .stability import analyse_simulation, conditions_along
+    out = Path(out_dir)
+    entries = []
+    for case in results:
+        if case.controller != "PDSC" or case.simulation is None or len(case.simulation.t) < 3:
+            continue
+        prepared = prepare(config, case.geometry, placement=case.placement)
+        report, k, suggestion = conditions_along(prepared.trajectory, case.gains)
+        run = analyse_simulation(case.simulation, prepared.trajectory, prepared.reference, case.gains,
+                                 config.friction, k)
+        entries.append({"contour": case.contour, "controller": case.controller, "K": k,
+                        "K_suggestion": suggestion.reason if suggestion is not None else None,
+                        "conditions_along_desired": report.to_dict(arrays=False),
+                        "along_run": run.to_dict(arrays=False)})
+        if figures:
+            import matplotlib.pyplot as plt
+            fig = run.plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, K = {k:.4g} I")
+            (out / "figures").mkdir(parents=True, exist_ok=True)
+            fig.savefig(out / "figures" / f"{case.contour}_PDSC_stability.png", dpi=110)
+            plt.close(fig)
+    if entries:
+        doc = {"theorem": "Ouyang & Pano (2014), Sec. 4, Eq. (15); forms checked: see pdsc.stability",
+               "reading": "derived", "positive_definiteness": "checked on symmetric parts", "runs": entries}
+        (out / "stability.json").write_text(json.dumps(doc, indent=1, default=str))

@@ -19,7 +19,7 @@ from ..contours import PAPER_CONTOURS, paper_contour
 from ..controllers import GAIN_PRESETS, gain_preset
 from ..errors import GainError, PdscError
 from ..robot import REGISTRY, load_robot
-from ..stability import CONDITIONS, READINGS, SHARP, TheoremGains, TheoremSamples
+from ..stability import CONDITIONS, READINGS, SHARP, conditions_along
 from ..trajectory import IKOptions, JointTrajectory
 
 
@@ -69,20 +69,8 @@ def register(subparsers):
 def check_contour(robot, name, gains_name=None, K="auto", reading="derived", rate=1000.0, elbow=1):
     """The conditions along one paper contour: (report, k, suggestion or None)."""
     contour = paper_contour(name)
-    preset = gain_preset(gains_name or contour.kind)
-    preset.check_size(robot.nv)
-    s = robot.slaves
     trajectory = JointTrajectory(robot, contour, options=IKOptions(elbow=elbow))
-    t = np.arange(0.0, trajectory.duration + 0.5 / rate, 1.0 / rate)
-    t[-1] = min(t[-1], trajectory.duration)
-    theta, theta_dot, theta_ddot = trajectory.sample(t)
-    samples = TheoremSamples.from_robot(robot, t, theta, theta_dot, theta_ddot[:, robot.master])
-    gains = TheoremGains.from_values(np.take(preset.Kp, s), np.take(preset.Kd, s), np.take(preset.B, s), 1.0,
-                                     robot.n_slaves)
-    if K == "auto":
-        suggestion = samples.suggest_K(gains, reading)
-        return suggestion.report, suggestion.k, suggestion
-    return samples.check(gains.with_K(K), reading), K, None
+    return conditions_along(trajectory, gain_preset(gains_name or contour.kind), K, reading, rate)
 
 
 def _table(rows):

@@ -16,20 +16,31 @@ from ..placement import PlacementSearch
 from ..simulation import SolverOptions
 from ..trajectory import IKOptions
 from ..tuning import GainRule
+from ._viewer import add_viewer_arguments, close_viewer, viewer
 
 
 def register(sub):
     p = sub.add_parser("study", help="run the paper's simulation study (contours x controllers) and write its results",
                        description="Run the contours x controllers of Ouyang & Pano (2014), Sec. 5, print one table "
-                                   "per contour and write summary.csv, metadata.json, figures/ and runs/ to --out.")
+                                   "per contour and write summary.csv, metadata.json, stability.json, figures/ and "
+                                   "runs/ to --out.")
     p.add_argument("--out", default="results/study", help="output folder (default: results/study)")
-    p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=list(PAPER_CONTOURS))
+    p.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2; 1 with --meshcat)")
+    p.add_argument("--no-figures", action="store_true")
+    add_run_arguments(p, list(PAPER_CONTOURS))
+    add_viewer_arguments(p)
+    add_arm_arguments(p)
+    p.set_defaults(func=run)
+
+
+def add_run_arguments(p, contours):
+    """Which runs, on which arm, with which readings and solver; shared with ``pdsc view``."""
+    p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=contours)
     p.add_argument("--controller", nargs="+", choices=list(CONTROLLERS), default=list(CONTROLLERS))
     p.add_argument("--urdf", default=None,
                    help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled 3R arm)")
     p.add_argument("--ee-frame", default=None)
     p.add_argument("--master", default="0", help="master joint: index (0-based) or name")
-    p.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2)")
     p.add_argument("--method", default="Radau", choices=["Radau", "BDF", "LSODA"])
     p.add_argument("--rtol", type=float, default=SolverOptions.rtol)
     p.add_argument("--atol", type=float, default=SolverOptions.atol)
@@ -39,8 +50,10 @@ def register(sub):
     p.add_argument("--elbow", type=int, default=1, choices=[1, -1], help="elbow branch: +1 (q2 >= 0) or -1")
     p.add_argument("--pd-sampling", default="master", choices=["master", "time"])
     p.add_argument("--t-end", type=float, default=None, help="cut every run at this time (a shortened study)")
-    p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--meshcat", action="store_true", help="show the runs live in Meshcat (runs serially)")
+
+
+def add_arm_arguments(p):
+    """Task, placement and gain options, shared with ``pdsc view``."""
     place = p.add_argument_group("task and contour placement (pdsc.placement)")
     place.add_argument("--task", choices=TASKS, default=None,
                        help="end-effector coordinates the contour prescribes (default: planar for a planar arm "
@@ -72,7 +85,6 @@ def register(sub):
     for name in ("Kp", "Kd", "Ks", "B"):
         gains.add_argument(f"--{name.lower()}", dest=f"override_{name}", type=float, nargs="+", default=None,
                            metavar="V", help=f"override {name}: one value for every joint or one per joint")
-    p.set_defaults(func=run)
 
 
 def _rotation(plane_x, plane_y):
@@ -115,7 +127,8 @@ def config_from_args(args):
         contours=tuple(args.contour), controllers=tuple(args.controller), urdf=args.urdf, ee_frame=args.ee_frame,
         master=master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
-        ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end, jobs=args.jobs,
+        ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end,
+        jobs=getattr(args, "jobs", 1),
         task=task, placement=args.placement, placement_search=search, task_kind=args.task,
         gain_source=args.gain_source, gain_rule=rule, gain_overrides=overrides or None)
 
@@ -148,18 +161,14 @@ def run(args):
         if case.error:
             print(f"      {case.error}", flush=True)
 
-    observers_for = None
-    scene = None
-    if args.meshcat:
-        from ..viz import study_observers
-        scene, observers_for = study_observers()
-    results = run_study(config, progress, observers_for)
-    print(format_tables(results))
-    print(_describe_setup(results))
-    out = write_outputs(config, results, args.out, figures=not args.no_figures)
-    print(f"\nwall time {time.perf_counter() - t0:.1f} s; results in {out}/ (summary.csv, metadata.json, "
-          f"figures/, runs/)")
-    if scene is not None:
-        from ..viz import serve_until_interrupt
-        serve_until_interrupt(scene)
+    scene, observers_for = viewer(args)
+    try:
+        results = run_study(config, progress, observers_for)
+        print(format_tables(results))
+        print(_describe_setup(results))
+        out = write_outputs(config, results, args.out, figures=not args.no_figures)
+        print(f"\nwall time {time.perf_counter() - t0:.1f} s; results in {out}/ (summary.csv, metadata.json, "
+              f"stability.json, figures/, runs/)")
+    finally:
+        close_viewer(args, scene)
     return 1 if any(c.error for c in results) else 0

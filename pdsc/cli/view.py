@@ -1,0 +1,35 @@
+"""``pdsc view``: runs of one contour drawn live in Meshcat, then kept up until Ctrl-C."""
+
+from __future__ import annotations
+
+from ._viewer import add_viewer_arguments, close_viewer
+from .study import add_arm_arguments, add_run_arguments, config_from_args
+
+
+def register(sub):
+    p = sub.add_parser("view", help="watch runs live in Meshcat: the arm, the desired contour and the traces",
+                       description="Run the chosen controllers on one contour (default: the circle, all four "
+                                   "controllers) while Meshcat draws the arm and each end-effector trace live; "
+                                   "then keep the viewer up until Ctrl-C (--no-serve: exit at once, e.g. with "
+                                   "--html). Nothing else is written.")
+    add_run_arguments(p, ["circle"])
+    add_viewer_arguments(p)
+    p.add_argument("--no-serve", action="store_true", help="do not keep the viewer up after the runs")
+    add_arm_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args):
+    from ..study import format_tables, run_study
+    from ..viz import LiveDrawing, study_observers
+    args.meshcat = not args.no_serve
+    config = config_from_args(args)
+    scene, observers_for = study_observers(live=LiveDrawing(realtime=args.realtime))
+    try:
+        results = run_study(config, lambda done, total, case: print(
+            f"  [{done}/{total}] {case.contour} {case.controller}: {'ok' if case.error is None else case.error}",
+            flush=True), observers_for)
+        print(format_tables(results))
+    finally:
+        close_viewer(args, scene)
+    return 1 if any(c.error for c in results) else 0
