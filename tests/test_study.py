@@ -193,8 +193,10 @@ def test_figures_are_non_trivial_pngs(study):
 
     out, _, _ = study
     names = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert names == sorted(f"{c}_{k}.png" for c in CONTOURS for k in ("tracking", "sync", "contour_error", "path"))
-    for name in names:
+    per_contour = sorted(f"{c}_{k}.png" for c in CONTOURS for k in ("tracking", "sync", "contour_error", "path"))
+    # Beside them, the stability section's figure of each PDSC run (tests/test_study_stability.py).
+    assert names == sorted(per_contour + [f"{c}_PDSC_stability.png" for c in CONTOURS])
+    for name in per_contour:
         path = out / "figures" / name
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         img = mpimg.imread(path)[..., :3]

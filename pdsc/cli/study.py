@@ -145,6 +145,27 @@ def _describe_setup(results) -> str:
     return "\n".join(lines)
 
 
+def _stability_table(path) -> str:
+    """The theorem along each PDSC run, from stability.json: conditions and Eq. (39) vs measured."""
+    import json
+    if not path.is_file():
+        return ""
+    lines = ["\nstability theorem along the PDSC runs (stability.json; K = k I suggested; "
+             "errors over samples with |qd_m| >= 0.1 rad/s):",
+             f"{'contour':<12} {'K':>8} {'conditions holding everywhere':<30} {'max|e_s|':>9} {'bound':>8} "
+             f"{'max|de_s|':>9} {'bound':>8}   (de_s = e_s', the relative derivative error)"]
+    for e in json.loads(path.read_text())["runs"]:
+        conds = e["conditions_along_desired"]["conditions"]
+        held = ",".join(c["key"] for c in conds if c["holds"] and c["key"].startswith("C")) or "none"
+        r = e["along_run"]
+
+        def f(v):
+            return "inf" if v is None else f"{v:.2e}"
+        lines.append(f"{e['contour']:<12} {e['K']:8.0f} {held:<30} {f(r['max_e_norm']):>9} "
+                     f"{f(r['bound_e_uniform']):>8} {f(r['max_de_norm']):>9} {f(r['bound_de_uniform']):>8}")
+    return "\n".join(lines)
+
+
 def run(args):
     from ..study import format_tables, run_study, write_outputs
     config = config_from_args(args)
@@ -167,6 +188,7 @@ def run(args):
         print(format_tables(results))
         print(_describe_setup(results))
         out = write_outputs(config, results, args.out, figures=not args.no_figures)
+        print(_stability_table(out / "stability.json"))
         print(f"\nwall time {time.perf_counter() - t0:.1f} s; results in {out}/ (summary.csv, metadata.json, "
               f"stability.json, figures/, runs/)")
     finally:
