@@ -161,7 +161,7 @@ def _stability_table(path) -> str:
 
         def f(v):
             return "inf" if v is None else f"{v:.2e}"
-        lines.append(f"{e['contour']:<12} {e['K']:8.0f} {held:<30} {f(r['max_e_norm']):>9} "
+        lines.append(f"{e['contour']:<12} {e['K']:8.4g} {held:<30} {f(r['max_e_norm']):>9} "
                      f"{f(r['bound_e_uniform']):>8} {f(r['max_de_norm']):>9} {f(r['bound_de_uniform']):>8}")
     return "\n".join(lines)
 
