@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 
 COLORS = {"TDC-PD": "tab:blue", "PSC": "tab:orange", "PDC-PD": "tab:green", "PDSC": "tab:red"}
 

@@ -386,11 +386,7 @@ class StabilityReport:
 
     def to_json(self, path=None, arrays=True) -> str:
         """JSON text of :meth:`to_dict`; written to ``path`` if given."""
-        text = json.dumps(self.to_dict(arrays), indent=1)
-        if path is not None:
-            with open(path, "w") as fh:
-                fh.write(text)
-        return text
+        return _json_text(self.to_dict(arrays), path)
 
     def plot(self, title=None):
         """Figure of the margins over time, one panel per condition; failing samples shaded."""
@@ -434,6 +430,14 @@ class StabilityReport:
                      f"{'yes' if self.bound_holds else 'NO'}")
         lines += list(self.notes)
         return "\n".join(lines)
+
+
+def _json_text(d, path=None) -> str:
+    text = json.dumps(d, indent=1)
+    if path is not None:
+        with open(path, "w") as fh:
+            fh.write(text)
+    return text
 
 
 def _json_list(a):
@@ -994,11 +998,8 @@ class RunStability:
         return out
 
     def to_json(self, path=None, arrays=True) -> str:
-        text = json.dumps(self.to_dict(arrays), indent=1)
-        if path is not None:
-            with open(path, "w") as fh:
-                fh.write(text)
-        return text
+        """JSON text of :meth:`to_dict`; written to ``path`` if given."""
+        return _json_text(self.to_dict(arrays), path)
 
     def plot(self, title=None):
         """Measured errors beside the bounds (39), V, dV/dq_m and ||rho|| over time."""

@@ -6,35 +6,18 @@ to leave no server behind.
 """
 
 import base64
-import os
 import re
 import signal
 import subprocess
 import sys
 import urllib.request
-import uuid
 
 import numpy as np
-import pytest
 import umsgpack
 
-from browser import TAG_VARIABLE, tagged_processes
+from browser import tagged_processes
 from pdsc.kinematics import ee_positions
 from pdsc.robot import load_robot
-
-
-@pytest.fixture
-def tag(monkeypatch):
-    tag = uuid.uuid4().hex
-    monkeypatch.setenv(TAG_VARIABLE, tag)
-    yield tag
-    left = tagged_processes(tag)
-    for pid, _ in left:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    assert not left, f"processes left behind: {left}"
 
 
 def pdsc(*args, **kw):
@@ -47,7 +30,7 @@ def scene_objects(html):
     return [c for c in commands if c.get("type") == "set_object"]
 
 
-def test_view_exports_the_runs_and_leaves_no_server(tmp_path, tag):
+def test_view_exports_the_runs_and_leaves_no_server(tmp_path, no_leftover_processes):
     html = tmp_path / "scene.html"
     proc = pdsc("view", "--contour", "zigzag", "--controller", "PDSC", "TDC-PD", "--t-end", "0.4",
                 "--no-serve", "--html", str(html))
@@ -61,7 +44,7 @@ def test_view_exports_the_runs_and_leaves_no_server(tmp_path, tag):
         assert any(f"zigzag/{label}" in p for p in paths), paths
 
 
-def test_study_html_matches_the_logged_runs(tmp_path, tag):
+def test_study_html_matches_the_logged_runs(tmp_path, no_leftover_processes):
     html = tmp_path / "study.html"
     out = tmp_path / "out"
     proc = pdsc("study", "--contour", "circle", "--controller", "PDSC", "--t-end", "0.3", "--jobs", "1",
@@ -88,7 +71,7 @@ def test_study_html_matches_the_logged_runs(tmp_path, tag):
     assert d_end < 0.02
 
 
-def test_study_meshcat_serves_until_ctrl_c(tmp_path, tag):
+def test_study_meshcat_serves_until_ctrl_c(tmp_path, no_leftover_processes):
     proc = subprocess.Popen([sys.executable, "-m", "pdsc", "study", "--contour", "zigzag", "--controller", "PDSC",
                              "--t-end", "0.2", "--jobs", "1", "--no-figures", "--out", str(tmp_path / "o"),
                              "--meshcat"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -112,4 +95,4 @@ def test_study_meshcat_serves_until_ctrl_c(tmp_path, tag):
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, err
-    assert not tagged_processes(tag)
+    assert not tagged_processes(no_leftover_processes)

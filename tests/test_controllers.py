@@ -9,14 +9,10 @@ position-domain lookup q_sd(q_m)).
 import numpy as np
 import pytest
 
-from pdsc.contours import paper_contour
 from pdsc.controllers import (CONTROLLERS, GAIN_PRESETS, Gains, MasterRateFloor, PositionDomainSynchronizationControl,
                               PositionSynchronizationControl, TimeDomainPD, gain_preset, make_controller,
                               position_domain_pd, synchronization_matrix)
 from pdsc.errors import GainError
-from pdsc.reference import PositionDomainReference
-from pdsc.robot import load_robot
-from pdsc.trajectory import JointTrajectory
 
 T3 = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
 T2 = np.array([[1.0, -1.0], [-1.0, 1.0]])
@@ -26,23 +22,6 @@ PAPER_GAINS = {
     "linear": dict(Kp=(9090, 8300, 6720), Kd=(9870, 7900, 7475), Ks=(9.6, 4.9, 1.2), B=(6.5, 6.7, 8.5)),
     "nonlinear": dict(Kp=(6895, 7500, 7530), Kd=(4850, 7350, 8580), Ks=(580, 765, 690), B=(13.1, 13.4, 12.9)),
 }
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
-
-
-@pytest.fixture(scope="module")
-def zigzag(robot):
-    traj = JointTrajectory(robot, paper_contour("zigzag"))
-    return traj, PositionDomainReference(traj)
-
-
-@pytest.fixture(scope="module")
-def circle(robot):
-    traj = JointTrajectory(robot, paper_contour("circle"))
-    return traj, PositionDomainReference(traj)
 
 
 def perturbed_state(traj, t, rng, scale=1e-3, vscale=1e-2):

@@ -4,33 +4,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pdsc.contours import paper_contour
 from pdsc.controllers import gain_preset, make_controller
 from pdsc.kinematics import Task
 from pdsc.metrics import ErrorSeries, compute_metrics, master_sample_times
-from pdsc.reference import PositionDomainReference
-from pdsc.robot import load_robot
 from pdsc.simulation import SimulationResult, simulate
-from pdsc.trajectory import JointTrajectory
 
 ZIGZAG = [(0.50, 0.10), (0.60, 0.40), (0.70, 0.10), (0.80, 0.40), (0.90, 0.10)]
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
-
-
-@pytest.fixture(scope="module")
-def zigzag(robot):
-    traj = JointTrajectory(robot, paper_contour("zigzag"))
-    return traj, PositionDomainReference(traj)
-
-
-@pytest.fixture(scope="module")
-def circle(robot):
-    traj = JointTrajectory(robot, paper_contour("circle"))
-    return traj, PositionDomainReference(traj)
 
 
 @pytest.fixture(scope="module")

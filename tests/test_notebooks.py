@@ -10,7 +10,6 @@ python), else the notebooks would test whatever pdsc another Python has installe
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 

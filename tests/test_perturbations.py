@@ -30,24 +30,13 @@ from pdsc.kinematics import ee_positions
 from pdsc.perturbations import (STREAMS, BandLimitedNoise, Measurement, ModelError, NoiseDisturbance, Perturbation,
                                 PerturbedController, Quantizer, SineDisturbance, StepDisturbance, TorqueLimit)
 from pdsc.reference import PositionDomainReference
-from pdsc.robot import Robot, bundled_urdf, load_robot
+from pdsc.robot import Robot, bundled_urdf
 from pdsc.simulation import SolverOptions, simulate
 from pdsc.trajectory import JointTrajectory
 
 LENGTHS = np.array([0.5, 0.5, 0.3])       # Table 1
 INERTIAS = np.array([0.1, 0.1, 0.05])     # about each COM, normal to the plane
 GRAVITY = 9.81
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
-
-
-@pytest.fixture(scope="module")
-def zigzag(robot):
-    traj = JointTrajectory(robot, paper_contour("zigzag"))
-    return traj, PositionDomainReference(traj)
 
 
 def period_grid(noise, points_per_component=4):

@@ -41,25 +41,12 @@ from pdsc.viz import (CameraView, LiveDrawing, MeshcatScene, MeshcatServer, Mesh
 from pdsc.viz.geometry import parse_color
 
 W, H = 800, 600
+# Every test here checks that it leaves no server or browser process behind (conftest.py).
+pytestmark = pytest.mark.usefixtures("no_leftover_processes")
 RED, PURPLE = "#d62728", "#9467bd"
 
 
 # ---------------------------------------------------------------------- fixtures
-@pytest.fixture(autouse=True)
-def no_leftover_processes(monkeypatch):
-    """Every process started during a test carries a tag; none may outlive the test."""
-    tag = uuid.uuid4().hex
-    monkeypatch.setenv(TAG_VARIABLE, tag)
-    yield tag
-    left = tagged_processes(tag)
-    for pid, _ in left:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    assert not left, f"processes left behind: {left}"
-
-
 @pytest.fixture(scope="module")
 def chromium():
     exe = require_chromium()

@@ -1,0 +1,46 @@
+"""Fixtures shared by the test modules: the bundled arm, two paper contours' references,
+and a guard that no process a test starts outlives it."""
+
+import os
+import signal
+import uuid
+
+import pytest
+
+from browser import TAG_VARIABLE, tagged_processes
+from pdsc.contours import paper_contour
+from pdsc.reference import PositionDomainReference
+from pdsc.robot import load_robot
+from pdsc.trajectory import JointTrajectory
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def zigzag(robot):
+    traj = JointTrajectory(robot, paper_contour("zigzag"))
+    return traj, PositionDomainReference(traj)
+
+
+@pytest.fixture(scope="module")
+def circle(robot):
+    traj = JointTrajectory(robot, paper_contour("circle"))
+    return traj, PositionDomainReference(traj)
+
+
+@pytest.fixture
+def no_leftover_processes(monkeypatch):
+    """Every process started during a test carries a tag; none may outlive the test."""
+    tag = uuid.uuid4().hex
+    monkeypatch.setenv(TAG_VARIABLE, tag)
+    yield tag
+    left = tagged_processes(tag)
+    for pid, _ in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    assert not left, f"processes left behind: {left}"
