@@ -89,10 +89,11 @@ def test_study_meshcat_serves_until_ctrl_c(tmp_path, no_leftover_processes):
             assert reply.status == 200
         assert (tmp_path / "o" / "summary.csv").is_file()   # results written before serving
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        rest, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, err
+    assert proc.returncode == 0, f"stdout:\n{''.join(lines)}{rest}\nstderr:\n{err}"
+    assert rest.strip().splitlines()[0] == "Stopped."
     assert not tagged_processes(no_leftover_processes)
