@@ -56,13 +56,13 @@ class Gains:
             object.__setattr__(self, name, tuple(float(x) for x in np.atleast_1d(v)))
             if len(getattr(self, name)) != n:
                 raise GainError(f"gain {name} has {len(getattr(self, name))} entries; Kp has {n}")
-            bad = [i for i, x in enumerate(getattr(self, name)) if not (np.isfinite(x) and x >= 0)]
+            # PD gains must be positive; Ks and B may be 0 (no coupling: PDC-PD is PDSC with B = 0).
+            positive = name in ("Kp", "Kd")
+            bad = [i for i, x in enumerate(getattr(self, name))
+                   if not (np.isfinite(x) and (x > 0 if positive else x >= 0))]
             if bad:
-                raise GainError(f"gain {name}[{bad[0] + 1}] = {getattr(self, name)[bad[0]]} must be >= 0 and finite")
-        for name in ("Kp", "Kd"):
-            bad = [i for i, x in enumerate(getattr(self, name)) if x <= 0]
-            if bad:
-                raise GainError(f"gain {name}[{bad[0] + 1}] = {getattr(self, name)[bad[0]]} must be > 0")
+                raise GainError(f"gain {name}[{bad[0] + 1}] = {getattr(self, name)[bad[0]]} must be "
+                                f"{'> 0' if positive else '>= 0'} and finite")
 
     @property
     def n(self) -> int:

@@ -92,7 +92,7 @@ def test_presets_are_the_papers_table(kind):
 
 @pytest.mark.parametrize("field, values, message", [
     ("Kp", (1.0, 0.0, 1.0), r"gain Kp\[2\] = 0.0 must be > 0"),
-    ("Kd", (1.0, 1.0, -3.0), r"gain Kd\[3\] = -3.0 must be >= 0"),
+    ("Kd", (1.0, 1.0, -3.0), r"gain Kd\[3\] = -3.0 must be > 0 and finite"),
     ("B", (1.0, -0.5, 1.0), r"gain B\[2\] = -0.5 must be >= 0"),
     ("Ks", (np.nan, 1.0, 1.0), r"gain Ks\[1\] = nan must be >= 0 and finite"),
     ("Kd", (1.0, 1.0), r"gain Kd has 2 entries; Kp has 3"),

@@ -309,7 +309,7 @@ def test_gain_overrides_and_their_errors():
         override_gains(g, robot, B={"elbow": 1})
     with pytest.raises(GainError, match=r"unknown gain 'Kx'"):
         override_gains(g, Kx=1)
-    with pytest.raises(GainError, match=r"gain Kp\[1\] = -1.0 must be >= 0"):
+    with pytest.raises(GainError, match=r"gain Kp\[1\] = -1.0 must be > 0"):
         override_gains(g, Kp=-1)
     with pytest.raises(GainError, match=r"gain rule: omega_n must be finite and > 0, got 0"):
         GainRule(omega_n=0)
