@@ -24,6 +24,7 @@ from pdsc.study import StudyConfig, prepare, run_study, write_outputs
 from pdsc.trajectory import IKOptions, JointTrajectory
 from pdsc.tuning import GainRule, KS_RATIO, SYNC_GAIN, derive_gains, is_paper_arm, override_gains
 from pdsc.urdfgen import PlanarArmParameters, planar_arm_robot, write_planar_arm_urdf
+from test_urdfgen import closed_form   # the planar arm written from COM Jacobians
 
 CONTROLLERS = ("TDC-PD", "PSC", "PDC-PD", "PDSC")
 # 201 IK nodes a segment keep the 6- and 7-joint trajectories at about a second to build.
@@ -232,21 +233,6 @@ def test_full_turn_limits_count_as_unlimited():
 
 
 # ------------------------------------------------------------------ the gain rule
-def planar_closed_form(params, theta):
-    """M and G of a planar arm from its COM Jacobians (gravity -z in the x-z plane)."""
-    n, phi = params.n, np.cumsum(theta)
-    du = np.array([-np.sin(phi), np.cos(phi)])
-    M, G = np.zeros((n, n)), np.zeros(n)
-    for i in range(n):
-        Jv = np.zeros((2, n))
-        for j in range(i + 1):
-            Jv[:, j] = sum(params.lengths[k] * du[:, k] for k in range(j, i)) + params.com_distances[i] * du[:, i]
-        Jw = (np.arange(n) <= i).astype(float)
-        M += params.masses[i] * Jv.T @ Jv + params.inertias[i] * np.outer(Jw, Jw)
-        G += params.masses[i] * 9.81 * Jv[1]
-    return M, G
-
-
 @pytest.mark.parametrize("n, contour", [(3, "zigzag"), (5, "circle")])
 def test_the_rule_is_its_formula_on_closed_form_dynamics(n, contour):
     params = PlanarArmParameters.paper(n)
@@ -256,7 +242,7 @@ def test_the_rule_is_its_formula_on_closed_form_dynamics(n, contour):
     d = derive_gains(robot, traj, paper_contour(contour).kind, rule, friction)
     t = np.linspace(0, traj.duration, rule.n_samples)
     theta, theta_dot, _ = traj.sample(t)
-    MG = [planar_closed_form(params, th) for th in theta]
+    MG = [closed_form(params, th)[:2] for th in theta]
     m = np.max([np.diag(M) for M, _ in MG], axis=0)
     # With f_t = 100 rad/s friction grows with |v| at these speeds, so its largest value over the
     # desired speeds and the creeping ones up to 1 rad/s is at the larger of the two.
