@@ -59,8 +59,14 @@ class JointTrajectory:
 
     Attributes
     ----------
-    nodes : list of dict-free tuples (u, theta, dtheta_du, d2theta_du2) per segment.
-    ik_method : str, elbow : int or None, reported in results.
+    nodes : list of tuples
+        Per contour segment, the IK nodes ``(u, theta, dtheta_du, d2theta_du2)``:
+        path parameters (K,) and joint angles and their u-derivatives (K, nv).
+    splines : list of QuinticHermite
+        theta(u) per segment, through the nodes.
+    ik_method : {"closed_form", "dls"}
+    elbow : int or None
+        The elbow branch of the closed form (None for DLS), reported in results.
     """
 
     def __init__(self, robot, contour: Contour, task: Task | None = None, options: IKOptions = IKOptions()):
