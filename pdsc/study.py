@@ -313,10 +313,10 @@ def run_study(config: StudyConfig, progress=None, observers_for=None) -> list:
         # small matrices of a run, so spawned workers get one each.
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
-        # Placed once here (a search can take seconds) and handed to the workers without
-        # the trajectory, which each rebuilds from the placement's start angles.
+        # Placed once here (a search can take seconds, the IK of a 7-joint arm too) and
+        # handed to the workers with its trajectory, which pickles in a few ms.
         robot = load_robot(config.urdf, config.ee_frame, config.master)
-        placements = {c: replace(config.place(robot, paper_contour(c) if isinstance(c, str) else c), trajectory=None)
+        placements = {c: config.place(robot, paper_contour(c) if isinstance(c, str) else c)
                       for c in config.contours}
         with ProcessPoolExecutor(max_workers=config.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
             for case in pool.map(_worker, [(config, c, k, placements[c]) for c, k in pairs]):
