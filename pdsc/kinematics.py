@@ -194,7 +194,8 @@ class Planar3R:
             raise RobotModelError(f"{robot.source}: closed-form IK needs a 3-joint arm and the planar task")
         th0 = np.zeros(3)
         J = task.jacobian(robot, th0)
-        full = np.vstack([task.placement.R.T @ ee_jacobian(robot, th0)[:3], task.placement.R.T @ ee_jacobian(robot, th0)[3:]])
+        J6 = ee_jacobian(robot, th0)
+        full = np.vstack([task.placement.R.T @ J6[:3], task.placement.R.T @ J6[3:]])
         if np.abs(full[[2, 3, 4]]).max() > 1e-9 or not np.allclose(J[2], 1.0, atol=1e-9):
             raise RobotModelError(f"{robot.source}: not a planar 3R arm with joint axes normal to the task plane")
         pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(th0))

@@ -17,7 +17,7 @@ show why a 1 kHz ZOH controller with these gains is unstable.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -26,6 +26,7 @@ from scipy.optimize import brentq
 
 from .errors import SimulationError
 from .friction import StribeckFriction
+from .kinematics import ee_positions
 
 SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 
@@ -72,7 +73,6 @@ class SolverOptions:
             raise ValueError(f"unknown solver {self.method!r}; choose one of {', '.join(SOLVERS)}")
 
     def tightened(self, factor=100.0) -> "SolverOptions":
-        from dataclasses import replace
         return replace(self, rtol=self.rtol / factor, atol=self.atol / factor)
 
     def to_dict(self) -> dict:
@@ -247,7 +247,6 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
     X = np.full((len(t_log), len(x0)), np.nan)
     TAU = np.full((len(t_log), nv), np.nan)
     for obs in observers:
-        from .kinematics import ee_positions
         obs.on_start(robot, ee_positions(robot, trajectory.sample(np.linspace(0, t_end, 2000))[0]), controller.name)
 
     wall0 = time.perf_counter()

@@ -1,13 +1,13 @@
 """Error measures of a run, against forward kinematics, hand-written distances and hand sampling."""
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from pdsc.controllers import gain_preset, make_controller
 from pdsc.kinematics import Task
 from pdsc.metrics import ErrorSeries, compute_metrics, master_sample_times
 from pdsc.simulation import SimulationResult, simulate
+from independent import ee_plane_points, polyline_distance
 
 ZIGZAG = [(0.50, 0.10), (0.60, 0.40), (0.70, 0.10), (0.80, 0.40), (0.90, 0.10)]
 
@@ -24,26 +24,6 @@ def runs(robot, zigzag, circle):
     return out
 
 
-def fk_plane(robot, thetas):
-    """End-effector (x, y) in the paper's plane: the bundled arm moves in the world's x-z plane."""
-    model, data = robot.model, robot.model.createData()
-    out = []
-    for th in thetas:
-        pin.framesForwardKinematics(model, data, pin.integrate(model, pin.neutral(model), th))
-        p = data.oMf[model.getFrameId("ee")].translation
-        out.append((p[0], p[2]))
-    return np.array(out)
-
-
-def polyline_distance(points, corners):
-    best = np.full(len(points), np.inf)
-    for a, b in zip(corners[:-1], corners[1:]):
-        a, b = np.asarray(a), np.asarray(b)
-        u = np.clip((points - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
-        best = np.minimum(best, np.linalg.norm(a + u[:, None] * (b - a) - points, axis=1))
-    return best
-
-
 def interp_rows(t_new, t, arr):
     return np.column_stack([np.interp(t_new, t, arr[:, j]) for j in range(arr.shape[1])])
 
@@ -56,7 +36,7 @@ def test_contour_error_is_the_distance_of_the_fk_positions(robot, zigzag, runs, 
     m = compute_metrics(res, traj, Task(), ref if controller == "PDSC" else None,
                         "slaves" if controller == "PDSC" else "all")
     theta = interp_rows(m.t, res.t, res.theta)
-    ee = fk_plane(robot, theta)
+    ee = ee_plane_points(robot, theta)
     np.testing.assert_allclose(m.ee_plane, ee, atol=1e-12)
     np.testing.assert_allclose(m.contour_error.values[:, 0], polyline_distance(ee, ZIGZAG), atol=1e-12)
     np.testing.assert_allclose(m.contour_error.values[:, 0], traj.contour.distance(ee), atol=1e-12)
@@ -67,7 +47,7 @@ def test_contour_error_on_the_circle_is_the_radial_distance(robot, circle, runs)
     traj, _ = circle
     res = runs["circle", "TDC-PD"]
     m = compute_metrics(res, traj, Task())
-    ee = fk_plane(robot, res.theta)
+    ee = ee_plane_points(robot, res.theta)
     np.testing.assert_allclose(m.contour_error.values[:, 0], np.abs(np.linalg.norm(ee, axis=1) - 0.6), atol=1e-9)
 
 

@@ -8,11 +8,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from pdsc.controllers import gain_preset
 from pdsc.study import StudyConfig, prepare, run_study, write_outputs
+from independent import ee_plane_points, polyline_distance
 
 CONTOURS = ("zigzag", "diamond", "circle", "epitrochoid")
 CONTROLLERS = ("TDC-PD", "PSC", "PDC-PD", "PDSC")
@@ -67,25 +67,9 @@ def first_passage_times(t, th_m, sigma):
     return out
 
 
-def plane_points(robot, thetas):
-    model, data = robot.model, robot.model.createData()
-    pts = []
-    for th in thetas:
-        pin.framesForwardKinematics(model, data, pin.integrate(model, pin.neutral(model), th))
-        p = data.oMf[robot.ee_frame_id].translation
-        pts.append((p[0], p[2]))
-    return np.array(pts)
-
-
 def contour_distance(name, contour, pts):
     if name in CORNERS:
-        c = CORNERS[name]
-        best = np.full(len(pts), np.inf)
-        for a, b in zip(c[:-1], c[1:]):
-            a, b = np.asarray(a), np.asarray(b)
-            u = np.clip((pts - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
-            best = np.minimum(best, np.linalg.norm(a + u[:, None] * (b - a) - pts, axis=1))
-        return best
+        return polyline_distance(pts, CORNERS[name])
     if name == "circle":
         return np.abs(np.linalg.norm(pts, axis=1) - 0.6)
     return contour.distance(pts)
@@ -141,7 +125,7 @@ def test_summary_recomputed_from_the_npz_time_series(study, prepared):
                 e = theta_d - theta
                 expected = {"tracking_error": e, "sync_error": e @ T3.T}
                 joints = {"tracking_error": (1, 2, 3), "sync_error": (1, 2, 3)}
-            expected["contour_error"] = contour_distance(c, contour, plane_points(robot, theta))[:, None]
+            expected["contour_error"] = contour_distance(c, contour, ee_plane_points(robot, theta))[:, None]
             joints["contour_error"] = ("",)
             for q, vals in expected.items():
                 mean, sd, mx = stats(vals)

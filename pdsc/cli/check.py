@@ -13,14 +13,7 @@ from pathlib import Path
 from ..errors import PdscError
 from ..properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
 from ..robot import REGISTRY, load_robot
-
-
-def _master(text):
-    # An integer is an index into the joint velocities, anything else a joint name.
-    try:
-        return int(text)
-    except ValueError:
-        return text
+from ._args import master_joint
 
 
 def register(subparsers):
@@ -48,7 +41,7 @@ def register(subparsers):
     parser.add_argument("--json", type=Path, default=None, metavar="FILE",
                         help="also write the full report (every sample) as JSON to FILE")
     parser.add_argument("--ee-frame", default=None, metavar="NAME", help="end-effector frame (validated)")
-    parser.add_argument("--master", type=_master, default=0, metavar="J",
+    parser.add_argument("--master", type=master_joint, default=0, metavar="J",
                         help="master joint: index (0-based) or name (default 0, the first joint)")
     parser.set_defaults(func=run)
 

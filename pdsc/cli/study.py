@@ -15,6 +15,7 @@ from ..placement import PlacementSearch
 from ..simulation import SolverOptions
 from ..trajectory import IKOptions
 from ..tuning import GainRule
+from ._args import master_joint
 from ._viewer import add_viewer_arguments, close_viewer, viewer
 
 
@@ -39,7 +40,7 @@ def add_run_arguments(p, contours):
     p.add_argument("--urdf", default=None,
                    help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled 3R arm)")
     p.add_argument("--ee-frame", default=None)
-    p.add_argument("--master", default="0", help="master joint: index (0-based) or name")
+    p.add_argument("--master", type=master_joint, default=0, help="master joint: index (0-based) or name")
     p.add_argument("--method", default="Radau", choices=["Radau", "BDF", "LSODA"])
     p.add_argument("--rtol", type=float, default=SolverOptions.rtol)
     p.add_argument("--atol", type=float, default=SolverOptions.atol)
@@ -115,7 +116,6 @@ def _placement_options(args):
 
 def config_from_args(args):
     from ..study import StudyConfig
-    master = int(args.master) if str(args.master).lstrip("-").isdigit() else args.master
     search, task = _placement_options(args)
     rule = GainRule(omega_n=args.omega_n, zeta=args.zeta,
                     max_static_error=args.max_static_error if args.max_static_error else None,
@@ -124,7 +124,7 @@ def config_from_args(args):
                  if getattr(args, f"override_{name}") is not None}
     return StudyConfig(
         contours=tuple(args.contour), controllers=tuple(args.controller), urdf=args.urdf, ee_frame=args.ee_frame,
-        master=master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol),
+        master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
         ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end,
         jobs=getattr(args, "jobs", 1),
