@@ -328,12 +328,12 @@ class PositionDomainSynchronizationControl(Controller):
 
     def slave_errors(self, t, theta, theta_dot):
         """Position-domain slave errors (e_s, e_s') and the lookup, at one state."""
-        seg, q_sd, dq_sd, ddq_sd, dsat = self.reference.lookup(t, theta[self.m], self._piece(t))
+        seg, q_sd, dq_sd, ddq_sd = self.reference.lookup(t, theta[self.m], self._piece(t))
         w, dw = self.floor.rate(seg.direction, theta_dot[self.m])
         qd_s = theta_dot[self.s]
         qd_m = theta_dot[self.m]
         ed_s = dq_sd * qd_m - qd_s
-        return q_sd - theta[self.s], ed_s / w, (dq_sd, ddq_sd, dsat, w, dw, qd_m, ed_s)
+        return q_sd - theta[self.s], ed_s / w, (dq_sd, ddq_sd, w, dw, qd_m, ed_s)
 
     def torque(self, t, theta, theta_dot, z):
         q_md, v_md, _ = self.trajectory.at(t)
@@ -346,13 +346,13 @@ class PositionDomainSynchronizationControl(Controller):
     def partials(self, t, theta, theta_dot, z):
         nv = len(theta)
         m, s = self.m, self.s
-        _, _, (dq_sd, ddq_sd, dsat, w, dw, qd_m, ed_s) = self.slave_errors(t, theta, theta_dot)
+        _, _, (dq_sd, ddq_sd, w, dw, qd_m, ed_s) = self.slave_errors(t, theta, theta_dot)
         A = np.zeros((nv, nv))
         D = np.zeros((nv, nv))
         A[m, m] = -self.Kp_m
         D[m, m] = -self.Kd_m
         A[np.ix_(s, s)] = -self.Kps_bar
-        A[s, m] = (self.Kps_bar @ dq_sd + self.Kds_bar @ ddq_sd * (qd_m / w)) * dsat
+        A[s, m] = self.Kps_bar @ dq_sd + self.Kds_bar @ ddq_sd * (qd_m / w)
         D[np.ix_(s, s)] = -self.Kds_bar / w
         D[s, m] = self.Kds_bar @ (dq_sd / w - ed_s * dw / w**2)
         return A, D, np.zeros((nv, 0))

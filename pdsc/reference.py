@@ -30,7 +30,6 @@ tolerances). Each piece extends polynomially beyond its ends.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,16 +81,24 @@ class PositionDomainReference:
     ----------
     trajectory : pdsc.trajectory.JointTrajectory
     margin : float
-        Width (rad) of the smooth saturation of the measured master angle beyond the
-        segment's range: ``x -> q_max + margin * tanh((x - q_max) / margin)`` (C2 at
-        the bound, identity inside). **Reading**: a hard clamp makes the right-hand
-        side discontinuous and stiff solvers stall (``psc-law.md``); 1e-3 rad.
+        Width w (rad) of the smooth saturation of the measured master angle beyond
+        the segment's range: ``x -> q_max + w * tanh((x - q_max) / w)`` (C2 at the
+        bound, identity inside). **Reading** (``psc-law.md``): beyond its range the
+        reference holds the segment's end values. A hard clamp (w -> 0) makes the
+        right-hand side discontinuous and stiff solvers stall, so the band has a
+        width; inside it the path's polynomial runs on past the segment's end by up
+        to w |q_s'|, and |q_s'| reaches about 5 at the zigzag's end. The band must
+        therefore be narrow against the contour errors being measured (0.1 mm):
+        w = 1e-3 rad sends the end effector about 2 mm past the contour's end, the
+        default w = 2e-5 rad about 0.05 mm, and it stays narrow against the master's
+        overshoot at a segment end (about 0.85 mrad under gravity on the zigzag),
+        so the slaves are held over practically the whole overshoot.
     min_master_rate : float
         Smallest |dq_m/du| (rad per unit path parameter) accepted inside a segment;
         below it the master is taken to stall or reverse there.
     """
 
-    def __init__(self, trajectory, margin=1e-3, min_master_rate=1e-6):
+    def __init__(self, trajectory, margin=2e-5, min_master_rate=1e-6):
         self.trajectory = trajectory
         self.robot = trajectory.robot
         self.margin = float(margin)
@@ -153,19 +160,30 @@ class PositionDomainReference:
                 i = j
         return i
 
-    def saturate(self, seg: MasterSegment, q_m: float):
-        """Smoothly saturated master angle and its derivative with respect to q_m."""
+    def saturate(self, seg: MasterSegment, q_m):
+        """Smoothly saturated master angle x = sat(q_m) and its first two derivatives.
+
+        Works on a scalar or an array of master angles.
+        """
+        q_m = np.asarray(q_m, dtype=float)
         w = self.margin
-        if q_m > seg.q_max:
-            th = math.tanh((q_m - seg.q_max) / w)
-            return seg.q_max + w * th, 1.0 - th * th
-        if q_m < seg.q_min:
-            th = math.tanh((q_m - seg.q_min) / w)
-            return seg.q_min + w * th, 1.0 - th * th
-        return q_m, 1.0
+        bound = np.where(q_m > seg.q_max, seg.q_max, np.where(q_m < seg.q_min, seg.q_min, q_m))
+        outside = bound != q_m
+        th = np.where(outside, np.tanh((q_m - bound) / w), 0.0)
+        x = np.where(outside, bound + w * th, q_m)
+        d1 = np.where(outside, 1.0 - th * th, 1.0)
+        d2 = np.where(outside, -2.0 * th * (1.0 - th * th) / w, 0.0)
+        return x, d1, d2
 
     def lookup(self, t: float, q_m: float, piece=None):
         """Desired slave values at the measured master angle ``q_m`` at time ``t``.
+
+        The lookup is the function ``r(q_m) = q_sd(sat(q_m))``: inside the segment's
+        range it is the table itself, beyond it the slaves are held (within the band
+        ``margin``) at the segment's end values. It returns r and its derivatives
+        with respect to the measured q_m, chain rule through the saturation
+        included (``psc-law.md``), so that a law built on them, and its Jacobian,
+        are one function beyond the range as inside it.
 
         Parameters
         ----------
@@ -177,15 +195,14 @@ class PositionDomainReference:
         -------
         seg : MasterSegment
         q_sd, dq_sd, ddq_sd : (n,) arrays
-            q_sd, q_sd', q_sd'' at the saturated master angle.
-        dsat : float
-            d(saturated q_m)/d(q_m), for Jacobians.
+            r, dr/dq_m and d2r/dq_m2 at the measured master angle.
         """
         seg = self.segments[self.segment_at(t)]
-        x, dsat = self.saturate(seg, q_m)
+        x, s1, s2 = self.saturate(seg, q_m)
+        x, s1, s2 = float(x), float(s1), float(s2)
         k = int(seg.piece_at(x)) if piece is None else piece
         v, d, dd = seg.pieces[k].eval3(x)
-        return seg, v, d, dd, dsat
+        return seg, v, d * s1, dd * (s1 * s1) + d * s2
 
     def junction(self, t: float, piece: int):
         """Master angle at which the active segment's ``piece`` ends (None for its last) and the direction."""
@@ -193,7 +210,7 @@ class PositionDomainReference:
         return (seg.junctions[piece] if piece < len(seg.junctions) else None), seg.direction
 
     def sample(self, t, q_m):
-        """Vectorised lookup over samples: (q_sd, q_sd', q_sd'') each (N, n) and directions (N,).
+        """Vectorised :meth:`lookup` over samples: r, r', r'' each (N, n) and directions (N,).
 
         The piece of a merged segment is the one whose range holds the sample's
         (saturated) master angle.
@@ -205,21 +222,20 @@ class PositionDomainReference:
         n = self.robot.n_slaves
         v, d, dd = (np.empty((len(t), n)) for _ in range(3))
         sigma = np.empty(len(t), dtype=int)
-        w = self.margin
         for i, seg in enumerate(self.segments):
             sel = idx == i
             if not sel.any():
                 continue
-            x = q_m[sel]
-            x = np.where(x > seg.q_max, seg.q_max + w * np.tanh((x - seg.q_max) / w), x)
-            x = np.where(x < seg.q_min, seg.q_min + w * np.tanh((x - seg.q_min) / w), x)
+            x, s1, s2 = self.saturate(seg, q_m[sel])
             k = seg.piece_at(x)
             vv, dv, ddv = (np.empty((len(x), n)) for _ in range(3))
             for j, sp in enumerate(seg.pieces):
                 pj = k == j
                 if pj.any():
                     vv[pj], dv[pj], ddv[pj] = sp(x[pj]), sp(x[pj], 1), sp(x[pj], 2)
-            v[sel], d[sel], dd[sel] = vv, dv, ddv
+            v[sel] = vv
+            d[sel] = dv * s1[:, None]
+            dd[sel] = ddv * (s1 * s1)[:, None] + dv * s2[:, None]
             sigma[sel] = seg.direction
         return v, d, dd, sigma
 

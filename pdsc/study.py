@@ -103,7 +103,7 @@ class StudyConfig:
     floor: MasterRateFloor = field(default_factory=MasterRateFloor)
     psc_coupling: str = "proportional"
     ik: IKOptions = field(default_factory=IKOptions)
-    lookup_margin: float = 1e-3
+    lookup_margin: float = 2e-5
     pd_sampling: str = "master"
     t_end: float | None = None
     task: Task = field(default_factory=Task)

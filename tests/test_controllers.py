@@ -360,19 +360,63 @@ def test_partials_match_finite_differences(zigzag, circle, name, contour, t, kw)
         np.testing.assert_allclose(got, fd, rtol=1e-6, atol=1e-8)
 
 
-def test_partials_through_the_saturated_lookup(zigzag):
-    # The measured master beyond the segment's range: the smooth saturation's slope enters.
-    traj, ref = zigzag
-    ctrl = PositionDomainSynchronizationControl(gain_preset("linear"), traj, ref)
-    seg = ref.segments[0]
-    rng = np.random.default_rng(11)
-    theta, theta_dot = perturbed_state(traj, 0.99, rng)
-    theta[0] = seg.q_max + 0.7 * ref.margin
-    theta_dot[0] = 0.4
-    A, D, _ = ctrl.partials(0.99, theta, theta_dot, np.zeros(0))
-    (fA, fD, _), _ = finite_difference_partials(ctrl, 0.99, theta, theta_dot, np.zeros(0), h=1e-8)
-    np.testing.assert_allclose(A, fA, rtol=1e-5, atol=1e-5 * np.abs(fA).max())
-    np.testing.assert_allclose(D, fD, rtol=1e-5, atol=1e-5 * np.abs(fD).max())
+def beyond_range_states(traj, ref, rng):
+    """States whose measured master lies inside, at and beyond both ends of every master segment's range."""
+    w = ref.margin
+    for seg in ref.segments:
+        for bound, out, t in ((seg.q_max, +1, seg.t_end - 1e-3), (seg.q_min, -1, seg.t_start + 1e-3)):
+            for k in (-2.0, 0.5, 2.0, 20.0):
+                theta, theta_dot = perturbed_state(traj, t, rng)
+                theta[0] = bound + out * k * w
+                theta_dot[0] = 0.4 * seg.direction
+                yield t, theta, theta_dot
+
+
+def held_slave_law(gains, ref, t, theta, theta_dot, B, v_min=0.05):
+    """Eq. (12) with the lookup of psc-law.md written out: beyond the range, the slave reference is
+    q_sd(sat(q_m)) and its desired velocity q_sd'(sat(q_m)) sat'(q_m) qd_m, sat a tanh band of width margin."""
+    seg = ref.segments[ref.segment_at(t)]
+    q, w_band = theta[0], ref.margin
+    bound = seg.q_max if q > seg.q_max else seg.q_min if q < seg.q_min else None
+    if bound is None:
+        x, s1 = q, 1.0
+    else:
+        th = np.tanh((q - bound) / w_band)
+        x, s1 = bound + w_band * th, 1.0 - th**2
+    piece = seg.pieces[int(seg.piece_at(x))]
+    e_s = piece(x)[0] - theta[1:]
+    ed_s = piece(x, 1)[0] * s1 * theta_dot[0] - theta_dot[1:]
+    w = max(seg.direction * theta_dot[0], v_min)
+    IBT = np.eye(2) + np.diag(np.asarray(B, dtype=float)[1:]) @ T2
+    return np.diag(np.asarray(gains.Kp)[1:]) @ IBT @ e_s + np.diag(np.asarray(gains.Kd)[1:]) @ IBT @ ed_s / w
+
+
+@pytest.mark.parametrize("name", ["PDC-PD", "PDSC"])
+@pytest.mark.parametrize("contour", ["zigzag", "circle"])
+def test_torque_beyond_the_range_is_the_chain_ruled_law(zigzag, circle, name, contour):
+    traj, ref = {"zigzag": zigzag, "circle": circle}[contour]
+    g = gain_preset("linear" if contour == "zigzag" else "nonlinear")
+    ctrl = make_controller(name, g, traj, ref)
+    B = g.B if name == "PDSC" else (0.0, 0.0, 0.0)
+    for t, theta, theta_dot in beyond_range_states(traj, ref, np.random.default_rng(11)):
+        ctrl.reset()
+        tau = ctrl.torque(t, theta, theta_dot, np.zeros(0))
+        expected = held_slave_law(g, ref, t, theta, theta_dot, B)
+        np.testing.assert_allclose(tau[1:], expected, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["PDC-PD", "PDSC"])
+@pytest.mark.parametrize("contour", ["zigzag", "circle"])
+def test_partials_match_finite_differences_beyond_the_range(zigzag, circle, name, contour):
+    traj, ref = {"zigzag": zigzag, "circle": circle}[contour]
+    ctrl = make_controller(name, gain_preset("linear" if contour == "zigzag" else "nonlinear"), traj, ref)
+    for t, theta, theta_dot in beyond_range_states(traj, ref, np.random.default_rng(12)):
+        ctrl.reset()
+        A, D, _ = ctrl.partials(t, theta, theta_dot, np.zeros(0))
+        # steps far below the band's width, so that the difference resolves the saturation
+        (fA, fD, _), _ = finite_difference_partials(ctrl, t, theta, theta_dot, np.zeros(0), h=1e-4 * ref.margin)
+        np.testing.assert_allclose(A, fA, rtol=1e-5, atol=1e-5 * np.abs(fA).max())
+        np.testing.assert_allclose(D, fD, rtol=1e-5, atol=1e-5 * np.abs(fD).max())
 
 
 def test_describe_names_the_readings(zigzag):

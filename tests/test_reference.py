@@ -85,10 +85,9 @@ def test_lookup_is_consistent_along_the_whole_contour(name):
     assert np.all(sigma[moving] == np.sign(theta_dot[moving, 0]))
     # Scalar and vectorised lookups agree.
     for i in range(0, len(t), 97):
-        _, v, d, dd, dsat = ref.lookup(t[i], theta[i, 0])
+        _, v, d, dd = ref.lookup(t[i], theta[i, 0])
         np.testing.assert_allclose(np.concatenate([v, d, dd]),
                                    np.concatenate(ref.sample(t[i], theta[i, 0])[:3]).ravel(), rtol=1e-12, atol=1e-12)
-        assert dsat == 1.0
 
 
 def test_lookup_error_converges_as_a_quintic_hermite():
@@ -179,22 +178,72 @@ def test_master_that_does_not_move_is_an_error_naming_the_interval():
 
 
 # ---------------------------------------------------------------- saturation beyond the range
+def held_lookup(s, w, q):
+    """psc-law.md's lookup written out: r(q) = q_sd(sat(q)), sat = bound + w tanh((q - bound) / w) beyond the
+    range, and r', r'' by the chain rule (the piece's own derivatives times sat', sat'')."""
+    bound = s.q_max if q > s.q_max else s.q_min if q < s.q_min else None
+    if bound is None:
+        x, s1, s2 = q, 1.0, 0.0
+    else:
+        th = np.tanh((q - bound) / w)
+        x, s1, s2 = bound + w * th, 1.0 - th**2, -2.0 * th * (1.0 - th**2) / w
+    piece = s.pieces[int(s.piece_at(x))]
+    v, d, dd = piece(x)[0], piece(x, 1)[0], piece(x, 2)[0]
+    return x, v, d * s1, dd * s1**2 + d * s2
+
+
+def beyond(s, w, at_bound=True):
+    """Measured master angles inside, at (unless ``at_bound`` is False) and beyond both ends of a segment's
+    range."""
+    for bound, out in ((s.q_max, +1), (s.q_min, -1)):
+        for k in (-3.0, 0.0, 0.3, 1.0, 3.0, 30.0, 1e5):
+            if k == 0.0 and not at_bound:
+                continue
+            yield bound + out * k * w
+
+
 @pytest.mark.parametrize("name", NAMES)
-def test_saturation_stays_within_margin(name):
+def test_lookup_beyond_the_range_holds_the_end_values_by_the_chain_rule(name):
     ref = reference(name)
     w = ref.margin
     for s in ref.segments:
         t = 0.5 * (s.t_start + s.t_end)
-        for q in (s.q_max + 1e-4, s.q_max + 0.1, s.q_max + 100.0, s.q_min - 1e-4, s.q_min - 100.0):
-            x, dsat = ref.saturate(s, q)
-            assert s.q_min - w <= x <= s.q_max + w and 0.0 <= dsat <= 1.0
-            _, v, d, dd, dsat2 = ref.lookup(t, q)
-            piece = s.pieces[int(s.piece_at(x))]
-            np.testing.assert_allclose(v, piece(x)[0], atol=1e-15)
-            np.testing.assert_allclose(ref.sample(t, q)[0][0], v, atol=1e-15)
-            assert dsat2 == dsat
-        inside = 0.5 * (s.q_min + s.q_max)
-        assert ref.saturate(s, inside) == (inside, 1.0)
+        for q in beyond(s, w):
+            x, v, d, dd = held_lookup(s, w, q)
+            assert s.q_min - w <= x <= s.q_max + w
+            _, v2, d2, dd2 = ref.lookup(t, q)
+            scale = 1.0 + np.abs(dd).max()
+            np.testing.assert_allclose(v2, v, atol=1e-14)
+            np.testing.assert_allclose(d2, d, atol=1e-12 * scale)
+            np.testing.assert_allclose(dd2, dd, atol=1e-12 * scale)
+            sv, sd, sdd, _ = ref.sample(np.array([t]), np.array([q]))
+            np.testing.assert_allclose(sv[0], v, atol=1e-14)
+            np.testing.assert_allclose(sd[0], d, atol=1e-12 * scale)
+            np.testing.assert_allclose(sdd[0], dd, atol=1e-12 * scale)
+        # far beyond the range the slaves are held: the reference's slope in q_m vanishes
+        for far in (s.q_max + 50 * w, s.q_min - 50 * w):
+            _, v_far, d_far, dd_far = ref.lookup(t, far)
+            assert np.abs(d_far).max() < 1e-30 and np.abs(dd_far).max() < 1e-25
+            end = s.q_max if far > s.q_max else s.q_min
+            np.testing.assert_allclose(v_far, held_lookup(s, w, end)[1], atol=w * (np.abs(held_lookup(s, w, end)[2]).max() + 1))
+
+
+@pytest.mark.parametrize("name", ["zigzag", "diamond", "circle"])
+def test_lookup_derivatives_match_finite_differences_inside_and_beyond_the_range(name):
+    ref = reference(name)
+    w = ref.margin
+    for s in ref.segments:
+        t = 0.5 * (s.t_start + s.t_end)
+        # r''' jumps by about 2 r' / w^2 at the bound itself (r'' is continuous there, see the C2
+        # test), which a central difference straddling the bound cannot resolve
+        for q in beyond(s, w, at_bound=False):
+            h = 1e-3 * w
+            _, vp, dp, _ = ref.lookup(t, q + h)
+            _, vm, dm, _ = ref.lookup(t, q - h)
+            _, _, d, dd = ref.lookup(t, q)
+            scale = 1.0 + np.abs(d).max() + w * np.abs(dd).max()
+            np.testing.assert_allclose((vp - vm) / (2 * h), d, atol=1e-6 * scale)
+            np.testing.assert_allclose((dp - dm) / (2 * h), dd, atol=1e-6 * (1.0 + np.abs(dd).max()) + 1e-6 * scale / w)
 
 
 @pytest.mark.parametrize("name", ["zigzag", "circle"])
@@ -202,27 +251,14 @@ def test_saturated_lookup_is_c2_at_the_bounds(name):
     ref = reference(name)
     for s in ref.segments:
         t = 0.5 * (s.t_start + s.t_end)
-
-        def g(q):
-            """q_sd and d q_sd / d q_m (chain rule through the saturation) at a measured master angle."""
-            _, v, d, _, dsat = ref.lookup(t, q)
-            return v, d * dsat
-
         for bound, out in ((s.q_max, +1), (s.q_min, -1)):
             # Inside the range the lookup is the interpolant itself.
-            _, v_in, d_in, dd_in, _ = ref.lookup(t, bound)
-            eps = 1e-9
-            v_out, g1_out = g(bound + out * eps)
-            _, g1_far = g(bound + out * 2 * eps)
+            _, v_in, d_in, dd_in = ref.lookup(t, bound)
+            eps = 1e-3 * ref.margin**2
+            _, v_out, d_out, dd_out = ref.lookup(t, bound + out * eps)
             scale = np.abs(v_in).max() + np.abs(d_in).max() + np.abs(dd_in).max()
-            # C0 and C1: value and slope just outside approach those at the bound.
             np.testing.assert_allclose(v_out, v_in, atol=1e-8 * scale)
-            np.testing.assert_allclose(g1_out, d_in, atol=1e-6 * scale)
-            # C2: the outside slope changes at the inside curvature (the saturation's own second
-            # derivative vanishes at the bound; its third, -2 / margin^2, enters at O(eps / margin^2)).
-            np.testing.assert_allclose((g1_far - g1_out) / (out * eps), dd_in, atol=1e-2 * scale)
-            # The reported d(saturated)/d(q_m) is the saturation's derivative.
-            h = 1e-7
-            x_p, _ = ref.saturate(s, bound + out * (5e-4 + h))
-            x_m, _ = ref.saturate(s, bound + out * (5e-4 - h))
-            assert ref.saturate(s, bound + out * 5e-4)[1] == pytest.approx((x_p - x_m) / (2 * h * out), rel=1e-6)
+            np.testing.assert_allclose(d_out, d_in, atol=1e-6 * scale)
+            # the saturation's second derivative vanishes at the bound; its third, -2 / margin^2, enters
+            # at O(eps / margin^2)
+            np.testing.assert_allclose(dd_out, dd_in, atol=1e-2 * scale)
