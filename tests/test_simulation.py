@@ -1,6 +1,7 @@
 """The closed loop: analytic Jacobian, energy conservation, an independent integration, tolerances, failures."""
 
 import re
+import zlib
 from dataclasses import replace
 
 import numpy as np
@@ -69,14 +70,16 @@ def test_jacobian_matches_finite_differences_of_rhs(robot, contours, name, conto
     gains = gain_preset("linear" if contour == "zigzag" else "nonlinear")
     ctrl = make_controller(name, gains, traj, ref, **kw)
     loop = ClosedLoop(robot, ctrl, friction)
-    rng = np.random.default_rng(abs(hash((name, contour))) % 2**32)
+    # a seed of its own per case, the same in every process (str hashes are salted per process)
+    rng = np.random.default_rng(zlib.crc32(f"{name}/{contour}".encode()))
     n = 2 * robot.nv + ctrl.n_internal
     for t in rng.uniform(0.05, traj.duration - 0.05, 3):
         q, v, _ = traj.at(t)
         x = np.concatenate([q + 0.02 * rng.standard_normal(3), v + 0.2 * rng.standard_normal(3),
                             1e-3 * rng.standard_normal(ctrl.n_internal)])
         J = loop.jacobian(t, x)
-        h = 1e-7
+        # well below the lookup's saturation band, whose derivatives scale as 1 / margin^k
+        h = 1e-3 * ref.margin
         fd = np.empty((n, n))
         for i in range(n):
             xp, xm = x.copy(), x.copy()
