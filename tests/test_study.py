@@ -32,7 +32,7 @@ def study(tmp_path_factory):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     with open(out / "summary.csv", newline="") as f:
         rows = list(csv.reader(f))
-    return out, proc.stdout, rows
+    return out, proc.stdout, rows, proc.stderr
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def contour_distance(name, contour, pts):
 # ------------------------------------------------------------------ summary.csv
 @pytest.mark.slow
 def test_summary_layout(study):
-    _, _, rows = study
+    _, _, rows, _ = study
     assert rows[0] == ["contour", "controller", "quantity", "joint", "mean", "sd", "max"]
     s = summary(rows)
     assert len(s) == len(rows) - 1  # no duplicate keys
@@ -100,7 +100,7 @@ def test_summary_layout(study):
 
 @pytest.mark.slow
 def test_summary_recomputed_from_the_npz_time_series(study, prepared):
-    out, _, rows = study
+    out, _, rows, _ = study
     s = summary(rows)
     T3 = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
     T2 = np.array([[1.0, -1.0], [-1.0, 1.0]])
@@ -137,7 +137,7 @@ def test_summary_recomputed_from_the_npz_time_series(study, prepared):
 # ------------------------------------------------------------------ metadata.json
 @pytest.mark.slow
 def test_metadata(study):
-    out, _, _ = study
+    out, _, _, _ = study
     meta = json.loads((out / "metadata.json").read_text())
     v = meta["versions"]
     import importlib.metadata as md
@@ -175,7 +175,7 @@ def test_figures_are_non_trivial_pngs(study):
     import matplotlib.image as mpimg
     from matplotlib.colors import to_rgb
 
-    out, _, _ = study
+    out, _, _, _ = study
     names = sorted(p.name for p in (out / "figures").glob("*.png"))
     per_contour = sorted(f"{c}_{k}.png" for c in CONTOURS for k in ("tracking", "sync", "contour_error", "path"))
     # Beside them, the stability section's figure of each PDSC run (tests/test_study_stability.py).
@@ -196,10 +196,10 @@ def test_figures_are_non_trivial_pngs(study):
 # ------------------------------------------------------------------ printed tables
 @pytest.mark.slow
 def test_printed_tables_one_per_contour(study):
-    _, stdout, rows = study
+    _, stdout, rows, stderr = study
     s = summary(rows)
     assert re.search(r"16 runs", stdout)
-    assert len(re.findall(r"^\s*\[\s*\d+/16\]", stdout, re.M)) == 16
+    assert "16/16" in stderr   # the progress bar
     for c in CONTOURS:
         heads = re.findall(rf"^{c} \(contour error in mm, joint errors in mrad\)$", stdout, re.M)
         assert len(heads) == 1, c

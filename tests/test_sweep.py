@@ -222,15 +222,18 @@ def test_cli_sweep_serial_resume_and_params(tmp_path, capsys):
                                     "grid": {"controller": ["PSC", "PDSC"], "payload_mass": [0.0, 0.5]}}))
     out = tmp_path / "out"
     assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 0
-    text = capsys.readouterr().out
-    assert "4 runs varying controller, payload_mass, serially" in text and "[4/4] 100% ok" in text
+    captured = capsys.readouterr()
+    text = captured.out
+    assert "4 runs varying controller, payload_mass, serially" in text and "4 run(s) executed" in text
+    assert "4/4" in captured.err   # the progress bar
     assert "| payload_mass | PSC | PDSC |" in text
     for name in ("results.csv", "summary.md", "sweep.json", "figures/grid_zigzag_payload_mass.png"):
         assert (out / name).is_file(), name
     assert main(["sweep", str(path), "--out", str(out), "--serial"]) == 2
     assert "already holds 4 stored run(s); pass --resume" in capsys.readouterr().err
-    assert main(["sweep", str(path), "--out", str(out), "--serial", "--resume", "--no-figures"]) == 0
-    assert "0 run(s) executed, 4 already stored" in capsys.readouterr().out
+    assert main(["sweep", str(path), "--out", str(out), "--serial", "--resume", "--no-figures", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert "0 run(s) executed, 4 already stored" in captured.out and "/4" not in captured.err
     assert main(["sweep", "--params"]) == 0
     assert "noise_sigma" in capsys.readouterr().out
     assert main(["sweep", str(tmp_path / "missing.yaml")]) == 2

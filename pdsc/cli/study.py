@@ -12,6 +12,7 @@ from ..controllers import CONTROLLERS, MasterRateFloor
 from ..errors import PdscError
 from ..kinematics import TASKS, Placement, Task
 from ..placement import PlacementSearch
+from ..progress import add_quiet_argument, progress_bar, study_callback
 from ..simulation import SolverOptions
 from ..trajectory import IKOptions
 from ..tuning import GainRule
@@ -27,6 +28,7 @@ def register(sub):
     p.add_argument("--out", default="results/study", help="output folder (default: results/study)")
     p.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2; 1 with --meshcat)")
     p.add_argument("--no-figures", action="store_true")
+    add_quiet_argument(p)
     add_run_arguments(p, list(PAPER_CONTOURS))
     add_viewer_arguments(p)
     add_arm_arguments(p)
@@ -172,18 +174,10 @@ def run(args):
     print(f"pdsc study: {n} runs ({', '.join(config.contours)} x {', '.join(config.controllers)}), "
           f"{config.jobs} worker(s); writing to {args.out}", flush=True)
     t0 = time.perf_counter()
-
-    def progress(done, total, case):
-        status = "ok" if case.error is None else "DIVERGED"
-        sim_t = case.simulation.t[-1] if len(case.simulation.t) else 0.0
-        print(f"  [{done:2d}/{total}] {case.contour:<12} {case.controller:<7} {status:<8} "
-              f"{sim_t:5.2f} s simulated in {case.wall_time:5.2f} s wall", flush=True)
-        if case.error:
-            print(f"      {case.error}", flush=True)
-
     scene, observers_for = viewer(args)
     try:
-        results = run_study(config, progress, observers_for)
+        with progress_bar(n, "pdsc study", enabled=not args.quiet) as bar:
+            results = run_study(config, study_callback(bar), observers_for)
         print(format_tables(results))
         print(_describe_setup(results))
         out = write_outputs(config, results, args.out, figures=not args.no_figures)

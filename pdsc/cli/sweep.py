@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import fields
+
+from ..progress import add_quiet_argument, progress_bar
 
 
 def register(sub):
@@ -24,6 +25,7 @@ def register(sub):
     p.add_argument("--resume", action="store_true", help="continue the sweep stored in --out")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--params", action="store_true", help="list the sweep parameters and exit")
+    add_quiet_argument(p)
     p.set_defaults(func=run)
 
 
@@ -35,13 +37,6 @@ def parameter_table() -> str:
         doc = f.metadata["doc"] + (f" ({', '.join(map(str, choices))})" if choices else "")
         lines.append(f"{f.name:<22} {f.metadata['kind']:<7} {f.metadata['unit']:<6} {str(f.default):<14} {doc}")
     return "\n".join(lines)
-
-
-def _fmt_time(seconds):
-    if not math.isfinite(seconds):
-        return "?"
-    m, s = divmod(int(round(seconds)), 60)
-    return f"{m}m{s:02d}s" if m else f"{s}s"
 
 
 def run(args):
@@ -65,20 +60,17 @@ def run(args):
              else f"on a local Dask cluster of {args.workers or 'all CPU'} worker(s)")
     print(f"pdsc sweep {spec.name}: {len(spec.runs)} runs varying {', '.join(varied) or 'nothing'}, {where}; "
           f"results in {out}/", flush=True)
-    started = {}
+    bars = []
 
     def progress(done, total, record, elapsed):
-        started.setdefault("done0", done - 1)
-        ran = done - started["done0"]
-        eta = elapsed / ran * (total - done) if ran else math.nan
+        # Made at the first finished run: on --resume the stored runs count as done from the start.
+        if not bars:
+            bars.append(progress_bar(total, f"pdsc sweep {spec.name}", enabled=not args.quiet, initial=done - 1))
         p = record["params"]
-        label = " ".join(f"{k}={p[k]}" for k in varied)
-        status = record["status"]
-        print(f"  [{done:{len(str(total))}d}/{total}] {100 * done / total:3.0f}% {status:<8} "
-              f"{record['wall_time']:6.2f} s  {label}   (elapsed {_fmt_time(elapsed)}, ETA {_fmt_time(eta)})",
-              flush=True)
-        if status != "ok" and record["error"]:
-            print(f"      {record['error'].splitlines()[0]}", flush=True)
+        bars[0].update_to(done, postfix=" ".join(f"{k}={p[k]}" for k in varied))
+        if record["status"] != "ok" and record["error"]:
+            bars[0].write(f"  {record['status']}: {' '.join(f'{k}={p[k]}' for k in varied)}: "
+                          f"{record['error'].splitlines()[0]}")
 
     try:
         outcome = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, serial=args.serial,
@@ -87,6 +79,9 @@ def run(args):
         print(f"pdsc sweep: interrupted; finished runs are stored in {out}/ - continue with\n"
               f"  pdsc sweep {args.spec} --out {out} --resume", file=sys.stderr)
         return 130
+    finally:
+        for bar in bars:
+            bar.close()
     print()
     print(outcome.summary())
     print(f"{outcome.n_executed} run(s) executed, {outcome.n_skipped} already stored, {outcome.n_failed} not ok; "

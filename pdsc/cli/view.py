@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..progress import add_quiet_argument, progress_bar, study_callback
 from ._viewer import add_viewer_arguments, close_viewer
 from .study import add_arm_arguments, add_run_arguments, config_from_args
 
@@ -15,6 +16,7 @@ def register(sub):
     add_run_arguments(p, ["circle"])
     add_viewer_arguments(p)
     p.add_argument("--no-serve", action="store_true", help="do not keep the viewer up after the runs")
+    add_quiet_argument(p)
     add_arm_arguments(p)
     p.set_defaults(func=run)
 
@@ -26,9 +28,9 @@ def run(args):
     config = config_from_args(args)
     scene, observers_for = study_observers(live=LiveDrawing(realtime=args.realtime))
     try:
-        results = run_study(config, lambda done, total, case: print(
-            f"  [{done}/{total}] {case.contour} {case.controller}: {'ok' if case.error is None else case.error}",
-            flush=True), observers_for)
+        with progress_bar(len(config.contours) * len(config.controllers), "pdsc view",
+                          enabled=not args.quiet) as bar:
+            results = run_study(config, study_callback(bar), observers_for)
         print(format_tables(results))
     finally:
         close_viewer(args, scene)
