@@ -13,9 +13,10 @@ a segment's ends):
     q_s'  = (dq_s/du) / (dq_m/du),
     q_s'' = (d^2q_s/du^2 - q_s' d^2q_m/du^2) / (dq_m/du)^2.
 
-Consecutive contour segments in which the master moves the same way form one
-position-domain segment (not merging them roughly doubles the errors, see
-``psc-law.md``). The active segment is decided by time (the segment schedule);
+**Reading**: consecutive contour segments in which the master moves the same
+way form one position-domain segment (``merge_segments=True``; not merging them
+roughly doubles the errors, see ``psc-law.md``). With ``merge_segments=False``
+every contour segment is a position-domain segment of its own. The active segment is decided by time (the segment schedule);
 the measured master position is saturated smoothly to the segment's range
 before the lookup.
 
@@ -96,13 +97,17 @@ class PositionDomainReference:
     min_master_rate : float
         Smallest |dq_m/du| (rad per unit path parameter) accepted inside a segment;
         below it the master is taken to stall or reverse there.
+    merge_segments : bool
+        Merge consecutive contour segments with the same master direction into one
+        position-domain segment (the default; see the module docstring).
     """
 
-    def __init__(self, trajectory, margin=2e-5, min_master_rate=1e-6):
+    def __init__(self, trajectory, margin=2e-5, min_master_rate=1e-6, merge_segments=True):
         self.trajectory = trajectory
         self.robot = trajectory.robot
         self.margin = float(margin)
         self.min_master_rate = float(min_master_rate)
+        self.merge_segments = bool(merge_segments)
         self.segments = self._build()
         self._starts = [s.t_start for s in self.segments]
 
@@ -130,7 +135,8 @@ class PositionDomainReference:
             directions.append(int(sign[0]))
         groups = [[0]]
         for k in range(1, len(directions)):
-            (groups[-1].append(k) if directions[k] == directions[k - 1] else groups.append([k]))
+            same = self.merge_segments and directions[k] == directions[k - 1]
+            (groups[-1].append(k) if same else groups.append([k]))
         out = []
         b = contour.boundaries
         for g in groups:

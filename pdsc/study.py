@@ -63,6 +63,13 @@ class StudyConfig:
     lookup_margin : float
         Smooth saturation width of the master lookup (rad).
     pd_sampling : {"master", "time"}
+    merge_segments : bool
+        Merge consecutive contour segments with the same master direction into one
+        position-domain segment (:class:`pdsc.reference.PositionDomainReference`).
+    gravity : bool
+        Diagnostic: False runs the plant without gravity (the model's gravity set to
+        zero). The controllers are model-free, so only the plant changes; the gains,
+        contours and references stay as they are.
     t_end : float or None
         Cut every run at this time (a shortened study, e.g. for tests).
     task : Task
@@ -105,6 +112,8 @@ class StudyConfig:
     ik: IKOptions = field(default_factory=IKOptions)
     lookup_margin: float = 2e-5
     pd_sampling: str = "master"
+    merge_segments: bool = True
+    gravity: bool = True
     t_end: float | None = None
     task: Task = field(default_factory=Task)
     jobs: int = 1
@@ -187,6 +196,8 @@ class StudyConfig:
             "psc_coupling": self.psc_coupling,
             "lookup_margin_rad": self.lookup_margin,
             "pd_sampling": self.pd_sampling,
+            "merge_segments": self.merge_segments,
+            "gravity": "as in the model" if self.gravity else "off (diagnostic)",
             "solver": self.solver.to_dict(),
             "task": {"kind": self.task.kind, "placement": asdict(self.task.placement)},
             "t_end": self.t_end,
@@ -251,8 +262,13 @@ def prepare(config: StudyConfig, contour_name, robot=None, placement: PlacementR
     trajectory = placed.trajectory
     if trajectory is None:
         trajectory = JointTrajectory(robot, placed.contour, placed.task, replace(config.ik, theta0=placed.theta0))
-    reference = PositionDomainReference(trajectory, margin=config.lookup_margin)
+    reference = PositionDomainReference(trajectory, margin=config.lookup_margin,
+                                        merge_segments=config.merge_segments)
     gains, info = config.case_gains(robot, placed.contour, trajectory)
+    if not config.gravity:
+        # Only the plant loses gravity: placement, trajectory and gains above are the default's.
+        robot = robot.copy()
+        robot.model.gravity.setZero()
     return PreparedCase(robot, placed.contour, trajectory, reference, placed, gains, info)
 
 
@@ -371,7 +387,8 @@ def format_tables(results) -> str:
     return "\n".join(out)
 
 
-def _versions():
+def versions():
+    """Versions of Python and of pdsc's main dependencies (for metadata)."""
     import importlib.metadata as md
     out = {"python": platform.python_version()}
     for pkg in ("pdsc", "pin", "numpy", "scipy", "example-robot-data", "matplotlib"):
@@ -382,20 +399,26 @@ def _versions():
     return out
 
 
-def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
-    """Write summary.csv, metadata.json, runs/*.npz and figures/*.png to ``out_dir``."""
-    out = Path(out_dir)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    with open(out / "summary.csv", "w", newline="") as f:
+def write_summary(results, path) -> Path:
+    """``summary.csv``: columns contour,controller,quantity,joint,mean,sd,max (SI units)."""
+    with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["contour", "controller", "quantity", "joint", "mean", "sd", "max"])
         for row in summary_rows(results):
             w.writerow(list(row[:4]) + [f"{v:.9e}" for v in row[4:]])
+    return Path(path)
+
+
+def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
+    """Write summary.csv, metadata.json, runs/*.npz and figures/*.png to ``out_dir``."""
+    out = Path(out_dir)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    write_summary(results, out / "summary.csv")
     for case in results:
         case.simulation.save_npz(out / "runs" / f"{case.contour}_{case.controller}.npz")
     meta = {
         "study": "Ouyang & Pano (2014), Sec. 5",
-        "versions": _versions(),
+        "versions": versions(),
         "readings": config.readings(),
         "runs": [{"contour": c.contour, "controller": c.controller, "wall_time_s": round(c.wall_time, 3),
                   "status": c.simulation.status, "error": c.error, "solver_stats": c.simulation.stats,

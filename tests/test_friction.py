@@ -43,8 +43,20 @@ def test_per_joint_parameters():
     np.testing.assert_allclose(F.torque(v), expected, rtol=1e-12)
 
 
+def test_stribeck_form_multiplier():
+    # f_t read as a multiplier of |v|: exp(-(f_t |v|)^d) is eq42 with the Stribeck velocity 1 / f_t.
+    F = StribeckFriction(stribeck_form="multiplier", v_smooth=1e-7)
+    v = np.array([-0.5, -0.012, 0.004, 0.01, 0.03, 2.0])
+    np.testing.assert_allclose(F.torque(v), [eq42(x, f_t=0.01) for x in v], rtol=1e-12)
+    # Past the dip (|v| >> 0.01 rad/s) only Coulomb and viscous friction are left.
+    assert F.torque(np.array([1.0]))[0] == pytest.approx(3.0 + 1.5, rel=1e-12)
+    with pytest.raises(PdscError, match="stribeck_form 'speed'"):
+        StribeckFriction(stribeck_form="speed")
+
+
 @pytest.mark.parametrize("params", [
     {},
+    {"stribeck_form": "multiplier", "f_t": 20.0, "v_smooth": 0.01},
     {"f_c": 1.0, "f_s": 4.0, "f_t": 0.2, "b": 0.5, "d": 1.5, "v_smooth": 0.01},
     {"f_c": 1.0, "f_s": 4.0, "f_t": 0.3, "b": 0.0, "d": 2.0, "v_smooth": 0.05},
 ])

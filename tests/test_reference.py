@@ -129,6 +129,28 @@ def test_master_is_split_where_it_reverses(name):
     assert ref.describe().count("\n") == len(ref.segments) - 1
 
 
+def test_unmerged_segments_are_the_contour_segments():
+    merged = reference("diamond")
+    ref = PositionDomainReference(merged.trajectory, merge_segments=False)
+    c = ref.trajectory.contour
+    assert [(s.t_start, s.t_end) for s in ref.segments] == [(c.boundaries[k], c.boundaries[k + 1]) for k in range(4)]
+    assert [s.contour_segments for s in ref.segments] == [(0,), (1,), (2,), (3,)]
+    assert [s.direction for s in ref.segments] == [-1, -1, 1, 1]
+    # The same table on each contour segment: the lookups agree where both are on that segment's piece.
+    t = np.linspace(0.05, 5.95, 60)
+    q_m = ref.trajectory.sample(t)[0][:, 0]
+    for a, b in zip(ref.sample(t, q_m)[:3], merged.sample(t, q_m)[:3]):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    # Beyond the end of contour segment 1 the unmerged lookup holds its end; the merged one runs into piece 2.
+    # (The master decreases on segment 1: its end is q_min.)
+    s1 = ref.segments[0]
+    beyond = s1.q_min - 0.01
+    held = ref.lookup(1.4, beyond)[1]
+    np.testing.assert_allclose(held, s1.pieces[0](np.array([s1.q_min - ref.margin * np.tanh(0.01 / ref.margin)]))[0],
+                               atol=1e-15)
+    assert np.max(np.abs(merged.lookup(1.4, beyond)[1] - held)) > 1e-3
+
+
 def test_segment_schedule_is_by_time():
     ref = reference("zigzag")
     assert [ref.segment_at(t) for t in (-1.0, 0.0, 0.999, 1.0, 2.5, 3.0, 4.0, 9.0)] == [0, 0, 0, 1, 2, 3, 3, 3]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pdsc.controllers import gain_preset
+from pdsc.robot import load_robot
 from pdsc.study import StudyConfig, prepare, run_study, write_outputs
 from independent import ee_plane_points, polyline_distance
 
@@ -169,6 +170,21 @@ def test_metadata(study):
             assert desc["coupling"] == "proportional"
 
 
+def test_gravity_off_is_a_plant_without_gravity():
+    import pinocchio as pin
+    on, off = prepare(StudyConfig(), "zigzag"), prepare(StudyConfig(gravity=False), "zigzag")
+    theta = on.trajectory.sample(np.array([0.0]))[0][0]
+    q = pin.integrate(on.robot.model, on.robot.q0, theta)
+    zero = np.zeros(on.robot.nv)
+    # At rest with no torque: falling under gravity, at rest without it.
+    assert np.linalg.norm(pin.aba(on.robot.model, on.robot.model.createData(), q, zero, zero)) > 1.0
+    assert np.allclose(pin.aba(off.robot.model, off.robot.model.createData(), q, zero, zero), 0.0, atol=1e-12)
+    # The default's model is untouched, and the rest of the case is the same.
+    assert np.linalg.norm(load_robot().model.gravity.linear) == pytest.approx(9.81)
+    assert off.gains == on.gains and off.placement.to_dict() == on.placement.to_dict()
+    assert StudyConfig(gravity=False).readings()["gravity"] == "off (diagnostic)"
+
+
 # ------------------------------------------------------------------ figures
 @pytest.mark.slow
 def test_figures_are_non_trivial_pngs(study):
@@ -240,3 +256,17 @@ def test_cli_rejects_bad_input(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pdsc", "study", "--out", str(tmp_path), "--urdf",
                            str(tmp_path / "missing.urdf")], capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0 and "missing.urdf" in proc.stdout + proc.stderr
+
+
+def test_reading_flags_reach_the_config():
+    from pdsc.cli import build_parser
+    from pdsc.cli.study import config_from_args
+    from pdsc.friction import NoFriction
+    args = build_parser().parse_args(["study", "--lookup-margin", "1e-3", "--no-merge-segments", "--no-gravity",
+                                      "--friction-smoothing", "1e-2", "--stribeck-form", "multiplier"])
+    c = config_from_args(args)
+    assert (c.lookup_margin, c.merge_segments, c.gravity) == (1e-3, False, False)
+    assert (c.friction.v_smooth, c.friction.stribeck_form) == (1e-2, "multiplier")
+    assert isinstance(config_from_args(build_parser().parse_args(["study", "--no-friction"])).friction, NoFriction)
+    d = config_from_args(build_parser().parse_args(["study"]))
+    assert d == StudyConfig(jobs=2)

@@ -10,10 +10,12 @@ import numpy as np
 from ..contours import PAPER_CONTOURS
 from ..controllers import CONTROLLERS, MasterRateFloor
 from ..errors import PdscError
+from ..friction import NoFriction, StribeckFriction
 from ..kinematics import TASKS, Placement, Task
 from ..placement import PlacementSearch
 from ..progress import add_quiet_argument, progress_bar, study_callback
 from ..simulation import SolverOptions
+from ..study import StudyConfig
 from ..trajectory import IKOptions
 from ..tuning import GainRule
 from ._args import master_joint
@@ -51,6 +53,16 @@ def add_run_arguments(p, contours):
     p.add_argument("--psc-coupling", default="proportional", choices=["proportional", "integral"])
     p.add_argument("--elbow", type=int, default=1, choices=[1, -1], help="elbow branch: +1 (q2 >= 0) or -1")
     p.add_argument("--pd-sampling", default="master", choices=["master", "time"])
+    p.add_argument("--lookup-margin", type=float, default=StudyConfig.lookup_margin,
+                   help="width of the smooth saturation of the master lookup beyond a segment's range (rad)")
+    p.add_argument("--no-merge-segments", dest="merge_segments", action="store_false",
+                   help="one position-domain segment per contour segment (default: merge same-direction ones)")
+    p.add_argument("--friction-smoothing", type=float, default=StribeckFriction.v_smooth,
+                   help="v_smooth of the friction's tanh(qd / v_smooth) sign (rad/s)")
+    p.add_argument("--stribeck-form", default=StribeckFriction.stribeck_form, choices=["velocity", "multiplier"],
+                   help="f_t of Eq. (42) as the Stribeck velocity (|qd| / f_t) or as a multiplier (f_t |qd|)")
+    p.add_argument("--no-friction", action="store_true", help="diagnostic: a plant without friction")
+    p.add_argument("--no-gravity", action="store_true", help="diagnostic: a plant without gravity")
     p.add_argument("--t-end", type=float, default=None, help="cut every run at this time (a shortened study)")
 
 
@@ -117,7 +129,6 @@ def _placement_options(args):
 
 
 def config_from_args(args):
-    from ..study import StudyConfig
     search, task = _placement_options(args)
     rule = GainRule(omega_n=args.omega_n, zeta=args.zeta,
                     max_static_error=args.max_static_error if args.max_static_error else None,
@@ -129,6 +140,9 @@ def config_from_args(args):
         master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
         ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end,
+        lookup_margin=args.lookup_margin, merge_segments=args.merge_segments, gravity=not args.no_gravity,
+        friction=(NoFriction() if args.no_friction else
+                  StribeckFriction(v_smooth=args.friction_smoothing, stribeck_form=args.stribeck_form)),
         jobs=getattr(args, "jobs", 1),
         task=task, placement=args.placement, placement_search=search, task_kind=args.task,
         gain_source=args.gain_source, gain_rule=rule, gain_overrides=overrides or None)
