@@ -62,28 +62,31 @@ class Segment:
         """Pose and its derivatives with respect to u at path parameters ``u`` (N,)."""
         raise NotImplementedError
 
-    def nearest(self, points, n_samples=2000):
+    def nearest(self, points, n_samples=2000, n_candidates=4):
         """Distance from ``points`` (N, 2) to this path, and the nearest path parameters.
 
-        Dense sampling, then Newton refinement of ``(p(u) - x) . p'(u) = 0``
-        bounded to the neighbouring samples; vectorised over points. Where the
-        best sample is an end of the path, the other end is refined too and the
-        nearer result kept: on a closed path both ends are the same point, and the
-        nearest point may lie on either side of it.
+        The ``n_candidates`` samples of a dense grid of ``n_samples`` nearest to each
+        point (found with a KD-tree) each start a Newton refinement of
+        ``(p(u) - x) . p'(u) = 0`` bounded to their neighbouring samples, and the
+        nearest result is kept: several starts guard against a nearest sample that
+        lies in the basin of a slightly farther local minimum. Where the best sample
+        is an end of the path, the other end is refined too: on a closed path both
+        ends are the same point, and the nearest point may lie on either side of it.
         """
-        points = np.atleast_2d(points)
+        from scipy.spatial import cKDTree
+
+        points = np.atleast_2d(np.asarray(points, dtype=float))
         u_grid = np.linspace(0.0, 1.0, n_samples)
-        xy = self.path(u_grid).p[:, :2]
-        d2 = ((points[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-        best = d2.argmin(axis=1)
-        dist, u = self._refine(points, u_grid, best)
+        k = max(1, min(int(n_candidates), n_samples))
+        idx = cKDTree(self.path(u_grid).p[:, :2]).query(points, k=k)[1].reshape(len(points), k)
+        best = idx[:, 0]
         end = (best == 0) | (best == n_samples - 1)
-        if end.any():
-            other = np.where(best[end] == 0, n_samples - 1, 0)
-            d_other, u_other = self._refine(points[end], u_grid, other)
-            take = d_other < dist[end]
-            dist[np.flatnonzero(end)[take]] = d_other[take]
-            u[np.flatnonzero(end)[take]] = u_other[take]
+        starts = [idx[:, j] for j in range(k)] + [np.where(end, np.where(best == 0, n_samples - 1, 0), best)]
+        dist, u = self._refine(points, u_grid, starts[0])
+        for start in starts[1:]:
+            d_other, u_other = self._refine(points, u_grid, start)
+            take = d_other < dist
+            dist[take], u[take] = d_other[take], u_other[take]
         return dist, u
 
     def _refine(self, points, u_grid, best):

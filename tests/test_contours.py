@@ -218,6 +218,61 @@ def test_epitrochoid_distance_matches_brute_force():
     assert np.all(brute - got <= bound)
 
 
+def _dense_reference_distance(xy_of_u, pts, n_dense=400_001):
+    """Distance to the path ``xy_of_u(u) -> (N, 2)``, independently of pdsc: the two nearest of a dense
+    sampling (both ends of a closed path where it closes), each followed by golden-section search of
+    the squared distance between its neighbours; the smaller result."""
+    u = np.linspace(0.0, 1.0, n_dense)
+
+    def f(v):
+        return ((xy_of_u(v) - pts) ** 2).sum(1)
+
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    best = np.full(len(pts), np.inf)
+    for i in cKDTree(xy_of_u(u)).query(pts, k=2)[1].T:
+        lo, hi = u[np.maximum(i - 1, 0)], u[np.minimum(i + 1, n_dense - 1)]
+        for _ in range(80):
+            a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+            left = f(a) < f(b)
+            hi, lo = np.where(left, b, hi), np.where(left, lo, a)
+        best = np.minimum(best, f(0.5 * (lo + hi)))
+    return np.sqrt(best)
+
+
+def _trochoid_xy(R1, R2, d, a, b):
+    R = R1 + R2
+
+    def xy(u):
+        return np.stack([R * np.cos(2 * np.pi * u) - d * np.cos(2 * np.pi * R / R2 * u) + a,
+                         R * np.sin(2 * np.pi * u) - d * np.sin(2 * np.pi * R / R2 * u) + b], 1)
+    return xy
+
+
+def _ellipse(u):
+    return np.stack([0.4 * np.cos(2 * np.pi * u) + 0.1, 0.2 * np.sin(2 * np.pi * u), np.zeros_like(u)], 1)
+
+
+@pytest.mark.parametrize("case", ["epitrochoid", "circle", "parametric ellipse"])
+def test_curve_distance_exact_against_a_dense_independent_reference(case):
+    if case == "parametric ellipse":
+        c = Contour.parametric(_ellipse, 2.0)
+        xy, centre, size = (lambda u: _ellipse(u)[:, :2]), np.array([0.1, 0.0]), 0.4
+    else:
+        c = PAPER[case]()
+        s = c.segments[0]
+        xy, centre, size = _trochoid_xy(s.R1, s.R2, s.d, s.a, s.b), np.array([s.a, s.b]), s.R1 + s.R2 + s.d
+    rng = np.random.default_rng(7)
+    on = xy(rng.uniform(0, 1, 600))
+    pts = np.concatenate([centre + rng.uniform(-1.5 * size, 1.5 * size, (1500, 2)),   # far and inside
+                          on[:300] + rng.normal(0, 1e-3, (300, 2)),                   # near, like the runs
+                          on[300:] + rng.normal(0, 1e-6, (300, 2)),
+                          xy(np.array([0.0, 1.0, 1e-7, 1 - 1e-7]))])                   # at the closing point
+    ref = _dense_reference_distance(xy, pts)
+    np.testing.assert_allclose(c.distance(pts), ref, rtol=0, atol=1e-9)
+    proj = c.project(pts)
+    np.testing.assert_allclose(np.linalg.norm(proj - pts, axis=1), ref, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("name", list(PAPER))
 def test_distance_is_zero_on_the_path_and_project_lands_on_it(name):
     c = PAPER[name]()
