@@ -371,10 +371,24 @@ def load_robot(urdf=None, ee_frame=None, master=0) -> Robot:
         return Robot.from_name(str(urdf), master=master, ee_frame=ee_frame)
     match = PLANAR_NAME.fullmatch(str(urdf))
     if match and not os.path.exists(urdf):
-        from .urdfgen import PlanarArmParameters, planar_arm_urdf
-        params = PlanarArmParameters.paper(int(match.group(1)))
-        return Robot.from_xml(planar_arm_urdf(params, str(urdf)), ee_frame=ee_frame or "ee", master=master,
-                              name=str(urdf))
+        from .urdfgen import PlanarArmParameters
+        return planar_arm_robot(PlanarArmParameters.paper(int(match.group(1))), str(urdf), master, ee_frame or "ee")
     if not os.path.exists(urdf):
         raise RobotModelError(f"URDF file not found: {urdf} (nor a registry name: {', '.join(sorted(REGISTRY))})")
     return Robot.from_urdf(urdf, ee_frame=ee_frame, master=master)
+
+
+def planar_arm_robot(params, name=None, master=0, ee_frame="ee") -> Robot:
+    """The planar arm of :func:`pdsc.urdfgen.planar_arm_urdf` as a :class:`Robot`.
+
+    Parameters
+    ----------
+    params : pdsc.urdfgen.PlanarArmParameters
+    name : str, optional
+        Default ``planar_<n>r``.
+    master, ee_frame : see :class:`Robot`.
+    """
+    # Imported here: the generator (yourdfpy, lxml) is needed only when an arm is generated.
+    from .urdfgen import planar_arm_urdf
+    name = name or f"planar_{params.n}r"
+    return Robot.from_xml(planar_arm_urdf(params, name), ee_frame=ee_frame, master=master, name=name)

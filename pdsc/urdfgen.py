@@ -11,8 +11,10 @@ a thin rod; only Iyy enters the planar dynamics. Visuals are cylinders and
 spheres, no meshes.
 
 The XML is built as a ``yourdfpy`` model, checked with yourdfpy's validation,
-then loaded back through :class:`pdsc.robot.Robot` and compared with the
-parameters before it is handed out.
+then loaded back into Pinocchio and compared with the parameters before it is
+handed out. This module makes URDF text only; :func:`pdsc.robot.planar_arm_robot`
+turns it into a :class:`pdsc.robot.Robot` (so the generator does not import the
+robot, and the robot imports the generator only when an arm is generated).
 """
 
 from __future__ import annotations
@@ -27,7 +29,6 @@ import yourdfpy
 from lxml import etree
 
 from .errors import RobotModelError
-from .robot import Robot
 
 #: The range of link counts the generator accepts.
 MIN_LINKS, MAX_LINKS = 2, 10
@@ -229,11 +230,11 @@ def _header(params: PlanarArmParameters) -> str:
             f"{rows}\n")
 
 
-def _check_loaded(robot: Robot, params: PlanarArmParameters):
+def _check_loaded(model: pin.Model, params: PlanarArmParameters):
     """The model Pinocchio builds from the XML must be the one the parameters describe."""
-    model = robot.model
-    if robot.nv != params.n or robot.joint_names != [f"joint{i + 1}" for i in range(params.n)]:
-        raise RobotModelError(f"generated URDF loads with joints {robot.joint_names}, expected {params.n} joints")
+    names = list(model.names)[1:]
+    if model.nv != params.n or names != [f"joint{i + 1}" for i in range(params.n)]:
+        raise RobotModelError(f"generated URDF loads with joints {names}, expected {params.n} joints")
     for i in range(params.n):
         inertia = model.inertias[i + 1]
         expected = np.diag([params.axial_inertias[i], params.inertias[i], params.inertias[i]])
@@ -247,7 +248,15 @@ def _check_loaded(robot: Robot, params: PlanarArmParameters):
             raise RobotModelError(f"link {i + 1}: principal inertias {principal} violate the triangle inequality")
 
 
-def _build(params: PlanarArmParameters, name: str | None, master=0) -> tuple[str, Robot]:
+def planar_arm_urdf(params: PlanarArmParameters, name: str | None = None) -> str:
+    """URDF text of the planar arm described by ``params`` (default name ``planar_<n>r``).
+
+    Raises
+    ------
+    RobotModelError
+        If yourdfpy's validation fails or the model Pinocchio loads from the text
+        differs from ``params``.
+    """
     name = name or f"planar_{params.n}r"
     urdf = _yourdfpy_model(params, name)
     if not urdf.validate():
@@ -255,26 +264,8 @@ def _build(params: PlanarArmParameters, name: str | None, master=0) -> tuple[str
     root = urdf.write_xml().getroot()
     root.insert(0, etree.Comment(_header(params)))
     xml = etree.tostring(root, pretty_print=True, xml_declaration=True, encoding="utf-8").decode()
-    robot = Robot.from_xml(xml, ee_frame="ee", master=master, name=name)
-    _check_loaded(robot, params)
-    return xml, robot
-
-
-def planar_arm_urdf(params: PlanarArmParameters, name: str | None = None) -> str:
-    """URDF text of the planar arm described by ``params`` (default name ``planar_<n>r``).
-
-    Raises
-    ------
-    RobotModelError
-        If yourdfpy's validation fails or the model loaded back through
-        :class:`pdsc.robot.Robot` differs from ``params``.
-    """
-    return _build(params, name)[0]
-
-
-def planar_arm_robot(params: PlanarArmParameters, name: str | None = None, master=0) -> Robot:
-    """The planar arm as a :class:`pdsc.robot.Robot` (end-effector frame ``ee``, master as in Robot)."""
-    return _build(params, name, master)[1]
+    _check_loaded(pin.buildModelFromXML(xml), params)
+    return xml
 
 
 def write_planar_arm_urdf(params: PlanarArmParameters, path, name: str | None = None) -> Path:
@@ -285,4 +276,4 @@ def write_planar_arm_urdf(params: PlanarArmParameters, path, name: str | None = 
 
 
 __all__ = ["MAX_LINKS", "MIN_LINKS", "PAPER_LINKS", "AXIAL_INERTIA_RATIO", "PlanarArmParameters",
-           "planar_arm_urdf", "planar_arm_robot", "write_planar_arm_urdf"]
+           "planar_arm_urdf", "write_planar_arm_urdf"]

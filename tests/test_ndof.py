@@ -19,11 +19,11 @@ from pdsc.friction import StribeckFriction
 from pdsc.kinematics import Placement, Task
 from pdsc.placement import (PlacementSearch, ScaledSegment, contour_centre, effective_limits, place_contour,
                             scale_contour)
-from pdsc.robot import Robot, example_robot_data_urdf, load_robot
+from pdsc.robot import Robot, example_robot_data_urdf, load_robot, planar_arm_robot
 from pdsc.study import StudyConfig, prepare, run_study, write_outputs
 from pdsc.trajectory import IKOptions, JointTrajectory
 from pdsc.tuning import GainRule, KS_RATIO, SYNC_GAIN, derive_gains, is_paper_arm, override_gains
-from pdsc.urdfgen import PlanarArmParameters, planar_arm_robot, write_planar_arm_urdf
+from pdsc.urdfgen import PlanarArmParameters, write_planar_arm_urdf
 from test_urdfgen import closed_form   # the planar arm written from COM Jacobians
 
 CONTROLLERS = ("TDC-PD", "PSC", "PDC-PD", "PDSC")
