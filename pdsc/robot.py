@@ -18,7 +18,6 @@ import functools
 import importlib.metadata
 import os
 import re
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import RobotModelError
+from .urdfcheck import URDFChecks, check_urdf, parse_quietly
 
 #: Pinocchio joint models that are 1-DOF revolute joints.
 REVOLUTE_JOINTS = {
@@ -79,16 +79,6 @@ def example_robot_data_urdf(relative: str) -> Path:
     if not path.is_file():
         raise RobotModelError(f"example-robot-data has no file {relative!r} (looked for {path})")
     return path
-
-
-def _check_xml(text: str, source: str) -> None:
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        line, col = exc.position
-        raise RobotModelError(f"{source}: malformed XML at line {line}, column {col}: {exc}") from None
-    if root.tag != "robot":
-        raise RobotModelError(f"{source}: the root element is <{root.tag}>, a URDF needs <robot>")
 
 
 @dataclass(frozen=True)
@@ -184,7 +174,8 @@ class Robot:
 
     # ------------------------------------------------------------------ loading
     @classmethod
-    def from_urdf(cls, path, ee_frame=None, master=0, package_dirs=None, locked_joints=(), name=None):
+    def from_urdf(cls, path, ee_frame=None, master=0, package_dirs=None, locked_joints=(), name=None,
+                  checks=URDFChecks()):
         """Load a URDF file.
 
         Parameters
@@ -197,19 +188,32 @@ class Robot:
         locked_joints : sequence of str
             Joints to lock at their neutral value (e.g. a gripper's fingers), with
             ``pin.buildReducedModel``.
+        checks : URDFChecks
+            Tolerances of the physical validation of the XML (:func:`pdsc.urdfcheck.check_urdf`),
+            made before Pinocchio reads the file.
+
+        Raises
+        ------
+        RobotModelError
+            For a file that is missing, malformed, physically invalid, or that urdfdom
+            complains about, and for every reason of :class:`Robot`.
         """
         path = Path(path)
         if not path.is_file():
             raise RobotModelError(f"URDF file not found: {path}")
-        text = path.read_text()
-        _check_xml(text, str(path))
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RobotModelError(f"{path}: cannot read the URDF: {exc}") from None
+        check_urdf(text, str(path), checks)
         return cls._build(text, str(path), ee_frame, master, cls._package_dirs(path, package_dirs),
                           locked_joints, name)
 
     @classmethod
-    def from_xml(cls, xml, ee_frame=None, master=0, package_dirs=None, locked_joints=(), name=None):
+    def from_xml(cls, xml, ee_frame=None, master=0, package_dirs=None, locked_joints=(), name=None,
+                 checks=URDFChecks()):
         """Load a URDF given as an XML string (see :meth:`from_urdf`)."""
-        _check_xml(xml, "<URDF string>")
+        check_urdf(xml, "<URDF string>", checks)
         return cls._build(xml, "<URDF string>", ee_frame, master, cls._package_dirs(None, package_dirs),
                           locked_joints, name)
 
@@ -235,15 +239,10 @@ class Robot:
 
     @classmethod
     def _build(cls, text, source, ee_frame, master, package_dirs, locked_joints, name):
-        try:
-            model = pin.buildModelFromXML(text)
-        except Exception as exc:  # Pinocchio raises bare RuntimeError/ValueError
-            raise RobotModelError(f"{source}: Pinocchio could not parse the URDF: {exc}") from None
-        try:
-            visual = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL,
-                                                 package_dirs=package_dirs)
-        except Exception as exc:
-            raise RobotModelError(f"{source}: could not load the visual geometry: {exc}") from None
+        model = parse_quietly(lambda: pin.buildModelFromXML(text), source, "Pinocchio could not parse the URDF")
+        visual = parse_quietly(lambda: pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL,
+                                                                   package_dirs=package_dirs),
+                               source, "could not load the visual geometry")
         if locked_joints:
             missing = [j for j in locked_joints if not model.existJointName(j)]
             if missing:

@@ -54,10 +54,14 @@ def test_not_a_urdf_root():
         Robot.from_xml('<sdf version="1.6"/>')
 
 
-def test_urdf_that_pinocchio_cannot_build():
-    text = SERIAL_2R.replace('<child link="l2"/>', '<child link="missing_link"/>')
-    with pytest.raises(RobotModelError, match="Pinocchio could not parse the URDF"):
+def test_urdf_that_pinocchio_cannot_build(capfd):
+    # A revolute joint without <limit> passes pdsc's checks; urdfdom refuses it on stderr.
+    cut = SERIAL_2R.rindex(LIMIT)
+    text = SERIAL_2R[:cut] + SERIAL_2R[cut + len(LIMIT):]
+    with pytest.raises(RobotModelError, match=r"Pinocchio could not parse the URDF: .*urdfdom: .*Joint \[j2\] "
+                                              "is of type REVOLUTE but it does not specify limits"):
         Robot.from_xml(text)
+    assert capfd.readouterr().err == ""
 
 
 def test_branching_tree_names_the_branch():
