@@ -102,6 +102,31 @@ def dynamics_terms(robot, theta, theta_dot) -> DynamicsTerms:
                          Blocks(gravity(robot, theta), **split))
 
 
+def stacked_terms(robot, theta, theta_dot, gravity_too=False):
+    """M and C (and G) of ``robot`` at N states, stacked: (N, nv, nv), (N, nv, nv) (, (N, nv)).
+
+    The same Pinocchio calls as :func:`dynamics_terms`, without its per-state
+    partitioning; index the stacks with ``np.ix_`` once for the blocks.
+    """
+    theta = np.asarray(theta, dtype=float)
+    theta_dot = np.asarray(theta_dot, dtype=float)
+    model, data = robot.model, robot.data
+    N, nv = theta.shape[0], robot.nv
+    M = np.empty((N, nv, nv))
+    C = np.empty((N, nv, nv))
+    G = np.empty((N, nv)) if gravity_too else None
+    for k in range(N):
+        q = robot.configuration(theta[k])
+        M[k] = pin.crba(model, data, q)
+        C[k] = pin.computeCoriolisMatrix(model, data, q, theta_dot[k])
+        if gravity_too:
+            G[k] = pin.computeGeneralizedGravity(model, data, q)
+    # As mass_matrix: from the upper triangle (a no-op on Pinocchio 4.x).
+    upper = np.triu(np.ones((nv, nv), dtype=bool))
+    M = np.where(upper, M, np.swapaxes(M, 1, 2))
+    return (M, C, G) if gravity_too else (M, C)
+
+
 # ---------------------------------------------------------------- relative derivatives
 def to_relative(qd_m, qdd_m, qd_s, qdd_s):
     """Time derivatives -> relative derivatives with respect to the master, Eqs. (1)-(2).

@@ -114,7 +114,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .controllers import synchronization_matrix
-from .dynamics import dynamics_terms, to_relative
+from .dynamics import stacked_terms, to_relative
 from .errors import GainError, PdscError
 
 READINGS = ("derived", "printed")
@@ -620,14 +620,9 @@ class TheoremSamples:
         qdd_m = np.asarray(qdd_m, dtype=float)
         if qdd_m.shape != (N,):
             raise PdscError(f"qdd_m: expected {N} samples, got shape {qdd_m.shape}")
-        n = robot.n_slaves
-        M_ss = np.empty((N, n, n))
-        C_ss = np.empty((N, n, n))
-        for k in range(N):
-            terms = dynamics_terms(robot, theta[k], theta_dot[k])
-            M_ss[k] = terms.M.ss
-            C_ss[k] = terms.C.ss
-        return cls(t, np.array(qd_m, float), qdd_m, M_ss, C_ss)
+        M, C = stacked_terms(robot, theta, theta_dot)
+        ss = np.ix_(robot.slaves, robot.slaves)
+        return cls(t, np.array(qd_m, float), qdd_m, M[:, ss[0], ss[1]], C[:, ss[0], ss[1]])
 
     def check(self, gains: TheoremGains, reading="derived") -> StabilityReport:
         return theorem_margins(self.t, self.qd_m, self.qdd_m, self.M_ss, self.C_ss, gains, reading)
@@ -686,7 +681,9 @@ class KSuggestion:
     report : StabilityReport
         The conditions at the suggested K.
     k_grid, objective : arrays
-        The scanned scales and the objective on them.
+        The scanned scales and the objective on them, evaluated on the critical
+        samples of the search (see :func:`suggest_K`): equal to the objective over
+        all samples near the optimum, an upper bound of it elsewhere.
     """
 
     k: float
@@ -705,19 +702,16 @@ class KSuggestion:
 K_DEPENDENT = ("C2", "C4", "C5")
 
 
-def _suggest_K(samples, gains, reading, k_range, n_grid):
+def _maximise_margin(samples, gains, reading, grid):
+    """The grid's best k, refined by a bounded scalar search; with the objective on the grid."""
     from scipy.optimize import minimize_scalar
 
-    lo, hi = map(float, k_range)
-    if not 0 < lo < hi:
-        raise GainError(f"k_range must satisfy 0 < low < high, got {k_range!r}")
     n = gains.n
 
     def objective(k):
         rep = samples.check(gains.with_K(k * np.eye(n)), reading)
         return min(np.nanmin(rep[c].margin) for c in K_DEPENDENT)
 
-    grid = np.geomspace(lo, hi, int(n_grid))
     values = np.array([objective(k) for k in grid])
     i = int(np.argmax(values))
     # Each K-dependent margin is concave in k (lambda_min of an affine matrix, minus a
@@ -730,7 +724,44 @@ def _suggest_K(samples, gains, reading, k_range, n_grid):
                               options={"xatol": 1e-10 * b})
         if -res.fun > best:
             k_best, best = float(res.x), float(-res.fun)
-    report = samples.check(gains.with_K(k_best * np.eye(n)), reading)
+    return k_best, best, values
+
+
+def _limiting_samples(report):
+    """Indices of the samples at which each K-dependent margin of ``report`` is smallest."""
+    return {int(np.nanargmin(report[c].margin)) for c in K_DEPENDENT if np.isfinite(report[c].margin).any()}
+
+
+def _suggest_K(samples, gains, reading, k_range, n_grid):
+    """See :func:`suggest_K`.
+
+    The objective (the smallest K-dependent margin over the samples) is scanned and
+    refined on a small set of critical samples, grown until the maximiser over them
+    is one over all samples (cutting planes): the objective over a subset is at
+    least the objective over all samples at every k, so a maximiser of the former at
+    which both agree maximises the latter. Each round costs one evaluation on all
+    samples, whatever the number of candidate k; the active samples at the optimum
+    are few, and a round or two suffices.
+    """
+    lo, hi = map(float, k_range)
+    if not 0 < lo < hi:
+        raise GainError(f"k_range must satisfy 0 < low < high, got {k_range!r}")
+    n = gains.n
+    grid = np.geomspace(lo, hi, int(n_grid))
+    report = samples.check(gains.with_K(np.sqrt(lo * hi) * np.eye(n)), reading)
+    critical = _limiting_samples(report) or set(range(len(samples.t)))
+    while True:
+        sel = np.array(sorted(critical))
+        subset = TheoremSamples(samples.t[sel], samples.qd_m[sel], samples.qdd_m[sel], samples.M_ss[sel],
+                                samples.C_ss[sel])
+        k_best, best, values = _maximise_margin(subset, gains, reading, grid)
+        report = samples.check(gains.with_K(k_best * np.eye(n)), reading)
+        missing = _limiting_samples(report) - critical
+        full = min(report[c].worst for c in K_DEPENDENT)
+        if not missing or full >= best:
+            break
+        critical |= missing
+    best = full
     reasons = []
     for c in ("C1", "C3"):
         cond = report[c]
@@ -753,7 +784,10 @@ def suggest_K(robot, t, theta, theta_dot, qdd_m, Kps, Kds, B, *, qd_m=None, read
 
     Conditions 1 and 3 do not depend on K; if they fail, no K helps and the
     suggestion says so. The scale k is scanned on a log grid over ``k_range``
-    and refined by a bounded scalar search (the objective is concave in k).
+    and refined by a bounded scalar search (the objective is concave in k), on
+    a set of critical samples grown until the optimum over them is the optimum
+    over all samples (cutting planes; a few evaluations on all samples,
+    whatever ``n_grid``).
 
     Parameters
     ----------
@@ -1114,10 +1148,10 @@ def analyse_run(robot, t, theta, theta_dot, theta_ddot, q_sd, dq_sd, ddq_sd, Kps
     M_sm = np.full((N, n), np.nan)
     C_sm = np.full((N, n), np.nan)
     G_s = np.full((N, n), np.nan)
-    for k in np.flatnonzero(ok):
-        terms = dynamics_terms(robot, theta[k], theta_dot[k])
-        M_ss[k], C_ss[k] = terms.M.ss, terms.C.ss
-        M_sm[k], C_sm[k], G_s[k] = terms.M.sm, terms.C.sm, terms.G.s
+    M, C, G = stacked_terms(robot, theta[ok], theta_dot[ok], gravity_too=True)
+    ss = np.ix_(s, s)
+    M_ss[ok], C_ss[ok] = M[:, ss[0], ss[1]], C[:, ss[0], ss[1]]
+    M_sm[ok], C_sm[ok], G_s[ok] = M[:, s, m], C[:, s, m], G[:, s]
 
     nan = np.where(ok, 1.0, np.nan)[:, None]
     safe_qd = np.where(ok, qd_m, 1.0)

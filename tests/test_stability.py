@@ -489,6 +489,49 @@ def test_suggest_K_on_a_paper_contour_beats_the_grid(arm):
     assert not sug.feasible and "C3" in sug.reason
 
 
+def _reference_suggest_K(samples, g, reading, k_range=(1e-3, 1e7), n_grid=101):
+    """The straightforward scan: every candidate k checked on every sample, grid then bounded search."""
+    from scipy.optimize import minimize_scalar
+
+    def objective(k):
+        rep = samples.check(g.with_K(k * np.eye(g.n)), reading)
+        return min(np.nanmin(rep[c].margin) for c in st.K_DEPENDENT)
+
+    grid = np.geomspace(*k_range, n_grid)
+    values = np.array([objective(k) for k in grid])
+    i = int(np.argmax(values))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, n_grid - 1)]
+    res = minimize_scalar(lambda k: -objective(k), bounds=(a, b), method="bounded", options={"xatol": 1e-10 * b})
+    return (float(res.x), float(-res.fun)) if -res.fun > values[i] else (float(grid[i]), float(values[i]))
+
+
+@pytest.mark.parametrize("urdf, contour", [(None, "zigzag"), (None, "circle"), (None, "epitrochoid"),
+                                           ("ur5", "zigzag")])
+@pytest.mark.parametrize("reading", st.READINGS)
+def test_suggest_K_on_critical_samples_equals_the_full_scan(urdf, contour, reading):
+    # The study's set-up (paper's gains on the paper's arm, the rule's on ur5, where no K works),
+    # sampled at 200 Hz to keep the full scan short.
+    from pdsc.study import StudyConfig, prepare
+
+    p = prepare(StudyConfig(urdf=urdf), contour)
+    robot, s = p.robot, p.robot.slaves
+    t = np.linspace(0.0, p.trajectory.duration, int(200 * p.trajectory.duration) + 1)
+    th, thd, thdd = p.trajectory.sample(t)
+    samples = st.TheoremSamples.from_robot(robot, t, th, thd, thdd[:, robot.master])
+    g = st.TheoremGains.from_values(np.take(p.gains.Kp, s), np.take(p.gains.Kd, s), np.take(p.gains.B, s), 1.0,
+                                    robot.n_slaves)
+    k_ref, margin_ref = _reference_suggest_K(samples, g, reading)
+    sug = samples.suggest_K(g, reading)
+    np.testing.assert_allclose(sug.k, k_ref, rtol=1e-9)
+    np.testing.assert_allclose(sug.margin, margin_ref, rtol=1e-9, atol=1e-9)
+    assert f"{sug.k:.4g}" == f"{k_ref:.4g}"
+    full = samples.check(g.with_K(k_ref * np.eye(robot.n_slaves)), reading)
+    for c in full.conditions:
+        np.testing.assert_allclose(sug.report[c.key].worst, c.worst, rtol=1e-9, atol=1e-9)
+        assert sug.report[c.key].holds == c.holds
+    assert sug.feasible == full.holds_all
+
+
 # ------------------------------------------------------------------ exits of the report
 def test_report_exits_carry_the_margins():
     t = np.linspace(0.0, 10.0, 101)
