@@ -97,6 +97,10 @@ class StudyConfig:
     gain_overrides : dict or None
         Gains replaced after the preset or rule, ``{"Kp": ..., "B": ...}``, as in
         :func:`pdsc.tuning.override_gains`.
+    tuned : pdsc.gain_search.TunedGains or None
+        Gains (and ``v_min``) tuned per controller and contour kind, for the
+        execution model of ``solver`` (continuous, or ``zoh_rate``); they replace
+        every other gain source, and a missing entry is an error.
     """
 
     contours: tuple = tuple(PAPER_CONTOURS)
@@ -123,6 +127,7 @@ class StudyConfig:
     gain_source: str = "auto"
     gain_rule: GainRule = field(default_factory=GainRule)
     gain_overrides: dict | None = None
+    tuned: object | None = None
 
     def __post_init__(self):
         for c in self.controllers:
@@ -178,6 +183,11 @@ class StudyConfig:
         gains.check_size(robot.nv)
         return gains, {**info, "gains": gains.to_dict()}
 
+    @property
+    def execution_name(self) -> str:
+        """``continuous``, or e.g. ``1000Hz`` with a zero-order hold: the key of tuned gains."""
+        return "continuous" if self.solver.zoh_rate is None else f"{self.solver.zoh_rate:g}Hz"
+
     def gains_for(self, contour):
         if self.gains and contour.kind in self.gains:
             return self.gains[contour.kind]
@@ -206,6 +216,8 @@ class StudyConfig:
             "gain_source": self.gain_source,
             "gain_rule": self.gain_rule.to_dict(),
             "gain_overrides": self.gain_overrides,
+            "tuned_gains": None if self.tuned is None else {"file": self.tuned.source,
+                                                            "execution": self.execution_name},
         }
 
 
@@ -273,12 +285,14 @@ def prepare(config: StudyConfig, contour_name, robot=None, placement: PlacementR
 
 
 def run_case(config: StudyConfig, contour_name, controller_name, observers=(), prepared=None,
-             placement: PlacementResult | None = None) -> CaseResult:
+             placement: PlacementResult | None = None, perturbation=None) -> CaseResult:
     """Run one (contour, controller) pair; a diverged run is returned with its error, not raised.
 
     ``prepared`` is a :class:`PreparedCase` (or the tuple ``robot, contour,
     trajectory, reference``, whose gains then come from ``config``); ``placement``
     is passed on to :func:`prepare` when ``prepared`` is not given.
+    ``perturbation`` (a :class:`pdsc.perturbations.Perturbation`) perturbs the run,
+    e.g. the measurement noise and quantisation of a sampled controller.
     """
     t0 = time.perf_counter()
     prepared = prepared if prepared is not None else prepare(config, contour_name, placement=placement)
@@ -287,10 +301,19 @@ def run_case(config: StudyConfig, contour_name, controller_name, observers=(), p
         gains, gain_info, placed = prepared.gains, prepared.gain_info, prepared.placement
     else:
         (gains, gain_info), placed = config.case_gains(robot, contour, trajectory), None
-    ctrl = make_controller(controller_name, gains, trajectory, reference, config.floor, config.psc_coupling)
+    floor = config.floor
+    if config.tuned is not None:
+        gains, v_min, entry = config.tuned.lookup(controller_name, contour.kind, config.execution_name)
+        floor = replace(floor, v_min=v_min) if v_min is not None else floor
+        gain_info = {"source": "tuned", "file": config.tuned.source, "execution": config.execution_name,
+                     "trial": entry["best"].get("trial"), "gains": gains.to_dict(), "v_min": floor.v_min}
+    ctrl = make_controller(controller_name, gains, trajectory, reference, floor, config.psc_coupling)
+    plant, applied, friction = robot, ctrl, config.friction
+    if perturbation is not None:
+        plant, applied, friction = perturbation.apply(robot, ctrl, config.friction)
     error = None
     try:
-        sim = simulate(robot, ctrl, trajectory, config.friction, config.solver, observers, t_end=config.t_end)
+        sim = simulate(plant, applied, trajectory, friction, config.solver, observers, t_end=config.t_end)
     except SimulationError as exc:
         sim, error = exc.result, str(exc)
     pd = controller_name in POSITION_DOMAIN
