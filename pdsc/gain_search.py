@@ -27,10 +27,12 @@ of the theorem (:mod:`pdsc.stability`, along the desired motion with the
 K = k I it suggests), those hold at every sample (PDSC and PDC-PD only; C3 fails
 at every master stop for any gains, so the default set, when enabled, is
 C1, C2, C4, C5). An infeasible trial's value is ``PENALTY * (1 + violation)``,
-with ``violation`` the unfinished fraction of the runs plus the relative torque
-excess plus the fraction of failing conditions, so that samplers without
+with ``violation`` the sum over the runs of the unfinished fraction, log(1 +
+relative torque excess), log(lag / limit) and, for failing conditions, 1 plus
+their fraction, so that samplers without
 constraint handling (CMA-ES) are still led back into the feasible region; TPE
-also gets the violation as an Optuna constraint.
+also gets the violation as an Optuna constraint. CMA-ES starts its search at the
+centre of the log space (the start itself only for equal decades below and above).
 
 Every trial is stored in Optuna's RDB storage (``optuna.db``, SQLite, in the
 output folder) as soon as it finishes. Trials are asked in batches of
@@ -59,14 +61,14 @@ import numpy as np
 
 from .contours import paper_contour
 from .controllers import CONTROLLERS, Gains
-from .errors import GainError, PdscError
+from .errors import PdscError
 from .kinematics import ee_positions
 from .perturbations import BandLimitedNoise, Measurement, Perturbation, Quantizer
+from .tuned_gains import TunedGains
 
 PENALTY = 1000.0
 OBJECTIVES = ("mean", "max", "weighted")
 SAMPLERS = ("tpe", "cmaes")
-TUNED_FORMAT = "pdsc-tuned-gains"
 STABILITY_CONTROLLERS = ("PDC-PD", "PDSC")
 
 
@@ -309,6 +311,14 @@ def evaluate(task: TrialTask) -> dict:
         ``contour_error_mean``/``_max`` and ``lag_max`` in mm, ``tau_rms``, ``tau_max`` per joint),
         ``wall_time`` and ``t_simulated``.
     """
+    from threadpoolctl import threadpool_limits
+    # One BLAS thread wherever the trial runs (this process, a spawned one, a Dask
+    # worker): the same rounding everywhere, so the same values and the same next trials.
+    with threadpool_limits(limits=1):
+        return _evaluate(task)
+
+
+def _evaluate(task: TrialTask) -> dict:
     from .study import run_case
     t0 = time.perf_counter()
     obj = task.objective
@@ -357,11 +367,11 @@ def evaluate(task: TrialTask) -> dict:
                 j = int(excess.argmax())
                 reasons.append(f"{contour}: joint {j + 1} needs {run['tau_max'][j]:.4g} N m, above its limit "
                                f"{limit[j]:g} N m")
-                violation += float(np.minimum(excess[excess > 0], 1.0).sum())
+                violation += float(np.log1p(excess[excess > 0]).sum())
         if obj.max_lag is not None and run.get("lag_max", 0.0) > obj.max_lag * 1e3:
             reasons.append(f"{contour}: the end effector lags up to {run['lag_max']:.4g} mm behind the desired "
                            f"motion (limit {obj.max_lag * 1e3:g} mm)")
-            violation += min(run["lag_max"] / (obj.max_lag * 1e3) - 1.0, 1.0)
+            violation += float(np.log1p(run["lag_max"] / (obj.max_lag * 1e3) - 1.0))
         runs[contour] = run
     feasible = not reasons
     if feasible:
@@ -432,16 +442,16 @@ def _batch_seed(seed, first_number) -> int:
     return int(np.random.SeedSequence([int(seed), int(first_number)]).generate_state(1)[0])
 
 
-def _sampler(settings, x0, seed):
+def _sampler(settings, seed):
     import optuna
     if settings["sampler"] == "cmaes":
-        # The first trial is the start itself; CMA-ES starts its search there too.
-        return optuna.samplers.CmaEsSampler(x0=x0, seed=seed, n_startup_trials=0, warn_independent_sampling=False)
+        # CMA-ES starts at the centre of the (log) space, start * 10**((high - low) / 2).
+        return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=0, warn_independent_sampling=False)
     return optuna.samplers.TPESampler(seed=seed, multivariate=True, n_startup_trials=settings["startup_trials"],
                                       constant_liar=True)
 
 
-def _store(study, trial_number, record):
+def _store(study, trial_number, record, constrained):
     """Record a finished trial: its measurements as user attributes, its violation as Optuna's constraint."""
     import optuna
     trial_id = study._storage.get_trial_id_from_study_id_trial_number(study._study_id, trial_number)
@@ -450,7 +460,8 @@ def _store(study, trial_number, record):
         trial.set_user_attr(key, record[key])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        trial.set_constraint("violation", record["violation"])
+        if constrained:
+            trial.set_constraint("violation", record["violation"])
         study.tell(trial, record["value"])
 
 
@@ -589,14 +600,13 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
                 if remaining <= 0:
                     break
                 first_number = len(study.get_trials(deepcopy=False))
-                study.sampler = _sampler(settings, params_from_gains(start, dists, start_v_min),
-                                         _batch_seed(seed, first_number))
+                study.sampler = _sampler(settings, _batch_seed(seed, first_number))
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                     asked = [study.ask(dists) for _ in range(min(int(batch_size), remaining))]
                 pending = [(t.number, t.params) for t in asked]
             for record in runner.run([task_of(n, p) for n, p in pending]):
-                _store(study, record["number"], record)
+                _store(study, record["number"], record, constrained=sampler == "tpe")
                 if progress:
                     progress(n_complete(), total, record)
             pending = []
@@ -731,11 +741,11 @@ class TuneResult:
         ax.set_title(f"{self.controller}: parameter importance (PED-ANOVA)")
         return ax
 
-    def write(self, out) -> list:
+    def write(self, out, figures=True) -> list:
         """``gains.json``, ``trials.csv``, ``trials.parquet``, ``tune.json`` and ``figures/``; returns notes."""
         import matplotlib.pyplot as plt
         out = Path(out)
-        (out / "figures").mkdir(parents=True, exist_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
         notes = []
         TunedGains([self.entry()]).save(out / "gains.json")
         frame = self.to_frame()
@@ -746,9 +756,10 @@ class TuneResult:
             notes.append(f"trials.parquet not written: {exc}")
         (out / "tune.json").write_text(json.dumps({"settings": self.settings, "entry": self.entry(),
                                                    "wall_time_last_call_s": self.wall_time}, indent=1, default=str))
-        for fname, draw in (("history.png", self.plot), ("importance.png", self.plot_importance)):
+        for fname, draw in (("history.png", self.plot), ("importance.png", self.plot_importance))[:2 * figures]:
             try:
                 ax = draw()
+                (out / "figures").mkdir(exist_ok=True)
                 ax.figure.tight_layout()
                 ax.figure.savefig(out / "figures" / fname, dpi=110)
                 plt.close(ax.figure)
@@ -759,65 +770,3 @@ class TuneResult:
 
 def _vec(v):
     return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
-
-
-# ------------------------------------------------------------------------ tuned-gains files
-@dataclass
-class TunedGains:
-    """Tuned gains per controller, contour kind and execution model: what ``pdsc study --gains tuned:FILE`` reads.
-
-    The file is JSON: ``{"format": "pdsc-tuned-gains", "version": 1, "entries": [...]}``,
-    each entry as :meth:`TuneResult.entry` writes it.
-    """
-
-    entries: list
-    source: str = "<memory>"
-
-    @classmethod
-    def load(cls, path) -> "TunedGains":
-        path = Path(path)
-        if not path.is_file():
-            raise PdscError(f"tuned-gains file not found: {path} (write one with pdsc tune)")
-        try:
-            doc = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise PdscError(f"{path}: not valid JSON: {exc}") from None
-        if not isinstance(doc, dict) or doc.get("format") != TUNED_FORMAT:
-            raise PdscError(f"{path}: not a tuned-gains file (no \"format\": \"{TUNED_FORMAT}\")")
-        entries = doc.get("entries")
-        if not isinstance(entries, list):
-            raise PdscError(f"{path}: \"entries\" must be a list")
-        for i, e in enumerate(entries):
-            for key in ("controller", "kinds", "execution", "best"):
-                if key not in e:
-                    raise PdscError(f"{path}: entries[{i}] has no {key!r}")
-        return cls(entries, str(path))
-
-    def save(self, path):
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps({"format": TUNED_FORMAT, "version": 1, "entries": self.entries},
-                                         indent=1, default=str))
-
-    def merged(self, other: "TunedGains") -> "TunedGains":
-        keys = {(e["controller"], tuple(e["kinds"]), e["execution"]["name"]) for e in other.entries}
-        kept = [e for e in self.entries
-                if (e["controller"], tuple(e["kinds"]), e["execution"]["name"]) not in keys]
-        return TunedGains(kept + list(other.entries), self.source)
-
-    def lookup(self, controller, kind, execution="continuous"):
-        """(Gains, v_min, entry) tuned for ``controller`` on ``kind`` contours in ``execution``.
-
-        Raises
-        ------
-        GainError
-            If the file has no such entry, or its tuning found no feasible gains.
-        """
-        for e in self.entries:
-            if e["controller"] == controller and kind in e["kinds"] and e["execution"]["name"] == execution:
-                if e["best"] is None:
-                    raise GainError(f"{self.source}: the tuning of {controller} on {kind} contours ({execution}) "
-                                    "found no feasible gains")
-                return Gains(**e["best"]["gains"]), e["best"].get("v_min"), e
-        have = sorted({f"{e['controller']}/{'+'.join(e['kinds'])}/{e['execution']['name']}" for e in self.entries})
-        raise GainError(f"{self.source} has no tuned gains for {controller} on {kind} contours ({execution}); "
-                        f"it has: {', '.join(have) or 'none'}")

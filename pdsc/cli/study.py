@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import time
 from dataclasses import replace
 
@@ -18,7 +19,7 @@ from ..simulation import SolverOptions
 from ..study import StudyConfig
 from ..trajectory import IKOptions
 from ..tuning import GainRule
-from ._args import master_joint
+from ._args import master_joint, positive_float
 from ._viewer import add_viewer_arguments, close_viewer, viewer
 
 
@@ -64,6 +65,8 @@ def add_run_arguments(p, contours):
     p.add_argument("--no-friction", action="store_true", help="diagnostic: a plant without friction")
     p.add_argument("--no-gravity", action="store_true", help="diagnostic: a plant without gravity")
     p.add_argument("--t-end", type=float, default=None, help="cut every run at this time (a shortened study)")
+    p.add_argument("--rate", type=positive_float, default=None, metavar="HZ",
+                   help="run the controller sampled at HZ behind a zero-order hold (default: continuous time)")
 
 
 def add_arm_arguments(p):
@@ -88,8 +91,9 @@ def add_arm_arguments(p):
     place.add_argument("--duration-power", type=float, default=PlacementSearch.duration_power,
                        help="segment durations scale as scale**P (0 keeps them, 1 keeps the speeds)")
     gains = p.add_argument_group("gains (pdsc.tuning)")
-    gains.add_argument("--gains", dest="gain_source", choices=["auto", "paper", "rule"], default="auto",
-                       help="auto: the paper's on the paper's arm, the inertia rule on any other")
+    gains.add_argument("--gains", dest="gain_source", type=gain_source, default="auto", metavar="SOURCE",
+                       help="auto: the paper's on the paper's arm, the inertia rule on any other; paper; rule; "
+                            f"tuned[:FILE]: per controller, from a file of pdsc tune (default {DEFAULT_TUNED})")
     gains.add_argument("--omega-n", type=float, default=GainRule.omega_n, help="rule: natural frequency (rad/s)")
     gains.add_argument("--zeta", type=float, default=GainRule.zeta, help="rule: damping ratio")
     gains.add_argument("--max-static-error", type=float, default=GainRule.max_static_error,
@@ -128,8 +132,24 @@ def _placement_options(args):
     return search, task
 
 
+DEFAULT_TUNED = "results/tune/gains.json"
+
+
+def gain_source(text):
+    """``--gains``: auto, paper, rule, tuned or tuned:FILE."""
+    if text in ("auto", "paper", "rule", "tuned") or text.startswith("tuned:"):
+        if text == "tuned:":
+            raise argparse.ArgumentTypeError("tuned: needs a file after the colon (or plain 'tuned')")
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: choose auto, paper, rule, tuned or tuned:FILE")
+
+
 def config_from_args(args):
     search, task = _placement_options(args)
+    tuned, source = None, args.gain_source
+    if source.startswith("tuned"):
+        from ..gain_search import TunedGains
+        tuned, source = TunedGains.load(source[len("tuned:"):] if ":" in source else DEFAULT_TUNED), "auto"
     rule = GainRule(omega_n=args.omega_n, zeta=args.zeta,
                     max_static_error=args.max_static_error if args.max_static_error else None,
                     B=args.sync_gain, ks_ratio=args.ks_ratio)
@@ -137,7 +157,8 @@ def config_from_args(args):
                  if getattr(args, f"override_{name}") is not None}
     return StudyConfig(
         contours=tuple(args.contour), controllers=tuple(args.controller), urdf=args.urdf, ee_frame=args.ee_frame,
-        master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol),
+        master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol,
+                                                 zoh_rate=args.rate),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
         ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end,
         lookup_margin=args.lookup_margin, merge_segments=args.merge_segments, gravity=not args.no_gravity,
@@ -145,7 +166,7 @@ def config_from_args(args):
                   StribeckFriction(v_smooth=args.friction_smoothing, stribeck_form=args.stribeck_form)),
         jobs=getattr(args, "jobs", 1),
         task=task, placement=args.placement, placement_search=search, task_kind=args.task,
-        gain_source=args.gain_source, gain_rule=rule, gain_overrides=overrides or None)
+        gain_source=source, gain_rule=rule, gain_overrides=overrides or None, tuned=tuned)
 
 
 def _describe_setup(results) -> str:

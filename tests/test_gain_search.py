@@ -1,0 +1,162 @@
+"""The gain search (pdsc.gain_search): it improves on its start, it resumes without repeating, it is reproducible,
+and the committed tuned gains run the 1 kHz zigzag where the paper's diverge."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pdsc.cli import main
+from pdsc.controllers import CONTROLLERS, Gains, gain_preset
+from pdsc.errors import GainError, PdscError
+from pdsc.gain_search import ExecutionModel, Objective, SearchSpace, tune
+from pdsc.simulation import SolverOptions
+from pdsc.study import StudyConfig, run_case
+from pdsc.tuned_gains import TunedGains
+
+ROOT = Path(__file__).resolve().parents[1]
+TUNED_FILE = ROOT / "docs" / "tune" / "gains.json"
+SHORT = StudyConfig(t_end=0.5)
+
+
+def _start(divisor=10.0):
+    p = gain_preset("linear")
+    return Gains(Kp=tuple(np.asarray(p.Kp) / divisor), Kd=tuple(np.asarray(p.Kd) / divisor), Ks=p.Ks, B=p.B)
+
+
+def _signature(result):
+    """(number, params, value) of every trial, in trial order."""
+    return [(t.number, t.params, t.value) for t in sorted(result.study.trials, key=lambda t: t.number)]
+
+
+def test_tuning_lowers_the_objective_below_the_start_and_reports_the_runs_it_made():
+    start = _start()
+    result = tune("TDC-PD", ("zigzag",), config=SHORT, start=start, space=SearchSpace(1.0, 1.0),
+                  sampler="cmaes", n_trials=8, batch_size=2, seed=3)
+    assert result.start_trial.number == 0 and result.start_trial.user_attrs["feasible"]
+    assert result.start_trial.params == {f"{k}{j + 1}": getattr(start, k)[j] for k in ("Kp", "Kd") for j in range(3)}
+    assert result.n_trials == 8
+    assert result.best_value < result.start_value
+    # The reported value is the mean contour error of an independent re-run with the best gains.
+    case = run_case(SHORT, "zigzag", "TDC-PD", prepared=replace(_prepared(), gains=result.best_gains))
+    assert case.error is None
+    assert case.metrics.contour_error.mean[0] * 1e3 == pytest.approx(result.best_value, rel=1e-9)
+    case0 = run_case(SHORT, "zigzag", "TDC-PD", prepared=replace(_prepared(), gains=start))
+    assert case0.metrics.contour_error.mean[0] * 1e3 == pytest.approx(result.start_value, rel=1e-9)
+
+
+def _prepared():
+    from pdsc.gain_search import _prepared as cached
+    return cached(SHORT, "zigzag")
+
+
+def test_an_interrupted_tuning_resumes_without_repeating_a_finished_trial_and_ends_as_an_uninterrupted_one(tmp_path):
+    kwargs = dict(config=SHORT, start=_start(), space=SearchSpace(1.0, 1.0), n_trials=6, batch_size=2, seed=5)
+    whole = tune("TDC-PD", ("zigzag",), out=tmp_path / "whole", **kwargs)
+
+    evaluated = []
+
+    def interrupt_after_three(done, total, record):
+        evaluated.append(record["number"])
+        if done == 3:  # trial 2 of the batch [2, 3] has finished, trial 3 is still running
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        tune("TDC-PD", ("zigzag",), out=tmp_path / "cut", progress=interrupt_after_three, **kwargs)
+    assert evaluated == [0, 1, 2]
+    with pytest.raises(PdscError, match="pass --resume"):
+        tune("TDC-PD", ("zigzag",), out=tmp_path / "cut", **kwargs)
+    resumed_numbers = []
+    resumed = tune("TDC-PD", ("zigzag",), out=tmp_path / "cut", resume=True,
+                   progress=lambda d, n, r: resumed_numbers.append(r["number"]), **kwargs)
+    assert sorted(resumed_numbers) == [3, 4, 5]
+    assert _signature(resumed) == _signature(whole)
+    # Resuming a finished tuning runs nothing.
+    again = []
+    tune("TDC-PD", ("zigzag",), out=tmp_path / "cut", resume=True, progress=lambda *a: again.append(a), **kwargs)
+    assert again == []
+
+
+def test_resume_with_other_settings_is_refused_naming_the_setting(tmp_path):
+    kwargs = dict(config=SHORT, start=_start(), n_trials=1, out=tmp_path)
+    tune("TDC-PD", ("zigzag",), **kwargs)
+    with pytest.raises(PdscError, match=r"settings differ \(seed: stored 0, now 1\)"):
+        tune("TDC-PD", ("zigzag",), resume=True, seed=1, **kwargs)
+
+
+def test_constraints_make_a_trial_infeasible_with_the_reason():
+    from pdsc.gain_search import PENALTY, TrialTask, evaluate
+    start = _start()
+    rec = evaluate(TrialTask(0, "TDC-PD", ("zigzag",), SHORT, start, None, ExecutionModel(),
+                             Objective(torque_limit=1.0)))
+    assert not rec["feasible"] and rec["value"] > PENALTY
+    assert any("above its limit 1 N m" in r for r in rec["reasons"])
+    # The same gains without the limit are feasible; their largest torque is what the limit was checked on.
+    free = evaluate(TrialTask(0, "TDC-PD", ("zigzag",), SHORT, start, None, ExecutionModel(), Objective()))
+    assert free["feasible"] and max(free["runs"]["zigzag"]["tau_max"]) > 1.0
+    # Gains so low that the arm falls behind: a contour error near zero, but it does not keep pace.
+    slow = evaluate(TrialTask(0, "TDC-PD", ("zigzag",), SHORT, _start(1e4), None, ExecutionModel(), Objective()))
+    assert not slow["feasible"] and any("lags" in r for r in slow["reasons"])
+
+
+def test_bad_settings_are_clear_errors():
+    with pytest.raises(PdscError, match="unknown objective 'median'"):
+        Objective("median")
+    with pytest.raises(PdscError, match="unknown stability condition 'C9'"):
+        Objective(stability=("C9",))
+    with pytest.raises(PdscError, match="unknown controller 'PID'"):
+        tune("PID")
+    with pytest.raises(PdscError, match="sample rate -1"):
+        ExecutionModel(rate=-1)
+
+
+def test_tuned_gains_file_lookup_and_errors(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"entries": []}))
+    with pytest.raises(PdscError, match="not a tuned-gains file"):
+        TunedGains.load(bad)
+    with pytest.raises(PdscError, match="tuned-gains file not found"):
+        TunedGains.load(tmp_path / "none.json")
+    g = gain_preset("linear").to_dict()
+    tg = TunedGains([{"controller": "PDSC", "kinds": ["linear"], "execution": {"name": "1000Hz"},
+                      "best": {"gains": g, "v_min": 0.2, "trial": 7}}], "f.json")
+    gains, v_min, _ = tg.lookup("PDSC", "linear", "1000Hz")
+    assert gains == gain_preset("linear") and v_min == 0.2
+    with pytest.raises(GainError, match="f.json has no tuned gains for PSC on linear contours \\(1000Hz\\); "
+                                        "it has: PDSC/linear/1000Hz"):
+        tg.lookup("PSC", "linear", "1000Hz")
+
+
+def test_study_cli_reports_a_missing_tuned_file(tmp_path, capsys):
+    assert main(["study", "--gains", f"tuned:{tmp_path / 'x.json'}", "--out", str(tmp_path / "o")]) == 2
+    assert "tuned-gains file not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not TUNED_FILE.is_file(), reason="docs/tune/gains.json not made yet (pdsc tune --all)")
+def test_tuned_gains_complete_the_1khz_zigzag_where_the_papers_diverge():
+    """docs/tune/gains.json comes from `pdsc tune --all --out docs/tune` (README); the runs are re-made here."""
+    tuned = TunedGains.load(TUNED_FILE)
+    zoh = StudyConfig(solver=SolverOptions(zoh_rate=1000.0))
+    for controller in CONTROLLERS:
+        paper = run_case(zoh, "zigzag", controller)
+        assert paper.error is not None and "reached" in paper.error, controller
+        case = run_case(replace(zoh, tuned=tuned), "zigzag", controller)
+        assert case.error is None, case.error
+        assert case.gain_info["source"] == "tuned"
+        assert case.simulation.t[-1] == pytest.approx(4.0)
+        _, _, entry = tuned.lookup(controller, "linear", "1000Hz")
+        assert case.metrics.contour_error.mean[0] * 1e3 == pytest.approx(
+            entry["best"]["runs"]["zigzag"]["contour_error_mean"], rel=5e-3)
+
+
+@pytest.mark.slow
+def test_two_worker_processes_give_the_trials_of_one():
+    kwargs = dict(config=StudyConfig(t_end=0.3), n_trials=6, batch_size=3, seed=2)
+    one = tune("PDSC", ("zigzag",), workers=1, **kwargs)
+    two = tune("PDSC", ("zigzag",), workers=2, **kwargs)
+    assert _signature(two) == _signature(one)
