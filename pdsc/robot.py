@@ -141,6 +141,7 @@ class Robot:
     ----------
     model : pinocchio.Model
     visual_model : pinocchio.GeometryModel or None
+        Not pickled: an arm sent to another process arrives without it (None).
     ee_frame : str, optional
         Name of the end-effector frame; default: the last body frame of the chain.
     master : int or str, optional
@@ -345,6 +346,19 @@ class Robot:
         lo = np.maximum(lo, -spread)
         hi = np.minimum(hi, spread)
         return rng.uniform(lo, hi)
+
+    def __getstate__(self):
+        # A pickled arm (sent to a worker process) carries its kinematic and dynamic model
+        # but no visual geometry: the UR5's meshes pickled to 177 MB in 26 s, for each run
+        # sent to a worker, and only the viewer, in the parent, draws them.
+        state = self.__dict__.copy()
+        state["visual_model"] = None
+        del state["data"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.data = self.model.createData()
 
     def copy(self):
         """An independent copy (own Data) for use in another thread or process."""

@@ -18,7 +18,7 @@ import multiprocessing
 import os
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -323,52 +323,100 @@ def run_case(config: StudyConfig, contour_name, controller_name, observers=(), p
                       error, placed, gains, gain_info)
 
 
+def _has_stability(case) -> bool:
+    return case.controller == "PDSC" and case.simulation is not None and len(case.simulation.t) >= 3
+
+
+def case_stability(config: StudyConfig, case: CaseResult, prepared: PreparedCase) -> dict:
+    """The theorem along one PDSC run, for ``stability.json`` (see :func:`stability_section`).
+
+    Returns ``{"entry": JSON-able dict, "run": RunStability, "K": k}``.
+    """
+    from .stability import analyse_simulation, conditions_along
+    report, k, suggestion = conditions_along(prepared.trajectory, case.gains)
+    run = analyse_simulation(case.simulation, prepared.trajectory, prepared.reference, case.gains,
+                             config.friction, k)
+    entry = {"contour": case.contour, "controller": case.controller, "K": k,
+             "K_suggestion": suggestion.reason if suggestion is not None else None,
+             "conditions_along_desired": report.to_dict(arrays=False),
+             "along_run": run.to_dict(arrays=False)}
+    return {"entry": entry, "run": run, "K": k}
+
+
+def _run_with_stability(config, contour_name, controller_name, prepared, stability, observers=()):
+    case = run_case(config, contour_name, controller_name, observers, prepared)
+    if stability and _has_stability(case):
+        case.stability = case_stability(config, case, prepared)
+    return case
+
+
+def _worker_init():
+    # One linear-algebra thread per worker: two workers on two cores, each with a BLAS
+    # pool of its own on matrices of a few joints, only oversubscribe the cores.
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(limits=1)
+
+
 def _worker(args):
-    config, contour_name, controller_name, placement = args
-    return run_case(config, contour_name, controller_name, placement=placement)
+    return _run_with_stability(*args)
 
 
-def run_study(config: StudyConfig, progress=None, observers_for=None) -> list:
+def _cost_estimate(prepared, controller_name):
+    # Longest first, so that no worker is left alone with a long run at the end: the
+    # position-domain runs take about twice the steps per simulated second.
+    return prepared.trajectory.duration * (2.0 if controller_name in POSITION_DOMAIN else 1.0)
+
+
+def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True) -> list:
     """Run every (contour, controller) pair of ``config``.
 
     Parameters
     ----------
     progress : callable, optional
-        Called as ``progress(done, total, case)`` after each run.
+        Called as ``progress(done, total, case)`` after each run (in the order the
+        runs finish).
     observers_for : callable, optional
         ``observers_for(contour, controller) -> observers`` (e.g. a live viewer);
         runs are then serial, in this process.
+    stability : bool
+        Analyse each PDSC run with the stability theorem where it ran
+        (:func:`case_stability`, stored in ``CaseResult.stability`` for
+        :func:`write_outputs`).
+
+    Returns
+    -------
+    list of CaseResult, in the order of ``config.contours`` x ``config.controllers``.
 
     Notes
     -----
     With ``config.jobs > 1`` runs go to spawned worker processes, which re-import
-    the calling script: call this from under ``if __name__ == "__main__":``.
+    the calling script: call this from under ``if __name__ == "__main__":``. Each
+    contour is placed and prepared once, here, and sent to the workers with its
+    trajectory, reference and gains (the arm without its visual geometry).
     """
     pairs = [(c, k) for c in config.contours for k in config.controllers]
-    results = []
+    robot = load_robot(config.urdf, config.ee_frame, config.master)
+    prepared = {c: prepare(config, c, robot) for c in config.contours}
     if config.jobs > 1 and observers_for is None and len(pairs) > 1:
         # Spawned, not forked: forked workers inherit the parent's BLAS thread pool and ran
-        # 3-5x slower here; their threads would only oversubscribe the cores for the
-        # small matrices of a run, so spawned workers get one each.
+        # 3-5x slower here; spawned ones start with one thread (and _worker_init pins it).
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
-        # Placed once here (a search can take seconds, the IK of a 7-joint arm too) and
-        # handed to the workers with its trajectory, which pickles in a few ms.
-        robot = load_robot(config.urdf, config.ee_frame, config.master)
-        placements = {c: config.place(robot, paper_contour(c) if isinstance(c, str) else c)
-                      for c in config.contours}
-        with ProcessPoolExecutor(max_workers=config.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for case in pool.map(_worker, [(config, c, k, placements[c]) for c, k in pairs]):
-                results.append(case)
+        order = sorted(range(len(pairs)), key=lambda i: -_cost_estimate(prepared[pairs[i][0]], pairs[i][1]))
+        results = [None] * len(pairs)
+        with ProcessPoolExecutor(max_workers=config.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_init) as pool:
+            futures = {pool.submit(_worker, (config, pairs[i][0], pairs[i][1], prepared[pairs[i][0]], stability)): i
+                       for i in order}
+            for done, future in enumerate(as_completed(futures), 1):
+                case = results[futures[future]] = future.result()
                 if progress:
-                    progress(len(results), len(pairs), case)
+                    progress(done, len(pairs), case)
         return results
-    cache = {}
+    results = []
     for c, k in pairs:
-        if c not in cache:
-            cache[c] = prepare(config, c)
         obs = observers_for(c, k) if observers_for else ()
-        case = run_case(config, c, k, obs, cache[c])
+        case = _run_with_stability(config, c, k, prepared[c], stability, obs)
         results.append(case)
         if progress:
             progress(len(results), len(pairs), case)
@@ -472,23 +520,19 @@ def stability_section(config: StudyConfig, results, out_dir, figures=True):
     run V (Eq. 28), dV/dq_m, rho and the ultimate bounds (Eq. 39) beside the
     measured errors (:func:`pdsc.stability.analyse_simulation`).
     """
-    from .stability import analyse_simulation, conditions_along
     out = Path(out_dir)
     entries = []
     for case in results:
-        if case.controller != "PDSC" or case.simulation is None or len(case.simulation.t) < 3:
+        if not _has_stability(case):
             continue
-        prepared = prepare(config, case.geometry, placement=case.placement)
-        report, k, suggestion = conditions_along(prepared.trajectory, case.gains)
-        run = analyse_simulation(case.simulation, prepared.trajectory, prepared.reference, case.gains,
-                                 config.friction, k)
-        entries.append({"contour": case.contour, "controller": case.controller, "K": k,
-                        "K_suggestion": suggestion.reason if suggestion is not None else None,
-                        "conditions_along_desired": report.to_dict(arrays=False),
-                        "along_run": run.to_dict(arrays=False)})
+        found = case.stability
+        if found is None:
+            found = case_stability(config, case, prepare(config, case.geometry, placement=case.placement))
+        entries.append(found["entry"])
         if figures:
             import matplotlib.pyplot as plt
-            fig = run.plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, K = {k:.4g} I")
+            fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
+                                          f"K = {found['K']:.4g} I")
             (out / "figures").mkdir(parents=True, exist_ok=True)
             fig.savefig(out / "figures" / f"{case.contour}_PDSC_stability.png", dpi=110)
             plt.close(fig)

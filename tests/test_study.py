@@ -247,6 +247,15 @@ def test_parallel_study_gives_the_same_summary(tmp_path):
     assert sorted(p.name for p in (Path(b) / "runs").iterdir()) == sorted(
         f"{c}_{k}.npz" for c in config.contours for k in config.controllers)
     assert not (Path(b) / "figures").exists()
+    # The stability section, analysed in the workers, is the serial one.
+    assert all(c.stability is not None for c in parallel if c.controller == "PDSC")
+    st_a, st_b = (json.loads((Path(d) / "stability.json").read_text())["runs"] for d in (a, b))
+    assert [e["contour"] for e in st_a] == [e["contour"] for e in st_b] == list(config.contours)
+    for ea, eb in zip(st_a, st_b):
+        assert ea["K"] == pytest.approx(eb["K"], rel=1e-9)
+        assert ea["along_run"]["samples_evaluated"] == eb["along_run"]["samples_evaluated"]
+        assert [c["worst"] for c in ea["conditions_along_desired"]["conditions"]] == pytest.approx(
+            [c["worst"] for c in eb["conditions_along_desired"]["conditions"]], rel=1e-9)
 
 
 def test_cli_rejects_bad_input(tmp_path):
