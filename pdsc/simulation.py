@@ -27,6 +27,7 @@ from scipy.optimize import brentq
 from .errors import SimulationError
 from .friction import StribeckFriction
 from .kinematics import ee_positions
+from .validation import check_choice, check_number, optional, positive
 
 SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 
@@ -69,8 +70,12 @@ class SolverOptions:
     zoh_rate: float | None = None
 
     def __post_init__(self):
-        if self.method not in SOLVERS:
-            raise ValueError(f"unknown solver {self.method!r}; choose one of {', '.join(SOLVERS)}")
+        check_choice("solver", self.method, SOLVERS)
+        for name in ("rtol", "atol", "log_rate", "max_velocity", "max_error"):
+            object.__setattr__(self, name, positive(f"solver option {name}", getattr(self, name)))
+        object.__setattr__(self, "max_steps", check_number("solver option max_steps", self.max_steps, low=1,
+                                                           integer=True))
+        object.__setattr__(self, "zoh_rate", optional(positive, "solver option zoh_rate", self.zoh_rate))
 
     def tightened(self, factor=100.0) -> "SolverOptions":
         return replace(self, rtol=self.rtol / factor, atol=self.atol / factor)
@@ -239,7 +244,7 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
     """
     loop = ClosedLoop(robot, controller, friction)
     nv, nz = robot.nv, controller.n_internal
-    t_end = trajectory.duration if t_end is None else float(t_end)
+    t_end = trajectory.duration if t_end is None else positive("t_end", t_end)
     th0, _, _ = trajectory.at(0.0)
     x0 = np.concatenate([th0, np.zeros(nv), np.zeros(nz)])
     t_log = np.arange(0.0, t_end + 0.5 / options.log_rate, 1.0 / options.log_rate)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .contours import PAPER_CONTOURS, paper_contour
-from .controllers import CONTROLLERS, Gains, MasterRateFloor, gain_preset, make_controller
+from .controllers import CONTROLLERS, PSC_COUPLINGS, Gains, MasterRateFloor, gain_preset, make_controller
 from .errors import GainError, PdscError, SimulationError
 from .friction import StribeckFriction
 from .kinematics import TASKS, Task
@@ -36,6 +36,7 @@ from .robot import load_robot
 from .simulation import SolverOptions, simulate
 from .trajectory import IKOptions, JointTrajectory
 from .tuning import GainRule, derive_gains, is_paper_arm, override_gains
+from .validation import check_choice, check_number, optional, positive
 
 POSITION_DOMAIN = ("PDC-PD", "PDSC")
 
@@ -130,9 +131,18 @@ class StudyConfig:
     tuned: object | None = None
 
     def __post_init__(self):
+        if not self.contours or not self.controllers:
+            raise PdscError("a study needs at least one contour and one controller")
+        for c in self.contours:
+            if isinstance(c, str):
+                check_choice("contour", c, PAPER_CONTOURS)
         for c in self.controllers:
-            if c not in CONTROLLERS:
-                raise PdscError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+            check_choice("controller", c, CONTROLLERS)
+        check_choice("psc_coupling", self.psc_coupling, PSC_COUPLINGS)
+        check_choice("pd_sampling", self.pd_sampling, ("master", "time"))
+        object.__setattr__(self, "lookup_margin", positive("lookup_margin", self.lookup_margin))
+        object.__setattr__(self, "t_end", optional(positive, "t_end", self.t_end))
+        object.__setattr__(self, "jobs", check_number("jobs", self.jobs, low=1, integer=True))
         if self.placement not in ("auto", "given"):
             raise PdscError(f"unknown placement {self.placement!r}; choose 'auto' or 'given'")
         if self.task_kind is not None and self.task_kind not in TASKS:

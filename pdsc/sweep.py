@@ -71,10 +71,17 @@ from .perturbations import (SATURATIONS, VELOCITY_ESTIMATES, BandLimitedNoise, M
 from .simulation import SOLVERS, SolverOptions, simulate
 from .study import POSITION_DOMAIN, StudyConfig, prepare
 from .trajectory import IKOptions
+from .validation import check_number
 
 
-def _param(default, kind, unit="", doc="", choices=None):
-    return field(default=default, metadata={"kind": kind, "unit": unit, "doc": doc, "choices": choices})
+#: Ranges of the numeric parameters: (low, low excluded, high, high excluded); None for none.
+POSITIVE, NONNEGATIVE, OPEN_UNIT = (0.0, True, None, False), (0.0, False, None, False), (0.0, True, 1.0, True)
+AT_LEAST_ONE, ANY = (1, False, None, False), None
+
+
+def _param(default, kind, unit="", doc="", choices=None, bounds=ANY):
+    return field(default=default, metadata={"kind": kind, "unit": unit, "doc": doc, "choices": choices,
+                                            "bounds": bounds})
 
 
 @dataclass(frozen=True)
@@ -88,43 +95,58 @@ class RunParams:
 
     contour: str = _param("zigzag", "str", "", "paper contour", PAPER_CONTOURS)
     controller: str = _param("PDSC", "str", "", "controller", CONTROLLERS)
-    t_end: float | None = _param(None, "float?", "s", "cut the run at this time (null: the whole contour)")
-    gain_scale: float = _param(1.0, "float", "", "factor on the study's Kp and Kd (the paper's on its arm)")
-    kp_scale: float = _param(1.0, "float", "", "further factor on Kp")
-    kd_scale: float = _param(1.0, "float", "", "further factor on Kd")
-    B: float | tuple | None = _param(None, "vec?", "", "synchronization gain B (PSC, PDSC; null: the study's)")
-    v_min: float = _param(MasterRateFloor.v_min, "float", "rad/s", "master-rate floor of the relative derivative")
+    t_end: float | None = _param(None, "float?", "s", "cut the run at this time (null: the whole contour)",
+                                 bounds=POSITIVE)
+    gain_scale: float = _param(1.0, "float", "", "factor on the study's Kp and Kd (the paper's on its arm)",
+                               bounds=POSITIVE)
+    kp_scale: float = _param(1.0, "float", "", "further factor on Kp", bounds=POSITIVE)
+    kd_scale: float = _param(1.0, "float", "", "further factor on Kd", bounds=POSITIVE)
+    B: float | tuple | None = _param(None, "vec?", "", "synchronization gain B (PSC, PDSC; null: the study's)",
+                                     bounds=NONNEGATIVE)
+    v_min: float = _param(MasterRateFloor.v_min, "float", "rad/s", "master-rate floor of the relative derivative",
+                          bounds=POSITIVE)
     floor_form: str = _param(MasterRateFloor.form, "str", "", "master-rate floor form", ("max", "smooth"))
     psc_coupling: str = _param("proportional", "str", "", "PSC coupling", ("proportional", "integral"))
     elbow: int = _param(1, "int", "", "IK elbow branch (+1: q2 >= 0)", (1, -1))
-    noise_sigma: float | tuple = _param(0.0, "vec", "rad", "RMS measurement noise on each joint angle")
-    noise_bandwidth: float = _param(BandLimitedNoise.bandwidth, "float", "Hz", "measurement noise bandwidth")
-    noise_components: int = _param(BandLimitedNoise.n_components, "int", "", "sinusoids per noise channel")
+    noise_sigma: float | tuple = _param(0.0, "vec", "rad", "RMS measurement noise on each joint angle",
+                                        bounds=NONNEGATIVE)
+    noise_bandwidth: float = _param(BandLimitedNoise.bandwidth, "float", "Hz", "measurement noise bandwidth",
+                                    bounds=POSITIVE)
+    noise_components: int = _param(BandLimitedNoise.n_components, "int", "", "sinusoids per noise channel",
+                                   bounds=AT_LEAST_ONE)
     velocity_estimate: str = _param(Measurement.velocity, "str", "", "velocity the controller gets",
                                     VELOCITY_ESTIMATES)
-    velocity_cutoff: float = _param(Measurement.velocity_cutoff, "float", "Hz", "filtered-derivative cutoff")
-    encoder_bits: int | None = _param(None, "int?", "bits", "encoder resolution (null: no quantisation)")
-    quantizer_smoothing: float = _param(Quantizer.smoothing, "float", "", "smoothing of the encoder staircase")
-    torque_limit: float | tuple | None = _param(None, "vec?", "N m", "actuator torque limit (null: none)")
+    velocity_cutoff: float = _param(Measurement.velocity_cutoff, "float", "Hz", "filtered-derivative cutoff",
+                                    bounds=POSITIVE)
+    encoder_bits: int | None = _param(None, "int?", "bits", "encoder resolution (null: no quantisation)",
+                                      bounds=AT_LEAST_ONE)
+    quantizer_smoothing: float = _param(Quantizer.smoothing, "float", "", "smoothing of the encoder staircase",
+                                        bounds=OPEN_UNIT)
+    torque_limit: float | tuple | None = _param(None, "vec?", "N m", "actuator torque limit (null: none)",
+                                                bounds=POSITIVE)
     saturation: str = _param(TorqueLimit.form, "str", "", "torque saturation form", SATURATIONS)
     step_torque: float | tuple = _param(0.0, "vec", "N m", "step disturbance torque")
-    step_time: float = _param(StepDisturbance.t_on, "float", "s", "step disturbance onset")
-    step_rise: float = _param(StepDisturbance.rise_time, "float", "s", "step disturbance rise time")
+    step_time: float = _param(StepDisturbance.t_on, "float", "s", "step disturbance onset", bounds=NONNEGATIVE)
+    step_rise: float = _param(StepDisturbance.rise_time, "float", "s", "step disturbance rise time", bounds=POSITIVE)
     sine_torque: float | tuple = _param(0.0, "vec", "N m", "sinusoidal disturbance amplitude")
-    sine_frequency: float = _param(SineDisturbance.frequency, "float", "Hz", "sinusoidal disturbance frequency")
-    disturbance_sigma: float | tuple = _param(0.0, "vec", "N m", "RMS band-limited torque disturbance")
-    disturbance_bandwidth: float = _param(20.0, "float", "Hz", "torque disturbance bandwidth")
-    payload_mass: float = _param(0.0, "float", "kg", "payload at the end-effector frame")
-    payload_radius: float = _param(0.0, "float", "m", "payload sphere radius (0: point mass)")
-    mass_scale: float | tuple = _param(1.0, "vec", "", "factor on link masses (plant only)")
-    inertia_scale: float | tuple = _param(1.0, "vec", "", "factor on link rotational inertias (plant only)")
-    friction_scale: float = _param(1.0, "float", "", "factor on the plant's dry friction f_c, f_s")
-    viscous_scale: float = _param(1.0, "float", "", "factor on the plant's viscous friction b")
-    seed: int = _param(0, "int", "", "seed of every random signal of the run")
+    sine_frequency: float = _param(SineDisturbance.frequency, "float", "Hz", "sinusoidal disturbance frequency",
+                                   bounds=NONNEGATIVE)
+    disturbance_sigma: float | tuple = _param(0.0, "vec", "N m", "RMS band-limited torque disturbance",
+                                              bounds=NONNEGATIVE)
+    disturbance_bandwidth: float = _param(20.0, "float", "Hz", "torque disturbance bandwidth", bounds=POSITIVE)
+    payload_mass: float = _param(0.0, "float", "kg", "payload at the end-effector frame", bounds=NONNEGATIVE)
+    payload_radius: float = _param(0.0, "float", "m", "payload sphere radius (0: point mass)", bounds=NONNEGATIVE)
+    mass_scale: float | tuple = _param(1.0, "vec", "", "factor on link masses (plant only)", bounds=POSITIVE)
+    inertia_scale: float | tuple = _param(1.0, "vec", "", "factor on link rotational inertias (plant only)",
+                                          bounds=POSITIVE)
+    friction_scale: float = _param(1.0, "float", "", "factor on the plant's dry friction f_c, f_s", bounds=NONNEGATIVE)
+    viscous_scale: float = _param(1.0, "float", "", "factor on the plant's viscous friction b", bounds=NONNEGATIVE)
+    seed: int = _param(0, "int", "", "seed of every random signal of the run", bounds=NONNEGATIVE)
     method: str = _param(SolverOptions.method, "str", "", "ODE solver", tuple(SOLVERS))
-    rtol: float = _param(SolverOptions.rtol, "float", "", "solver relative tolerance")
-    atol: float = _param(SolverOptions.atol, "float", "", "solver absolute tolerance")
-    max_steps: int = _param(SolverOptions.max_steps, "int", "", "solver steps after which a run is 'stalled'")
+    rtol: float = _param(SolverOptions.rtol, "float", "", "solver relative tolerance", bounds=POSITIVE)
+    atol: float = _param(SolverOptions.atol, "float", "", "solver absolute tolerance", bounds=POSITIVE)
+    max_steps: int = _param(SolverOptions.max_steps, "int", "", "solver steps after which a run is 'stalled'",
+                            bounds=AT_LEAST_ONE)
     pd_sampling: str = _param("master", "str", "", "sampling of the position-domain metrics", ("master", "time"))
     urdf: str | None = _param(None, "str?", "", "robot (null: the bundled 3R arm)")
 
@@ -150,6 +172,16 @@ class RunParams:
         """A hash of every parameter: the run's name in the results store."""
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def check(self, where="<run>"):
+        """Build the run's parts that need no robot (perturbation, solver, floor): their own checks
+        refuse combinations that each value alone cannot show, before any run starts."""
+        try:
+            self.perturbation()
+            self.solver()
+            MasterRateFloor(self.v_min, self.floor_form)
+        except PdscError as exc:
+            raise PdscError(f"{where}: {exc}") from None
 
     # ------------------------------------------------------------------ the parts of the run
     def gains(self, g: Gains) -> Gains:
@@ -184,35 +216,31 @@ class RunParams:
 
 
 def _coerce(f, value, where):
+    """``value`` checked against the field's kind, choices and range; ``where`` names the source."""
     kind, name = f.metadata["kind"], f.name
     if kind.endswith("?"):
         if value is None:
             return None
         kind = kind[:-1]
-    bad = PdscError(f"{where}: parameter {name} = {value!r} must be {_KIND_WORDS[kind]}")
+    label = f"{where}: parameter {name}"
+    bad = PdscError(f"{label} = {value!r} must be {_KIND_WORDS[kind]}")
+    choices = f.metadata["choices"]
     if kind == "str":
         if not isinstance(value, str):
             raise bad
-        choices = f.metadata["choices"]
-        if choices and value not in choices:
-            raise PdscError(f"{where}: parameter {name} = {value!r} is not one of {', '.join(map(str, choices))}")
-        return value
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            if not (isinstance(value, float) and value.is_integer()):
-                raise bad
-        value = int(value)
-        choices = f.metadata["choices"]
-        if choices and value not in choices:
-            raise PdscError(f"{where}: parameter {name} = {value!r} is not one of {', '.join(map(str, choices))}")
-        return value
-    if kind == "float":
-        return _number(value, bad)
-    if isinstance(value, (list, tuple)):
+    elif kind == "int":
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)) or not float(value).is_integer():
+            raise bad
+        value = _in_range(label, int(value), f.metadata["bounds"], integer=True)
+    elif kind == "float" or not isinstance(value, (list, tuple)):
+        value = _in_range(label, _number(value, bad), f.metadata["bounds"])
+    else:
         if not value:
             raise bad
-        return tuple(_number(v, bad) for v in value)
-    return _number(value, bad)
+        value = tuple(_in_range(f"{label}[{i}]", _number(v, bad), f.metadata["bounds"]) for i, v in enumerate(value))
+    if choices and value not in choices:
+        raise PdscError(f"{label} = {value!r} is not one of {', '.join(map(str, choices))}")
+    return value
 
 
 _KIND_WORDS = {"str": "a string", "int": "an integer", "float": "a number",
@@ -223,6 +251,11 @@ def _number(value, bad):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise bad
     return float(value)
+
+
+def _in_range(label, value, bounds, integer=False):
+    low, low_open, high, high_open = bounds or (None, False, None, False)
+    return check_number(label, value, low=low, high=high, low_open=low_open, high_open=high_open, integer=integer)
 
 
 # ------------------------------------------------------------------------ the spec
@@ -254,32 +287,39 @@ class SweepSpec:
         if extra:
             raise PdscError(f"{source}: unknown spec key {extra[0]!r}; a spec has name, description, base, grid, sweeps")
         base = _mapping(spec.get("base", {}), f"{source}: base")
+        RunParams.from_dict(base, f"{source}: base")
         items = []
         if "grid" in spec or "sweeps" not in spec:
-            items.append(("grid", {}, _mapping(spec.get("grid", {}), f"{source}: grid")))
+            items.append(("grid", {}, _mapping(spec.get("grid", {}), f"{source}: grid"), source))
         sweeps = spec.get("sweeps", [])
         if not isinstance(sweeps, list):
             raise PdscError(f"{source}: 'sweeps' must be a list of groups")
         for i, item in enumerate(sweeps):
-            where = f"{source}: sweeps[{i}]"
-            item = _mapping(item, where)
+            item = _mapping(item, f"{source}: sweeps[{i}]")
+            gname = str(item.get("name", f"sweep{i + 1}"))
+            where = f"{source}: sweep {gname!r}"
             extra = [k for k in item if k not in ("name", "base", "grid")]
             if extra:
                 raise PdscError(f"{where}: unknown key {extra[0]!r}; a group has name, base, grid")
-            items.append((str(item.get("name", f"sweep{i + 1}")), _mapping(item.get("base", {}), f"{where}: base"),
-                          _mapping(item.get("grid", {}), f"{where}: grid")))
-        names = [n for n, _, _ in items]
+            gbase = _mapping(item.get("base", {}), f"{where}: base")
+            RunParams.from_dict(gbase, f"{where}: base")
+            items.append((gname, gbase, _mapping(item.get("grid", {}), f"{where}: grid"), where))
+        names = [n for n, _, _, _ in items]
         if len(set(names)) != len(names):
             raise PdscError(f"{source}: group names repeat: {', '.join(names)}")
+        # Every value is checked on its own first (so the message names the key where it
+        # was written), then every run as a whole, all before the first run starts.
         runs, groups = {}, {}
-        for gname, gbase, grid in items:
-            where = f"{source}: {gname}"
+        for gname, gbase, grid, where in items:
             for k, levels in grid.items():
                 if not isinstance(levels, list) or not levels:
-                    raise PdscError(f"{where}: grid levels of {k!r} must be a non-empty list, got {levels!r}")
+                    raise PdscError(f"{where}: grid: levels of {k!r} must be a non-empty list, got {levels!r}")
+                for level in levels:
+                    RunParams.from_dict({k: level}, f"{where}: grid")
             keys = []
             for combo in itertools.product(*grid.values()):
                 params = RunParams.from_dict({**base, **gbase, **dict(zip(grid, combo))}, where)
+                params.check(f"{where}: run with " + ", ".join(f"{k}={v!r}" for k, v in zip(grid, combo)))
                 runs.setdefault(params.key, params)
                 keys.append(params.key)
             groups[gname] = (tuple(grid), tuple(dict.fromkeys(keys)))

@@ -271,6 +271,7 @@ def planar_arm_urdf(params: PlanarArmParameters, name: str | None = None) -> str
 def write_planar_arm_urdf(params: PlanarArmParameters, path, name: str | None = None) -> Path:
     """Write the URDF of :func:`planar_arm_urdf` to ``path``; returns the path."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(planar_arm_urdf(params, name))
     return path
 

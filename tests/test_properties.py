@@ -313,5 +313,9 @@ def test_cli_run_in_process(tmp_path, capsys):
     assert main(["check", str(urdf), "--samples", "5"]) == 1
     assert main(["check", "--samples", "5", "--tol", "1e-9"]) == 0
     assert "tolerance 1e-09" in capsys.readouterr().out
-    assert main(["check", "--samples", "5", "--json", str(tmp_path / "no" / "dir.json")]) == 2
-    assert "cannot write the JSON report" in capsys.readouterr().err
+    capsys.readouterr()
+    assert main(["check", "--samples", "5", "--json", str(tmp_path / "new" / "dir.json")]) == 0
+    assert (tmp_path / "new" / "dir.json").is_file()
+    (tmp_path / "file").write_text("")
+    assert main(["check", "--samples", "5", "--json", str(tmp_path / "file" / "r.json")]) == 2
+    assert "argument --json: folder of the file" in capsys.readouterr().err

@@ -90,12 +90,23 @@ def test_yaml_and_python_specs_give_the_same_runs(tmp_path):
 
 @pytest.mark.parametrize("spec, message", [
     ({"grid": {"noise_sgima": [0.0]}}, "x.yaml: grid: unknown sweep parameter 'noise_sgima'"),
-    ({"grid": {"noise_sigma": 0.1}}, "x.yaml: grid: grid levels of 'noise_sigma' must be a non-empty list, got 0.1"),
+    ({"grid": {"noise_sigma": 0.1}}, "x.yaml: grid: levels of 'noise_sigma' must be a non-empty list, got 0.1"),
+    # Out of range, named by file, sweep and key (issue 16), before any run.
+    ({"grid": {"noise_sigma": [0.0, -1e-4]}}, "x.yaml: grid: parameter noise_sigma must be a finite number >= 0, "
+                                              "got -0.0001"),
+    ({"sweeps": [{"name": "payload", "grid": {"payload_mass": [0.5, -1]}}]},
+     "x.yaml: sweep 'payload': grid: parameter payload_mass must be a finite number >= 0, got -1.0"),
+    ({"sweeps": [{"name": "gains", "base": {"gain_scale": 0}}]},
+     "x.yaml: sweep 'gains': base: parameter gain_scale must be a finite number > 0, got 0.0"),
+    ({"base": {"noise_bandwidth": -50}}, "x.yaml: base: parameter noise_bandwidth must be a finite number > 0"),
+    ({"base": {"mass_scale": [1.0, float("nan"), 1.0]}}, "x.yaml: base: parameter mass_scale[1] must be a finite"),
+    ({"base": {"rtol": "1e-6"}}, "x.yaml: base: parameter rtol = '1e-6' must be a number"),
+    ({"base": {"quantizer_smoothing": 1.0}}, "parameter quantizer_smoothing must be a finite number > 0 and < 1"),
     ({"grid": {"noise_sigma": ["a"]}}, "parameter noise_sigma = 'a' must be a number or a list of numbers"),
     ({"base": {"controller": "PDCS"}}, "parameter controller = 'PDCS' is not one of TDC-PD, PSC, PDC-PD, PDSC"),
     ({"base": {"encoder_bits": 12.5}}, "parameter encoder_bits = 12.5 must be an integer"),
     ({"gird": {}}, "x.yaml: unknown spec key 'gird'"),
-    ({"sweeps": [{"name": "a", "levels": {}}]}, "x.yaml: sweeps[0]: unknown key 'levels'"),
+    ({"sweeps": [{"name": "a", "levels": {}}]}, "x.yaml: sweep 'a': unknown key 'levels'"),
 ])
 def test_bad_specs_are_named(tmp_path, spec, message):
     import yaml
@@ -128,20 +139,21 @@ def test_nominal_run_has_the_study_runners_metrics(controller):
 
 
 def test_failing_runs_are_recorded_and_do_not_stop_the_sweep(tmp_path):
+    # A B of 2 entries passes the spec's checks (which know no arm) and fails on the 3-joint arm.
     spec = SweepSpec.from_dict({"base": {"controller": "PDSC", "t_end": 0.2}, "sweeps": [
-        {"name": "floor", "grid": {"v_min": [-1.0, 0.05]}},
+        {"name": "sync", "grid": {"B": [[1.0, 2.0], 1.0]}},
         {"name": "noise", "grid": {"noise_sigma": [0.3]}}]})
     out = run_sweep(spec, tmp_path, serial=True, figures=False)
     runs = out.frame.drop_duplicates("key").set_index("key")
     key = {name: RunParams(controller="PDSC", t_end=0.2, **kw).key for name, kw in
-           (("raises", dict(v_min=-1.0)), ("ok", {}), ("diverges", dict(noise_sigma=0.3)))}
+           (("raises", dict(B=(1.0, 2.0))), ("ok", dict(B=1.0)), ("diverges", dict(noise_sigma=0.3)))}
     assert [runs.loc[key[n], "status"] for n in ("raises", "ok", "diverges")] == ["error", "ok", "diverged"]
-    assert "GainError: the master-rate floor v_min = -1.0 must be > 0 (rad/s)" in runs.loc[key["raises"], "error"]
+    assert "ValueError: operands could not be broadcast" in runs.loc[key["raises"], "error"]
     assert "PDSC on zigzag: joint" in runs.loc[key["diverges"], "error"]
     assert out.n_failed == 2 and out.n_executed == 3
     failed_row = out.frame[out.frame["status"] == "error"]
     assert len(failed_row) == 1 and failed_row["quantity"].isna().all()
-    assert "| -1 | failed |" not in out.summary()  # the error run has no metrics, so no table row
+    assert "failed" not in out.summary().split("## noise")[0]  # the error run has no metrics, so no table row
     assert "2 run(s) did not finish ok" in out.summary()
 
 

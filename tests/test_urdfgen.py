@@ -149,4 +149,4 @@ def test_cli_writes_and_rejects(tmp_path, capsys):
     assert main(["urdf", "planar", "3"]) == 0
     assert capsys.readouterr().out.startswith("<?xml")
     assert main(["urdf", "planar", "11"]) == 2
-    assert "pdsc urdf: error: a planar arm needs 2..10 links, got 11" in capsys.readouterr().err
+    assert "pdsc urdf planar: error: argument N: must be an integer >= 2 and <= 10, got 11" in capsys.readouterr().err

@@ -24,6 +24,7 @@ import types
 import urllib.error
 import urllib.request
 import uuid
+import warnings
 
 import numpy as np
 import pinocchio as pin
@@ -37,8 +38,9 @@ from browser import TAG_VARIABLE, Chromium, require_chromium, tagged_processes
 from pdsc.errors import PdscError
 from pdsc.robot import load_robot
 from pdsc.viz import (CameraView, LiveDrawing, MeshcatScene, MeshcatServer, MeshcatServerError, MeshcatTrace,
-                      SceneStyle, study_observers, tube_mesh)
+                      SceneStyle, serve_until_interrupt, study_observers, tube_mesh)
 from pdsc.viz.geometry import parse_color
+from pdsc.viz.server import network_exposure
 
 W, H = 800, 600
 # Every test here checks that it leaves no server or browser process behind (conftest.py).
@@ -347,6 +349,80 @@ def test_serve_until_interrupt_prints_the_url_and_stops_on_ctrl_c(no_leftover_pr
     assert proc.returncode == 0, err
     assert rest.splitlines() == ["Stopped.", "returned True"]
     assert not http_ok(url, timeout=0.5)
+
+
+def _listening(pid):
+    """(ip, port) of the TCP sockets the process listens on."""
+    import psutil
+    return {(c.laddr.ip, c.laddr.port) for c in psutil.Process(pid).net_connections(kind="tcp")
+            if c.status == psutil.CONN_LISTEN}
+
+
+def _port(url):
+    return int(re.search(r":(\d+)/", url).group(1))
+
+
+def test_server_listens_on_loopback_only_by_default(no_leftover_processes):
+    with MeshcatServer() as server:
+        listening = _listening(server.pid)
+        zmq_port = int(server.zmq_url.rsplit(":", 1)[1])
+        assert listening == {("127.0.0.1", _port(server.web_url)), ("127.0.0.1", zmq_port)}, listening
+        assert server.web_url.startswith("http://127.0.0.1:")
+
+
+def test_another_loopback_host_is_used_for_the_web_page_only(no_leftover_processes):
+    # 127.0.0.2 is loopback too (127/8): the test exposes nothing, but the address is not the default one.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # loopback: no warning
+        server = MeshcatServer(host="127.0.0.2")
+        try:
+            server.start()
+            zmq_port = int(server.zmq_url.rsplit(":", 1)[1])
+            assert _listening(server.pid) == {("127.0.0.2", _port(server.web_url)), ("127.0.0.1", zmq_port)}
+            assert server.web_url.startswith("http://127.0.0.2:") and http_ok(server.web_url)
+        finally:
+            server.stop()
+
+
+@pytest.mark.parametrize("host, exposure", [("127.0.0.1", None), ("127.0.0.2", None), ("localhost", None),
+                                            ("::1", None), ("0.0.0.0", "every network interface"),
+                                            ("::", "every network interface"), ("", "every network interface"),
+                                            ("192.0.2.7", "192.0.2.7")])
+def test_which_hosts_share_the_viewer_with_the_network(host, exposure):
+    """The decision to warn (nothing is bound here: tests listen on loopback only)."""
+    assert network_exposure(host) == exposure
+
+
+@pytest.mark.parametrize("host, message", [("no-such-host.invalid", "not an address"),
+                                           ("192.0.2.1", "cannot listen there")])
+def test_a_host_this_machine_cannot_listen_on_is_refused_at_once(host, message):
+    t0 = time.monotonic()
+    with pytest.raises(MeshcatServerError, match=f"host '{re.escape(host)}': {message}"):
+        MeshcatServer(host=host).start()
+    assert time.monotonic() - t0 < 10   # not a walk over a thousand "ports in use"
+
+
+class _InterruptedWrite:
+    """A stream whose write of the Ctrl-C prompt is interrupted, as when SIGINT lands inside print()."""
+
+    def __init__(self):
+        self.text = ""
+
+    def write(self, text):
+        self.text += text
+        if "Ctrl-C" in text:
+            raise KeyboardInterrupt
+
+    def flush(self):
+        pass
+
+
+def test_ctrl_c_while_the_prompt_is_written_still_stops_the_viewer(robot, no_leftover_processes):
+    scene = MeshcatScene()
+    stream = _InterruptedWrite()
+    assert serve_until_interrupt(scene, stream=stream) is True
+    assert stream.text.endswith("Stopped.\n")
+    assert tagged_processes(no_leftover_processes) == []
 
 
 def test_missing_browser_skips_but_fails_under_ci(monkeypatch, tmp_path):

@@ -12,12 +12,24 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import warnings
 
 from ..errors import PdscError
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are two lines: the error, and where the help is.
+
+    argparse's own prints the whole usage first, 20 lines for ``pdsc study``, above
+    the one line that matters.
+    """
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n(all options: {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="pdsc", description="Position domain synchronization control (Ouyang & Pano 2014) on Pinocchio.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
@@ -28,8 +40,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _warning_line(message, category, filename, lineno, line=None):
+    # A user of the command wants the warning, not the source line that raised it.
+    return f"pdsc: warning: {message}\n"
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one ``pdsc`` command; bad input ends with one ``pdsc COMMAND: error: ...`` line and status 2.
+
+    Options are checked by their argparse types (:mod:`pdsc.cli._args`) before the
+    command starts; errors the command finds later are :class:`~pdsc.errors.PdscError`
+    (and file-system errors, :class:`OSError`), printed without a traceback.
+    """
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help, or a bad option (already reported): its status
+        return exc.code if isinstance(exc.code, int) else 2
+    formatwarning, warnings.formatwarning = warnings.formatwarning, _warning_line
     try:
         return int(args.func(args) or 0)
     except PdscError as exc:
@@ -42,6 +69,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"pdsc {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        # A file that cannot be read or written (its name is in the message).
+        print(f"pdsc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        warnings.formatwarning = formatwarning
 
 
 if __name__ == "__main__":

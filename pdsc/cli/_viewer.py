@@ -2,14 +2,25 @@
 
 from __future__ import annotations
 
+from ._args import positive_float, writable_file
+
 
 def add_viewer_arguments(p):
     p.add_argument("--meshcat", action="store_true",
                    help="show the runs live in Meshcat (runs serially), then keep the viewer up until Ctrl-C")
-    p.add_argument("--html", default=None, metavar="FILE",
+    p.add_argument("--html", type=writable_file, default=None, metavar="FILE",
                    help="write the finished scene (arm, contours, traces, replay) as a static HTML file")
-    p.add_argument("--realtime", type=float, default=None, metavar="SPEED",
+    p.add_argument("--realtime", type=positive_float, default=None, metavar="SPEED",
                    help="with --meshcat, pace the runs to SPEED x real time")
+    p.add_argument("--host", default="127.0.0.1", metavar="ADDRESS",
+                   help="address the viewer's web page listens on (default 127.0.0.1: this machine only); "
+                        "0.0.0.0 shares it with the network, where anyone who reaches it can send it commands")
+
+
+def new_scene(args):
+    """The Meshcat scene (with its own server) the viewer options ask for."""
+    from ..viz import MeshcatScene
+    return MeshcatScene(host=args.host)
 
 
 def viewer(args):
@@ -17,7 +28,7 @@ def viewer(args):
     if not (args.meshcat or args.html):
         return None, None
     from ..viz import LiveDrawing, study_observers
-    return study_observers(live=LiveDrawing(realtime=args.realtime))
+    return study_observers(new_scene(args), live=LiveDrawing(realtime=args.realtime))
 
 
 def close_viewer(args, scene):

@@ -8,12 +8,11 @@ through :func:`pdsc.cli.main`.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from ..errors import PdscError
 from ..properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
 from ..robot import REGISTRY, load_robot
-from ._args import master_joint
+from ._args import master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
 
 
 def register(subparsers):
@@ -26,19 +25,19 @@ def register(subparsers):
     parser.add_argument("robot", nargs="?", default=None, metavar="URDF_OR_NAME",
                         help=f"a URDF file or a registry name ({', '.join(sorted(REGISTRY))}); "
                              "default: the bundled planar_3r arm")
-    parser.add_argument("--samples", type=int, default=200, help="number of random states (default 200)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--speed", type=float, default=2.0,
+    parser.add_argument("--samples", type=positive_int, default=200, help="number of random states (default 200)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
+    parser.add_argument("--speed", type=nonnegative_float, default=2.0,
                         help="joint velocities are uniform in [-SPEED, SPEED] rad/s (default 2)")
     parser.add_argument("--dmdt", choices=DMDT_METHODS, default="rnea",
                         help="dM/dt from RNEA derivatives (default) or central differences of M")
-    parser.add_argument("--fd-step", type=float, default=DEFAULT_FD_STEP,
+    parser.add_argument("--fd-step", type=positive_float, default=DEFAULT_FD_STEP,
                         help=f"central differences: displacement of the fastest joint in rad "
                              f"(default {DEFAULT_FD_STEP:g})")
-    parser.add_argument("--tol", type=float, default=None,
+    parser.add_argument("--tol", type=positive_float, default=None,
                         help="tolerance on the relative errors (default "
                              + ", ".join(f"{v:g} for {k}" for k, v in DEFAULT_TOL.items()) + ")")
-    parser.add_argument("--json", type=Path, default=None, metavar="FILE",
+    parser.add_argument("--json", type=writable_file, default=None, metavar="FILE",
                         help="also write the full report (every sample) as JSON to FILE")
     parser.add_argument("--ee-frame", default=None, metavar="NAME", help="end-effector frame (validated)")
     parser.add_argument("--master", type=master_joint, default=0, metavar="J",
@@ -47,14 +46,13 @@ def register(subparsers):
 
 
 def run(args) -> int:
-    if args.samples < 1:
-        raise PdscError(f"--samples must be at least 1, got {args.samples}")
     robot = load_robot(args.robot, ee_frame=args.ee_frame, master=args.master)
     report = check_properties(robot, n_samples=args.samples, seed=args.seed, tol=args.tol, speed=args.speed,
                               dmdt_method=args.dmdt, fd_step=args.fd_step)
     print(report.to_text())
     if args.json is not None:
         try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(report.to_dict(), indent=1))
         except OSError as exc:
             raise PdscError(f"cannot write the JSON report to {args.json}: {exc.strerror}") from None

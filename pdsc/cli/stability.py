@@ -11,16 +11,17 @@ exits with 2 through :func:`pdsc.cli.main`.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 
 from ..contours import PAPER_CONTOURS, paper_contour
 from ..controllers import GAIN_PRESETS, gain_preset
-from ..errors import GainError, PdscError
+from ..errors import GainError
 from ..robot import REGISTRY, load_robot
 from ..stability import CONDITIONS, READINGS, SHARP, conditions_along
 from ..trajectory import IKOptions, JointTrajectory
+from ..validation import make_dir
+from ._args import creatable_dir, positive_float
 
 
 def _K_value(text):
@@ -52,14 +53,14 @@ def register(subparsers):
                              "margin of the K-dependent conditions 2, 4, 5")
     parser.add_argument("--reading", choices=READINGS, default="derived",
                         help="form of conditions 2, 4, 5: derived from Eqs. (26), (28) (default) or as printed")
-    parser.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
+    parser.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
                         help="samples per second of the desired trajectory (default 1000)")
     parser.add_argument("--robot", default=None, metavar="URDF_OR_NAME",
                         help=f"a URDF file or a registry name ({', '.join(sorted(REGISTRY))}); "
                              "default: the bundled planar_3r arm")
     parser.add_argument("--elbow", type=int, choices=(1, -1), default=1,
                         help="elbow branch of the inverse kinematics (sign of q2; default +1)")
-    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+    parser.add_argument("--out", type=creatable_dir, default=None, metavar="DIR",
                         help="write stability_<contour>.json (every sample) and stability_<contour>.png to DIR")
     parser.add_argument("--strict", action="store_true",
                         help="exit with status 1 if any of the five conditions fails at some sample")
@@ -86,12 +87,10 @@ def _table(rows):
 
 
 def run(args) -> int:
-    if not args.rate > 0:
-        raise PdscError(f"--rate must be > 0, got {args.rate}")
     K = _K_value(args.K)
     robot = load_robot(args.robot)
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
+        make_dir(args.out, "--out")
     rows = []
     for name in args.contour:
         report, k, suggestion = check_contour(robot, name, args.gains, K, args.reading, args.rate, args.elbow)

@@ -19,7 +19,8 @@ from ..simulation import SolverOptions
 from ..study import StudyConfig
 from ..trajectory import IKOptions
 from ..tuning import GainRule
-from ._args import master_joint, positive_float
+from ._args import (creatable_dir, finite_float, master_joint, nonnegative_float, positive_float,
+                    positive_int)
 from ._viewer import add_viewer_arguments, close_viewer, viewer
 
 
@@ -28,8 +29,8 @@ def register(sub):
                        description="Run the contours x controllers of Ouyang & Pano (2014), Sec. 5, print one table "
                                    "per contour and write summary.csv, metadata.json, stability.json, figures/ and "
                                    "runs/ to --out.")
-    p.add_argument("--out", default="results/study", help="output folder (default: results/study)")
-    p.add_argument("--jobs", type=int, default=2, help="local worker processes (default 2; 1 with --meshcat)")
+    p.add_argument("--out", type=creatable_dir, default="results/study", help="output folder (default: results/study)")
+    p.add_argument("--jobs", type=positive_int, default=2, help="local worker processes (default 2; 1 with --meshcat)")
     p.add_argument("--no-figures", action="store_true")
     add_quiet_argument(p)
     add_run_arguments(p, list(PAPER_CONTOURS))
@@ -47,24 +48,24 @@ def add_run_arguments(p, contours):
     p.add_argument("--ee-frame", default=None)
     p.add_argument("--master", type=master_joint, default=0, help="master joint: index (0-based) or name")
     p.add_argument("--method", default="Radau", choices=["Radau", "BDF", "LSODA"])
-    p.add_argument("--rtol", type=float, default=SolverOptions.rtol)
-    p.add_argument("--atol", type=float, default=SolverOptions.atol)
-    p.add_argument("--v-min", type=float, default=MasterRateFloor.v_min,
+    p.add_argument("--rtol", type=positive_float, default=SolverOptions.rtol)
+    p.add_argument("--atol", type=positive_float, default=SolverOptions.atol)
+    p.add_argument("--v-min", type=positive_float, default=MasterRateFloor.v_min,
                    help="floor of the master's progress rate in the relative derivative (rad/s)")
     p.add_argument("--psc-coupling", default="proportional", choices=["proportional", "integral"])
     p.add_argument("--elbow", type=int, default=1, choices=[1, -1], help="elbow branch: +1 (q2 >= 0) or -1")
     p.add_argument("--pd-sampling", default="master", choices=["master", "time"])
-    p.add_argument("--lookup-margin", type=float, default=StudyConfig.lookup_margin,
+    p.add_argument("--lookup-margin", type=positive_float, default=StudyConfig.lookup_margin,
                    help="width of the smooth saturation of the master lookup beyond a segment's range (rad)")
     p.add_argument("--no-merge-segments", dest="merge_segments", action="store_false",
                    help="one position-domain segment per contour segment (default: merge same-direction ones)")
-    p.add_argument("--friction-smoothing", type=float, default=StribeckFriction.v_smooth,
+    p.add_argument("--friction-smoothing", type=positive_float, default=StribeckFriction.v_smooth,
                    help="v_smooth of the friction's tanh(qd / v_smooth) sign (rad/s)")
     p.add_argument("--stribeck-form", default=StribeckFriction.stribeck_form, choices=["velocity", "multiplier"],
                    help="f_t of Eq. (42) as the Stribeck velocity (|qd| / f_t) or as a multiplier (f_t |qd|)")
     p.add_argument("--no-friction", action="store_true", help="diagnostic: a plant without friction")
     p.add_argument("--no-gravity", action="store_true", help="diagnostic: a plant without gravity")
-    p.add_argument("--t-end", type=float, default=None, help="cut every run at this time (a shortened study)")
+    p.add_argument("--t-end", type=positive_float, default=None, help="cut every run at this time (a shortened study)")
     p.add_argument("--rate", type=positive_float, default=None, metavar="HZ",
                    help="run the controller sampled at HZ behind a zero-order hold (default: continuous time)")
 
@@ -79,30 +80,32 @@ def add_arm_arguments(p):
     place.add_argument("--placement", choices=["auto", "given"], default="auto",
                        help="auto: search the largest scale and a position that pass every check (the paper's "
                             "placement on the paper's arm); given: the plane of --origin/--plane-x/--plane-y as is")
-    place.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+    place.add_argument("--origin", type=finite_float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                        help="origin of the contour's plane (m, world)")
-    place.add_argument("--plane-x", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+    place.add_argument("--plane-x", type=finite_float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                        help="direction of the contour's x axis in the world")
-    place.add_argument("--plane-y", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+    place.add_argument("--plane-y", type=finite_float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                        help="direction of the contour's y axis in the world (made orthogonal to --plane-x)")
-    place.add_argument("--scale", type=float, default=None, help="fixed contour scale (about its centre)")
-    place.add_argument("--max-scale", type=float, default=PlacementSearch.max_scale)
-    place.add_argument("--min-scale", type=float, default=PlacementSearch.min_scale)
-    place.add_argument("--duration-power", type=float, default=PlacementSearch.duration_power,
+    place.add_argument("--scale", type=positive_float, default=None, help="fixed contour scale (about its centre)")
+    place.add_argument("--max-scale", type=positive_float, default=PlacementSearch.max_scale)
+    place.add_argument("--min-scale", type=positive_float, default=PlacementSearch.min_scale)
+    place.add_argument("--duration-power", type=finite_float, default=PlacementSearch.duration_power,
                        help="segment durations scale as scale**P (0 keeps them, 1 keeps the speeds)")
     gains = p.add_argument_group("gains (pdsc.tuning)")
     gains.add_argument("--gains", dest="gain_source", type=gain_source, default="auto", metavar="SOURCE",
                        help="auto: the paper's on the paper's arm, the inertia rule on any other; paper; rule; "
                             f"tuned[:FILE]: per controller, from a file of pdsc tune (default {DEFAULT_TUNED})")
-    gains.add_argument("--omega-n", type=float, default=GainRule.omega_n, help="rule: natural frequency (rad/s)")
-    gains.add_argument("--zeta", type=float, default=GainRule.zeta, help="rule: damping ratio")
-    gains.add_argument("--max-static-error", type=float, default=GainRule.max_static_error,
+    gains.add_argument("--omega-n", type=positive_float, default=GainRule.omega_n, help="rule: natural frequency (rad/s)")
+    gains.add_argument("--zeta", type=positive_float, default=GainRule.zeta, help="rule: damping ratio")
+    gains.add_argument("--max-static-error", type=nonnegative_float, default=GainRule.max_static_error,
                        help="rule: static error under gravity + friction (rad); 0 turns the floor off")
-    gains.add_argument("--sync-gain", type=float, default=None, help="rule: B of every joint")
-    gains.add_argument("--ks-ratio", type=float, default=None, help="rule: Ks / Kp")
+    gains.add_argument("--sync-gain", type=nonnegative_float, default=None, help="rule: B of every joint")
+    gains.add_argument("--ks-ratio", type=nonnegative_float, default=None, help="rule: Ks / Kp")
     for name in ("Kp", "Kd", "Ks", "B"):
-        gains.add_argument(f"--{name.lower()}", dest=f"override_{name}", type=float, nargs="+", default=None,
-                           metavar="V", help=f"override {name}: one value for every joint or one per joint")
+        # The PD gains must be > 0; Ks and B may be 0 (no coupling), as in pdsc.controllers.Gains.
+        gains.add_argument(f"--{name.lower()}", dest=f"override_{name}", nargs="+", default=None, metavar="V",
+                           type=positive_float if name in ("Kp", "Kd") else nonnegative_float,
+                           help=f"override {name}: one value for every joint or one per joint")
 
 
 def _rotation(plane_x, plane_y):

@@ -5,7 +5,9 @@ from __future__ import annotations
 import sys
 from dataclasses import fields
 
+from .. import validation
 from ..progress import add_quiet_argument, progress_bar
+from ._args import creatable_dir, positive_int
 
 
 def register(sub):
@@ -16,10 +18,10 @@ def register(sub):
                     "--out/runs/ as it arrives, and --resume continues an interrupted sweep without redoing "
                     "finished runs. Writes results.csv (and results.parquet with pyarrow), summary.md and figures/.")
     p.add_argument("spec", nargs="?", help="sweep spec file (.yaml, .yml or .py)")
-    p.add_argument("--out", default=None, help="results folder (default: results/sweeps/<spec name>)")
+    p.add_argument("--out", type=creatable_dir, default=None, help="results folder (default: results/sweeps/<spec name>)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=positive_int, default=None,
                    help="worker processes of the local cluster (default: the CPU count)")
     p.add_argument("--serial", action="store_true", help="run in this process, one run after another (no Dask)")
     p.add_argument("--resume", action="store_true", help="continue the sweep stored in --out")
@@ -51,10 +53,8 @@ def run(args):
         raise PdscError("--scheduler and --serial exclude each other")
     if args.workers is not None and (args.scheduler or args.serial):
         raise PdscError("--workers sizes the local cluster; it does not go with --scheduler or --serial")
-    if args.workers is not None and args.workers < 1:
-        raise PdscError(f"--workers {args.workers}: need at least 1 worker")
     spec = SweepSpec.from_file(args.spec)
-    out = args.out or f"results/sweeps/{spec.name}"
+    out = args.out or validation.creatable_dir(f"results/sweeps/{spec.name}", "--out")
     varied = spec.varied()
     where = ("serially" if args.serial else f"on the Dask scheduler at {args.scheduler}" if args.scheduler
              else f"on a local Dask cluster of {args.workers or 'all CPU'} worker(s)")

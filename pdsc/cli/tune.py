@@ -10,7 +10,7 @@ from ..contours import PAPER_CONTOURS, paper_contour
 from ..controllers import CONTROLLERS
 from ..errors import PdscError
 from ..progress import add_quiet_argument, progress_bar
-from ._args import nonnegative_float, positive_float, positive_int
+from ._args import nonnegative_float, nonnegative_int, positive_float, positive_int
 
 
 def register(sub):
@@ -49,7 +49,7 @@ def register(sub):
                         "(no value: C1 C2 C4 C5)")
     p.add_argument("--sampler", choices=["tpe", "cmaes"], default="tpe")
     p.add_argument("--trials", type=positive_int, default=50, help="budget per tuning, the starting gains included")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--batch", type=positive_int, default=4, help="trials asked at once (the result depends on it)")
     p.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler (as pdsc sweep)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..urdfgen import PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
+from ._args import int_in, writable_file
 
 
 def register(subparsers):
@@ -12,12 +13,12 @@ def register(subparsers):
         "planar", help="an N-link planar arm with the paper's link parameters",
         description="Write the URDF of an N-link planar arm (x-z plane, frame 'ee' at the tip) "
                     "with the paper's Table 1 link parameters, extended to N links by --rule.")
-    planar.add_argument("n", type=int, metavar="N", help="number of links, 2..10")
+    planar.add_argument("n", type=int_in(2, 10), metavar="N", help="number of links, 2..10")
     planar.add_argument("--rule", choices=("scaled", "repeat"), default="scaled",
                         help="scaled: keep the paper's 1.3 m reach and 2.5 kg; repeat: inner links as the "
                              "paper's links 1-2, the last as its link 3 (default: scaled)")
     planar.add_argument("--name", help="robot name (default planar_<N>r)")
-    planar.add_argument("--out", metavar="FILE", help="write to FILE instead of printing")
+    planar.add_argument("--out", type=writable_file, metavar="FILE", help="write to FILE instead of printing")
     planar.set_defaults(func=run)
 
 

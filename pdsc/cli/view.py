@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..progress import add_quiet_argument, progress_bar, study_callback
-from ._viewer import add_viewer_arguments, close_viewer
+from ._viewer import add_viewer_arguments, close_viewer, new_scene
 from .study import add_arm_arguments, add_run_arguments, config_from_args
 
 
@@ -26,7 +26,7 @@ def run(args):
     from ..viz import LiveDrawing, study_observers
     args.meshcat = not args.no_serve
     config = config_from_args(args)
-    scene, observers_for = study_observers(live=LiveDrawing(realtime=args.realtime))
+    scene, observers_for = study_observers(new_scene(args), live=LiveDrawing(realtime=args.realtime))
     try:
         with progress_bar(len(config.contours) * len(config.controllers), "pdsc view",
                           enabled=not args.quiet) as bar:

@@ -89,12 +89,15 @@ def serve_until_interrupt(scene: MeshcatScene, stream=None, poll_interval=0.5) -
         itself (it was killed, say).
     """
     out = sys.stdout if stream is None else stream
-    scene.replay(play=False)
-    print(f"Meshcat viewer: {scene.url}", file=out)
-    for label, color in scene.legend().items():
-        print(f"  {label}: {color}", file=out)
-    print("Serving; press Ctrl-C to stop.", file=out, flush=True)
+    # Everything from the first line that invites Ctrl-C on is inside the try: a SIGINT
+    # that arrives while the prompt is still being written (the reader has it, this
+    # process has not returned from write()) must stop the viewer like any later one.
     try:
+        scene.replay(play=False)
+        print(f"Meshcat viewer: {scene.url}", file=out)
+        for label, color in scene.legend().items():
+            print(f"  {label}: {color}", file=out)
+        print("Serving; press Ctrl-C to stop.", file=out, flush=True)
         while scene.server is None or scene.server.running:
             time.sleep(poll_interval)
         print("The meshcat server has stopped.", file=out, flush=True)

@@ -296,6 +296,9 @@ class MeshcatScene:
         process), e.g. ``"tcp://127.0.0.1:6000"``; not stopped by :meth:`close`.
         With neither ``server`` nor ``zmq_url``, the scene starts its own server and
         stops it on :meth:`close`.
+    host : str
+        Address its own server's web page listens on (see :class:`MeshcatServer`):
+        this machine only by default.
     camera : CameraView
     style : SceneStyle
     timeout : float
@@ -321,7 +324,7 @@ class MeshcatScene:
     """
 
     def __init__(self, server=None, *, zmq_url=None, camera=CameraView(), style=SceneStyle(), timeout=10.0,
-                 clear=True):
+                 clear=True, host="127.0.0.1"):
         if server is not None and zmq_url is not None:
             raise PdscError("give a MeshcatScene either a server or a zmq_url, not both")
         self.camera = camera
@@ -329,7 +332,7 @@ class MeshcatScene:
         self.timeout = float(timeout)
         self._owns_server = server is None and zmq_url is None
         if self._owns_server:
-            server = MeshcatServer().start()
+            server = MeshcatServer(host=host).start()
         elif server is not None and not server.running:
             raise MeshcatServerError(f"{server!r} is not running; call its start() first")
         self.server = server
@@ -678,6 +681,7 @@ class MeshcatScene:
     def save_html(self, path) -> Path:
         """Write :meth:`static_html` to a file; returns its path."""
         path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(self.static_html(), encoding="utf-8")
         return path
 

@@ -13,9 +13,11 @@ ports that were already taken, and terminates the whole group on
 from __future__ import annotations
 
 import atexit
+import ipaddress
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -33,10 +35,22 @@ _SERVER_CODE = """
 import os, sys
 import tornado.ioloop
 from meshcat.servers.zmqserver import ZMQWebSocketBridge
-zmq_url, port, parent, log = sys.argv[1] or None, int(sys.argv[2]) if sys.argv[2] else None, int(sys.argv[3]), sys.argv[4]
-bridge = ZMQWebSocketBridge(zmq_url=zmq_url, port=port)
+zmq_url, port, parent, log, web_host = (sys.argv[1] or None, int(sys.argv[2]) if sys.argv[2] else None,
+                                        int(sys.argv[3]), sys.argv[4], sys.argv[5])
+
+class Bridge(ZMQWebSocketBridge):
+    # meshcat's app.listen(port) binds every interface; bind the web server to web_host.
+    # The ZMQ socket takes scene commands: it stays on loopback (meshcat's host).
+    def make_app(self):
+        app = super().make_app()
+        listen = app.listen
+        app.listen = lambda port, **kw: listen(port, address=web_host, **kw)
+        return app
+
+bridge = Bridge(zmq_url=zmq_url, port=port)
 print("zmq_url=" + bridge.zmq_url, flush=True)
-print("web_url=" + bridge.web_url, flush=True)
+url_host = web_host if web_host not in ("", "0.0.0.0", "::") else "127.0.0.1"
+print("web_url=" + bridge.web_url.replace("//127.0.0.1:", "//" + (f"[{url_host}]" if ":" in url_host else url_host) + ":", 1), flush=True)
 if parent:
     def check_parent():
         if os.getppid() != parent:
@@ -71,6 +85,11 @@ class MeshcatServer:
         is taken is an error rather than a silent move to another one.
     web_port : int, optional
         Port of the HTTP/websocket server; default the first free one from 7000 up.
+    host : str
+        Address the HTTP/websocket server listens on: ``"127.0.0.1"`` (default), this
+        machine only. Its websocket takes scene commands from whoever connects, so
+        another address (``"0.0.0.0"`` for every interface) shares the viewer with
+        the network and :meth:`start` warns. The ZMQ socket stays on loopback.
     start_timeout : float
         Seconds to wait for the server to announce its URLs.
     exit_with_parent : bool
@@ -84,7 +103,11 @@ class MeshcatServer:
     and block the server.
     """
 
-    def __init__(self, zmq_url=None, web_port=None, *, start_timeout=20.0, exit_with_parent=True):
+    def __init__(self, zmq_url=None, web_port=None, *, host="127.0.0.1", start_timeout=20.0,
+                 exit_with_parent=True):
+        if not isinstance(host, str):
+            raise MeshcatServerError(f"meshcat server host must be an address (a string), got {host!r}")
+        self.host = host
         self.requested_zmq_url = zmq_url
         self.requested_web_port = None if web_port is None else int(web_port)
         self.start_timeout = float(start_timeout)
@@ -112,11 +135,12 @@ class MeshcatServer:
         """
         if self.running:
             return self
+        _check_host(self.host)
         fd, log_name = tempfile.mkstemp(prefix="pdsc-meshcat-", suffix=".log")
         self.log_path = Path(log_name)
         args = [sys.executable, "-u", "-c", _SERVER_CODE, self.requested_zmq_url or "",
                 "" if self.requested_web_port is None else str(self.requested_web_port),
-                str(os.getpid()) if self.exit_with_parent else "0", str(self.log_path)]
+                str(os.getpid()) if self.exit_with_parent else "0", str(self.log_path), self.host]
         # Own session: a Ctrl-C in the terminal or a notebook interrupt must not kill the
         # server behind the user's back, and stop() can signal exactly its process group.
         with os.fdopen(fd, "w") as log:
@@ -144,6 +168,10 @@ class MeshcatServer:
                     f"its output:\n{_tail(text)}")
             time.sleep(0.02)
         self.zmq_url, self.web_url = zmq_url.group(1), web_url.group(1)
+        exposure = network_exposure(self.host)
+        if exposure:
+            warnings.warn(f"the Meshcat viewer {self.web_url} listens on {exposure}: anyone who can reach it can "
+                          "see the scene and send it commands", RuntimeWarning, stacklevel=2)
         self.displaced_ports = tuple(int(p) for p in _PORT_IN_USE.findall(text))
         if self.displaced_ports:
             warnings.warn(
@@ -193,6 +221,38 @@ class MeshcatServer:
     def __repr__(self):
         state = f"running, pid {self.pid}, {self.web_url}" if self.running else "stopped"
         return f"MeshcatServer({state})"
+
+
+def network_exposure(host) -> str | None:
+    """Where beyond this machine a server listening on ``host`` is reachable: None for loopback.
+
+    ``"every network interface"`` for ``""``, ``0.0.0.0`` and ``::``; the address itself
+    for any other that is not a loopback address (127.0.0.0/8, ::1, ``localhost``).
+    """
+    if host in ("", "0.0.0.0", "::"):
+        return "every network interface"
+    try:
+        infos = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except socket.gaierror:
+        return host
+    return None if all(ipaddress.ip_address(info[4][0]).is_loopback for info in infos) else host
+
+
+def _check_host(host):
+    """Refuse, before the server starts, a host this machine cannot listen on.
+
+    meshcat would take the failure for a port in use and try the next thousand ports.
+    """
+    try:
+        family, kind, _, _, address = socket.getaddrinfo(host or None, 0, type=socket.SOCK_STREAM,
+                                                         flags=socket.AI_PASSIVE)[0]
+    except socket.gaierror as exc:
+        raise MeshcatServerError(f"meshcat server host {host!r}: not an address ({exc.strerror})") from None
+    try:
+        with socket.socket(family, kind) as probe:
+            probe.bind(address)
+    except OSError as exc:
+        raise MeshcatServerError(f"meshcat server host {host!r}: cannot listen there ({exc.strerror})") from None
 
 
 def _tail(text, lines=20):
