@@ -671,7 +671,7 @@ def _connect(scheduler, workers):
 
 
 def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None, serial=False, resume=False,
-              progress=None, figures=True, max_in_flight=None) -> SweepOutcome:
+              progress=None, figures=True, max_in_flight=None, worker_timeout=60.0) -> SweepOutcome:
     """Run every run of ``spec`` not yet in the store at ``out``, then write the table and summaries.
 
     Parameters
@@ -695,6 +695,10 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     max_in_flight : int, optional
         Runs submitted ahead of the results (default 4 per worker thread), so a
         long sweep does not flood the scheduler.
+    worker_timeout : float
+        Seconds to wait for a first worker, and for it to run a first task; the
+        error then says which of the two did not happen (or the workers' own
+        error when they cannot import pdsc).
 
     Raises
     ------
@@ -702,6 +706,7 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
         Passed on after outstanding runs are cancelled; what finished is stored.
     """
     t0 = time.perf_counter()
+    worker_timeout = check_number("worker_timeout", worker_timeout, low=0.0, low_open=True)
     store = ResultStore(out)
     existing = store.keys()
     if existing and not resume:
@@ -725,7 +730,7 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
             for params in todo:
                 stored(execute(params))
         elif todo:
-            _run_distributed(todo, stored, scheduler, workers, client, max_in_flight)
+            _run_distributed(todo, stored, scheduler, workers, client, max_in_flight, worker_timeout)
     finally:
         frame = results_frame(spec, store)
         write_table(frame, store.root)
@@ -737,17 +742,40 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
                         time.perf_counter() - t0)
 
 
-def _run_distributed(todo, stored, scheduler, workers, client, max_in_flight):
+def _check_workers(client, where, timeout):
+    """Say what was observed when the cluster cannot run pdsc: no worker, or workers that cannot import it.
+
+    ``exec`` of an import is sent rather than a pdsc function, which a worker without
+    pdsc could not even unpickle; each worker's own error is reported.
+    """
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except TimeoutError:
+        hint = f" (start some with `dask worker {where}`)" if "://" in where else ""
+        raise PdscError(f"no Dask worker connected to the scheduler at {where} within {timeout:g} s{hint}") from None
+    answers = client.run(exec, "import pdsc.sweep", on_error="return")
+    failed = {w: r for w, r in answers.items() if isinstance(r, BaseException)}
+    if failed:
+        worker, exc = next(iter(failed.items()))
+        raise PdscError(f"{len(failed)} of the {len(answers)} Dask worker(s) connected to {where} cannot import "
+                        f"pdsc; {worker} says {type(exc).__name__}: {exc} (install pdsc in the workers' "
+                        "environment)")
+    try:
+        client.submit(worker_info, pure=False).result(timeout=timeout)
+    except TimeoutError:
+        raise PdscError(f"the Dask workers at {where} import pdsc but ran no task within {timeout:g} s") from None
+    except Exception as exc:
+        raise PdscError(f"the Dask workers at {where} import pdsc but cannot run its tasks: "
+                        f"{type(exc).__name__}: {exc}") from None
+
+
+def _run_distributed(todo, stored, scheduler, workers, client, max_in_flight, worker_timeout=60.0):
     from dask.distributed import as_completed
     owned = client is None
     if owned:
         client, cluster = _connect(scheduler, workers)
     try:
-        try:
-            client.submit(worker_info, pure=False).result(timeout=60)
-        except Exception as exc:
-            raise PdscError(f"the Dask workers cannot run pdsc ({type(exc).__name__}: {exc}); "
-                            "install pdsc in the workers' environment") from None
+        _check_workers(client, scheduler or "the local cluster", worker_timeout)
         threads = sum(client.nthreads().values()) or 1
         window = max_in_flight or 4 * threads
         pending = iter(todo)

@@ -9,6 +9,7 @@ resumed sweep completes, and the store's execution log shows every run stored ex
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -275,3 +276,38 @@ def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path):
     assert all((runs / name).read_bytes() == data for name, data in before.items())
     resumed = [e["key"] for e in store.executions()[logged:]]
     assert sorted(resumed) == sorted({r.key for r in spec.runs} - {Path(n).stem for n in before})
+
+
+# ------------------------------------------------------------------ what the scheduler's failures say
+def test_a_scheduler_without_workers_says_so(spec, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    cluster = distributed.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address=None)
+    try:
+        with pytest.raises(PdscError, match=rf"no Dask worker connected to the scheduler at "
+                                            rf"{re.escape(cluster.scheduler_address)} within 1 s \(start some with "
+                                            rf"`dask worker"):
+            run_sweep(spec, tmp_path, scheduler=cluster.scheduler_address, worker_timeout=1.0, figures=False)
+    finally:
+        cluster.close()
+
+
+def test_workers_that_cannot_import_pdsc_report_their_error(spec, tmp_path):
+    """A worker whose pdsc is broken (a shadowing package on its PYTHONPATH) is reported with its own error."""
+    distributed = pytest.importorskip("dask.distributed")
+    shadow = tmp_path / "shadow" / "pdsc"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("raise ImportError('this pdsc is broken')\n")
+    cluster = distributed.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address=None)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", cluster.scheduler_address,
+                               "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                              env={**os.environ, "PYTHONPATH": str(shadow.parent)}, cwd=tmp_path,  # not the checkout
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with pytest.raises(PdscError, match=r"1 of the 1 Dask worker\(s\) connected to .* cannot import pdsc; "
+                                            r"tcp://127\.0\.0\.1:\d+ says ImportError: this pdsc is broken"):
+            run_sweep(spec, tmp_path / "out", scheduler=cluster.scheduler_address, worker_timeout=60.0,
+                      figures=False)
+    finally:
+        worker.terminate()
+        worker.wait(timeout=30)
+        cluster.close()
