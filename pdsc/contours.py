@@ -84,9 +84,13 @@ class Segment:
         starts = [idx[:, j] for j in range(k)] + [np.where(end, np.where(best == 0, n_samples - 1, 0), best)]
         dist, u = self._refine(points, u_grid, starts[0])
         for start in starts[1:]:
-            d_other, u_other = self._refine(points, u_grid, start)
-            take = d_other < dist
-            dist[take], u[take] = d_other[take], u_other[take]
+            # A start next to the first one lies in the bracket already refined.
+            far = np.flatnonzero(np.abs(start - best) > 1)
+            if far.size == 0:
+                continue
+            d_other, u_other = self._refine(points[far], u_grid, start[far])
+            take = d_other < dist[far]
+            dist[far[take]], u[far[take]] = d_other[take], u_other[take]
         return dist, u
 
     def _refine(self, points, u_grid, best):
