@@ -246,6 +246,9 @@ class CaseResult:
     placement: PlacementResult | None = None
     gains: Gains | None = None
     gain_info: dict | None = None
+    stability: dict | None = None
+    """For a PDSC run of :func:`run_study`, the theorem along it, computed where the run
+    ran: ``{"entry": ..., "run": RunStability, "K": k}`` (:func:`case_stability`)."""
 
 
 @dataclass(frozen=True)
@@ -371,13 +374,46 @@ def _worker(args):
     return _run_with_stability(*args)
 
 
+def contour_figures(config: StudyConfig, cases, figures_dir) -> list:
+    """The figures of one contour's runs: :func:`pdsc.plotting.study_figures` and the
+    stability figure of its PDSC run (when analysed); returns the paths written."""
+    from .plotting import study_figures
+    written = study_figures(cases, config, figures_dir)
+    for case in cases:
+        if case.stability is not None:
+            written.append(_stability_figure(case, figures_dir))
+    return written
+
+
+def _stability_figure(case, figures_dir):
+    import matplotlib.pyplot as plt
+    found = case.stability
+    fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
+                                  f"K = {found['K']:.4g} I")
+    path = Path(figures_dir) / f"{case.contour}_PDSC_stability.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _figure_worker(args):
+    config, cases, figures_dir = args
+    return contour_figures(config, cases, figures_dir)
+
+
+def _for_figures(case):
+    # What the figures read, without the 1 kHz log and the placement, to pickle little.
+    return replace(case, simulation=None, placement=None)
+
+
 def _cost_estimate(prepared, controller_name):
     # Longest first, so that no worker is left alone with a long run at the end: the
     # position-domain runs take about twice the steps per simulated second.
     return prepared.trajectory.duration * (2.0 if controller_name in POSITION_DOMAIN else 1.0)
 
 
-def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True) -> list:
+def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True, figures_dir=None) -> list:
     """Run every (contour, controller) pair of ``config``.
 
     Parameters
@@ -392,6 +428,10 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         Analyse each PDSC run with the stability theorem where it ran
         (:func:`case_stability`, stored in ``CaseResult.stability`` for
         :func:`write_outputs`).
+    figures_dir : path, optional
+        Draw each contour's figures (:func:`contour_figures`) into this folder as
+        soon as its runs are done, in a worker when there are workers; then pass
+        ``figures=False`` to :func:`write_outputs`.
 
     Returns
     -------
@@ -418,10 +458,18 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                                  initializer=_worker_init) as pool:
             futures = {pool.submit(_worker, (config, pairs[i][0], pairs[i][1], prepared[pairs[i][0]], stability)): i
                        for i in order}
+            drawing = []
             for done, future in enumerate(as_completed(futures), 1):
-                case = results[futures[future]] = future.result()
+                i = futures[future]
+                case = results[i] = future.result()
                 if progress:
                     progress(done, len(pairs), case)
+                cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[i][0]]
+                if figures_dir is not None and all(cases):
+                    drawing.append(pool.submit(_figure_worker, (config, [_for_figures(c) for c in cases
+                                                                         if c.metrics is not None], figures_dir)))
+            for future in drawing:
+                future.result()
         return results
     results = []
     for c, k in pairs:
@@ -430,6 +478,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         results.append(case)
         if progress:
             progress(len(results), len(pairs), case)
+        if figures_dir is not None and k == config.controllers[-1]:
+            contour_figures(config, [r for r in results if r.contour == case.contour and r.metrics is not None],
+                            figures_dir)
     return results
 
 
@@ -540,12 +591,7 @@ def stability_section(config: StudyConfig, results, out_dir, figures=True):
             found = case_stability(config, case, prepare(config, case.geometry, placement=case.placement))
         entries.append(found["entry"])
         if figures:
-            import matplotlib.pyplot as plt
-            fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
-                                          f"K = {found['K']:.4g} I")
-            (out / "figures").mkdir(parents=True, exist_ok=True)
-            fig.savefig(out / "figures" / f"{case.contour}_PDSC_stability.png", dpi=110)
-            plt.close(fig)
+            _stability_figure(replace(case, stability=found), out / "figures")
     if entries:
         doc = {"theorem": "Ouyang & Pano (2014), Sec. 4, Eq. (15); forms checked: see pdsc.stability",
                "reading": "derived", "positive_definiteness": "checked on symmetric parts", "runs": entries}

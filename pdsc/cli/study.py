@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -215,10 +216,12 @@ def run(args):
     scene, observers_for = viewer(args)
     try:
         with progress_bar(n, "pdsc study", enabled=not args.quiet) as bar:
-            results = run_study(config, study_callback(bar), observers_for)
+            # Figures are drawn as each contour's runs finish (in the workers, when there are some).
+            results = run_study(config, study_callback(bar), observers_for,
+                                figures_dir=None if args.no_figures else Path(args.out) / "figures")
         print(format_tables(results))
         print(_describe_setup(results))
-        out = write_outputs(config, results, args.out, figures=not args.no_figures)
+        out = write_outputs(config, results, args.out, figures=False)
         print(_stability_table(out / "stability.json"))
         print(f"\nwall time {time.perf_counter() - t0:.1f} s; results in {out}/ (summary.csv, metadata.json, "
               f"stability.json, figures/, runs/)")

@@ -1,0 +1,134 @@
+"""The whole main job, ``pdsc study`` with every output, per arm: one against two worker processes
+side by side, and where a serial study spends its time.
+
+Run: ``.venv/bin/python benchmarks/bench_main_job.py [--arms planar_3r ur5 panda planar_10r]
+[--jobs 1 2] [--no-split]``.
+
+Wall time: for each arm in turn, ``pdsc study [--urdf ARM] --jobs J --quiet --out TMP`` as a
+fresh process (imports, placement, runs, stability section, figures, every file), once per J,
+one after the other; printed with the exit status (0 all runs fine, other: see
+``pdsc study --help``) and the speed-up of the largest J over J = 1.
+
+Split (unless ``--no-split``): the same study on each arm in this process with one worker,
+its wall time divided, exclusively (a part called inside another counts in the inner one),
+into set-up (loading, placement, trajectories, gains), simulations, contour distances
+(``Contour.distance`` / ``project``, in the metrics and the path figures), the stability
+section and figures, and the rest (metrics' other parts, writing files). All measured in this
+one invocation.
+"""
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+
+ARMS = ("planar_3r", "ur5", "panda", "planar_10r")
+PARTS = ("set-up", "simulations", "distances", "stability", "figures", "rest")
+
+
+def study_command(arm, jobs, out):
+    cmd = [sys.executable, "-m", "pdsc", "study", "--jobs", str(jobs), "--quiet", "--out", out]
+    return cmd + ([] if arm == "planar_3r" else ["--urdf", arm])
+
+
+def wall_times(arms, jobs_list):
+    rows = []
+    for arm in arms:
+        for jobs in jobs_list:
+            with tempfile.TemporaryDirectory() as out:
+                t0 = time.perf_counter()
+                proc = subprocess.run(study_command(arm, jobs, out), capture_output=True, text=True)
+                rows.append((arm, jobs, time.perf_counter() - t0, proc.returncode))
+                if proc.returncode not in (0, 1):
+                    print(f"  {arm} --jobs {jobs}: exit {proc.returncode}: {proc.stderr.strip()[-300:]}", flush=True)
+            print(f"  {arm:<11} --jobs {jobs}: {rows[-1][2]:6.1f} s wall, exit {rows[-1][3]}", flush=True)
+    return rows
+
+
+class Split:
+    """Exclusive wall time per part: time spent in a nested part is taken from the enclosing one."""
+
+    def __init__(self):
+        self.total = dict.fromkeys(PARTS, 0.0)
+        self.stack = []
+
+    @contextmanager
+    def part(self, name):
+        t0 = time.perf_counter()
+        self.stack.append(0.0)
+        try:
+            yield
+        finally:
+            elapsed = time.perf_counter() - t0
+            inner = self.stack.pop()
+            self.total[name] += elapsed - inner
+            if self.stack:
+                self.stack[-1] += elapsed
+
+    def wrap(self, owner, attr, name):
+        original = getattr(owner, attr)
+
+        def timed(*args, **kwargs):
+            with self.part(name):
+                return original(*args, **kwargs)
+        setattr(owner, attr, timed)
+        return lambda: setattr(owner, attr, original)
+
+
+def split_times(arm):
+    import pdsc.plotting
+    import pdsc.study
+    from pdsc.cli import main
+    from pdsc.contours import Contour
+
+    split = Split()
+    undo = [split.wrap(pdsc.study, "prepare", "set-up"), split.wrap(pdsc.study, "load_robot", "set-up"),
+            split.wrap(pdsc.study, "simulate", "simulations"),
+            split.wrap(Contour, "distance", "distances"), split.wrap(Contour, "project", "distances"),
+            split.wrap(pdsc.study, "case_stability", "stability"),
+            split.wrap(pdsc.plotting, "study_figures", "figures"),
+            split.wrap(pdsc.study, "stability_section", "figures")]
+    try:
+        with tempfile.TemporaryDirectory() as out:
+            argv = ["study", "--jobs", "1", "--quiet", "--out", out] + ([] if arm == "planar_3r" else ["--urdf", arm])
+            t0 = time.perf_counter()
+            with split.part("rest"):
+                status = main(argv)
+            wall = time.perf_counter() - t0
+    finally:
+        for u in undo:
+            u()
+    return wall, status, split.total
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--arms", nargs="+", default=list(ARMS))
+    ap.add_argument("--jobs", nargs="+", type=int, default=[1, 2])
+    ap.add_argument("--no-split", action="store_true")
+    args = ap.parse_args()
+
+    print("wall time of the whole main job (a fresh `pdsc study --quiet` process each):", flush=True)
+    rows = wall_times(args.arms, args.jobs)
+    j_max = max(args.jobs)
+    print(f"\n{'arm':<11}" + "".join(f" {'jobs ' + str(j) + ' [s]':>12}" for j in args.jobs)
+          + f" {'speed-up':>9}  exit")
+    for arm in args.arms:
+        w = {j: (t, rc) for a, j, t, rc in rows if a == arm}
+        speed = w[min(args.jobs)][0] / w[j_max][0]
+        print(f"{arm:<11}" + "".join(f" {w[j][0]:12.1f}" for j in args.jobs)
+              + f" {speed:8.2f}x  {','.join(str(w[j][1]) for j in args.jobs)}")
+    if args.no_split:
+        return
+    print("\nwhere a serial study (--jobs 1, in this process) spends its time [s]:")
+    print(f"{'arm':<11} {'wall':>6}" + "".join(f" {p:>11}" for p in PARTS))
+    for arm in args.arms:
+        wall, status, parts = split_times(arm)
+        print(f"{arm:<11} {wall:6.1f}" + "".join(f" {parts[p]:11.2f}" for p in PARTS)
+              + ("" if status == 0 else f"  (exit {status})"), flush=True)
+
+
+if __name__ == "__main__":
+    main()
