@@ -27,9 +27,10 @@ of the theorem (:mod:`pdsc.stability`, along the desired motion with the
 K = k I it suggests), those hold at every sample (PDSC and PDC-PD only; C3 fails
 at every master stop for any gains, so the default set, when enabled, is
 C1, C2, C4, C5). An infeasible trial's value is ``PENALTY * (1 + violation)``,
-with ``violation`` the sum over the runs of the unfinished fraction, log(1 +
-relative torque excess), log(lag / limit) and, for failing conditions, 1 plus
-their fraction, so that samplers without
+with ``violation`` the sum over the runs of: 2 plus the failing fraction for
+failing conditions (the run is not made); 1 plus the unfinished part (on a log
+scale of time) for a diverged run; else ``1 - limit / value`` for a torque or a
+lag beyond its limit; so that samplers without
 constraint handling (CMA-ES) are still led back into the feasible region; TPE
 also gets the violation as an Optuna constraint. CMA-ES starts its search at the
 centre of the log space (the start itself only for equal decades below and above).
@@ -300,6 +301,15 @@ def _stability_violation(task, prepared):
     return failing, k
 
 
+def _unfinished(t_reached, t_end, t_ref=1e-3) -> float:
+    """How much of a run is missing, on a log scale of time from ``t_ref``: 1 for a run that
+    stops before ``t_ref``, 0 for a whole one. Divergence at 1 kHz comes within milliseconds,
+    so a linear fraction would hardly tell 2 ms from 20 ms."""
+    if t_end <= t_ref:
+        return 1.0 - min(t_reached / t_end, 1.0)
+    return float(1.0 - np.clip(np.log(max(t_reached, t_ref) / t_ref) / np.log(t_end / t_ref), 0.0, 1.0))
+
+
 def evaluate(task: TrialTask) -> dict:
     """Run one trial: every contour, the objective and the constraints; never raises for a failing run.
 
@@ -334,7 +344,7 @@ def _evaluate(task: TrialTask) -> dict:
             failing, stability_k = _stability_violation(task, prepared)
             if failing:
                 reasons.append(f"{contour}: stability condition(s) {', '.join(failing)} fail along the desired motion")
-                violation += 1.0 + len(failing) / len(obj.stability)
+                violation += 2.0 + len(failing) / len(obj.stability)
                 runs[contour] = {"status": "not run", "error": reasons[-1], "t_reached": 0.0}
                 continue
         case = run_case(config, contour, task.controller, prepared=prepared, perturbation=perturbation)
@@ -359,19 +369,22 @@ def _evaluate(task: TrialTask) -> dict:
             run["contour_error_max"] = float(ce.max[0] * 1e3)
         else:
             reasons.append(case.error or f"{contour}: no metrics")
-            violation += 1.0 - min(t_reached / t_end, 1.0) if t_end > 0 else 1.0
+            violation += 1.0 + _unfinished(t_reached, t_end)
+            runs[contour] = run
+            continue
+        # A finished run's excesses each add less than 1: any finished run ranks above any unfinished one.
         if obj.torque_limit is not None and "tau_max" in run:
             limit = np.broadcast_to(np.asarray(obj.torque_limit), (len(run["tau_max"]),))
-            excess = np.asarray(run["tau_max"]) / limit - 1.0
-            if np.any(excess > 0):
-                j = int(excess.argmax())
+            ratio = np.asarray(run["tau_max"]) / limit
+            if np.any(ratio > 1):
+                j = int(ratio.argmax())
                 reasons.append(f"{contour}: joint {j + 1} needs {run['tau_max'][j]:.4g} N m, above its limit "
                                f"{limit[j]:g} N m")
-                violation += float(np.log1p(excess[excess > 0]).sum())
+                violation += float(1.0 - 1.0 / ratio.max())
         if obj.max_lag is not None and run.get("lag_max", 0.0) > obj.max_lag * 1e3:
             reasons.append(f"{contour}: the end effector lags up to {run['lag_max']:.4g} mm behind the desired "
                            f"motion (limit {obj.max_lag * 1e3:g} mm)")
-            violation += float(np.log1p(run["lag_max"] / (obj.max_lag * 1e3) - 1.0))
+            violation += float(1.0 - obj.max_lag * 1e3 / run["lag_max"])
         runs[contour] = run
     feasible = not reasons
     if feasible:
@@ -512,7 +525,8 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
         Trials asked at once and evaluated in parallel; the result depends on it,
         not on ``workers``.
     startup_trials : int, optional
-        TPE's random trials before it models (default ``min(10, max(2, n_trials // 4))``).
+        TPE's random trials before it models (default 10; not tied to ``n_trials``, so that a
+        tuning resumed with a larger budget goes on as one started with it).
     start : pdsc.controllers.Gains, optional
         Starting gains, the first trial and the centre of the search space (default:
         the study's gains for the first contour: the paper's on the paper's arm,
@@ -554,7 +568,7 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     start.check_size(first.robot.nv)
     start_v_min = config.floor.v_min
     dists = space.distributions(controller, start, first.robot.slaves)
-    startup_trials = startup_trials or min(10, max(2, int(n_trials) // 4))
+    startup_trials = startup_trials or 10
     settings = _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
                          startup_trials, start, start_v_min)
 
