@@ -1,0 +1,37 @@
+"""pdsc: position domain synchronization control (Ouyang & Pano, ASME JDSMC 2014) on Pinocchio.
+
+The public API, in a flat namespace (see :mod:`pdsc.api`)::
+
+    import pdsc
+    arm = pdsc.load_robot("planar_3r")          # a registry name or a URDF path
+    run = pdsc.run(arm, "zigzag", "PDSC")       # one closed-loop run -> pdsc.Run
+    study = pdsc.compare(arm)                   # contours x controllers -> pdsc.Study
+    pdsc.check(arm)                             # properties P1-P3 of the dynamics
+
+The modules of the package (``pdsc.robot``, ``pdsc.controllers``, ``pdsc.study``,
+``pdsc.viz``, ...) are its documented submodules, one per step of the data flow;
+the README lists them. Importing ``pdsc`` loads none of them: the names below are
+imported on first use.
+"""
+
+from __future__ import annotations
+
+__all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
+
+
+def __getattr__(name):
+    # Pinocchio, SciPy and the rest load on first use, so that `import pdsc` stays fast.
+    if name in __all__:
+        from . import api
+        return getattr(api, name)
+    if name == "__version__":
+        import importlib.metadata
+        try:
+            return importlib.metadata.version("pdsc")
+        except importlib.metadata.PackageNotFoundError:   # a checkout on sys.path, not installed
+            return "unknown"
+    raise AttributeError(f"module 'pdsc' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -12,6 +12,10 @@ from pathlib import Path
 
 COLORS = {"TDC-PD": "tab:blue", "PSC": "tab:orange", "PDC-PD": "tab:green", "PDSC": "tab:red"}
 
+#: Factor by which the path figures (and, by default, the Meshcat viewer) magnify the
+#: distance of the actual path from the desired contour.
+MAGNIFICATION = 50.0
+
 
 def _figure(**kwargs):
     # A bare Figure, not pyplot's: no backend is switched (a Jupyter kernel keeps its
@@ -45,10 +49,14 @@ def error_figure(cases, quantity, title):
     return fig
 
 
-def path_figure(cases, contour, amplification=50.0):
-    """Desired path and each controller's actual path, with the error scaled by ``amplification``."""
-    fig = _figure(figsize=(6, 6))
-    ax = fig.subplots()
+def path_figure(cases, contour, amplification=MAGNIFICATION, ax=None):
+    """Desired path and each controller's actual path, with the error scaled by ``amplification``.
+
+    Drawn into ``ax`` if given (the figure is then ``ax.figure``), else into a new figure.
+    """
+    if ax is None:
+        ax = _figure(figsize=(6, 6)).subplots()
+    fig = ax.figure
     path = contour.sample_path()
     ax.plot(path[:, 0], path[:, 1], "k-", lw=1.5, label="desired")
     for c in cases:

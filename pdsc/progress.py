@@ -43,6 +43,15 @@ class Progress:
         Where the bar is drawn; default standard error.
     initial : int
         Steps already done (e.g. the stored runs of a resumed sweep).
+
+    Examples
+    --------
+    >>> import io
+    >>> out = io.StringIO()
+    >>> with Progress(4, "trials", unit="trial", file=out, initial=1) as bar:
+    ...     bar.update_to(4, postfix="best 0.12 mm")
+    >>> "4/4" in out.getvalue() and "best 0.12 mm" in out.getvalue()
+    True
     """
 
     def __init__(self, total, desc="", enabled=True, unit="run", file=None, initial=0):

@@ -256,6 +256,13 @@ class PropertyReport:
             "samples": {"theta": self.theta.tolist(), "theta_dot": self.theta_dot.tolist()},
         }
 
+    def __repr__(self):
+        return self.to_text()
+
+    def _repr_html_(self):
+        import html
+        return f"<pre>{html.escape(self.to_text())}</pre>"
+
     def to_text(self) -> str:
         """A human-readable table of the worst case of each quantity."""
         names = self.joint_names

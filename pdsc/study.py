@@ -413,11 +413,14 @@ def _cost_estimate(prepared, controller_name):
     return prepared.trajectory.duration * (2.0 if controller_name in POSITION_DOMAIN else 1.0)
 
 
-def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True, figures_dir=None) -> list:
+def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True, figures_dir=None,
+              robot=None) -> list:
     """Run every (contour, controller) pair of ``config``.
 
     Parameters
     ----------
+    robot : Robot, optional
+        The arm, already loaded (default: loaded from ``config``).
     progress : callable, optional
         Called as ``progress(done, total, case)`` after each run (in the order the
         runs finish).
@@ -445,7 +448,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     trajectory, reference and gains (the arm without its visual geometry).
     """
     pairs = [(c, k) for c in config.contours for k in config.controllers]
-    robot = load_robot(config.urdf, config.ee_frame, config.master)
+    robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
     prepared = {c: prepare(config, c, robot) for c in config.contours}
     if config.jobs > 1 and observers_for is None and len(pairs) > 1:
         # Spawned, not forked: forked workers inherit the parent's BLAS thread pool and ran

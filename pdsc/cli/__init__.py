@@ -14,6 +14,8 @@ import pkgutil
 import sys
 import warnings
 
+import pdsc
+
 from ..errors import PdscError
 
 
@@ -31,6 +33,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="pdsc", description="Position domain synchronization control (Ouyang & Pano 2014) on Pinocchio.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {pdsc.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
         if info.name.startswith("_"):

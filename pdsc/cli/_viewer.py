@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..plotting import MAGNIFICATION
 from ._args import positive_float, writable_file
 
 
@@ -12,15 +13,18 @@ def add_viewer_arguments(p):
                    help="write the finished scene (arm, contours, traces, replay) as a static HTML file")
     p.add_argument("--realtime", type=positive_float, default=None, metavar="SPEED",
                    help="with --meshcat, pace the runs to SPEED x real time")
+    p.add_argument("--magnify", type=positive_float, default=MAGNIFICATION, metavar="K",
+                   help=f"draw each trace as desired + K x (actual - desired) (default {MAGNIFICATION:g}, as in the "
+                        "path figures; 1: true scale)")
     p.add_argument("--host", default="127.0.0.1", metavar="ADDRESS",
                    help="address the viewer's web page listens on (default 127.0.0.1: this machine only); "
                         "0.0.0.0 shares it with the network, where anyone who reaches it can send it commands")
 
 
 def new_scene(args):
-    """The Meshcat scene (with its own server) the viewer options ask for."""
-    from ..viz import MeshcatScene
-    return MeshcatScene(host=args.host)
+    """The Meshcat scene (with its own server) the viewer options ask for (:func:`pdsc.viz.viewer_scene`)."""
+    from ..viz import viewer_scene
+    return viewer_scene(args.magnify, host=args.host)
 
 
 def viewer(args):

@@ -5,6 +5,8 @@
   them as a Meshcat animation, exports static HTML and notebook cells;
 - :class:`MeshcatTrace` is the simulation observer (``on_start``, ``on_log``,
   ``on_finish``) that draws a run while it is computed;
+- :func:`viewer_scene` is the scene the commands and ``pdsc.Run.show`` use: errors
+  magnified (x50 by default, as in the path figures), a legend, the camera on the contour;
 - :func:`study_observers` gives :func:`pdsc.study.run_study` a live viewer;
 - :func:`serve_until_interrupt` keeps the viewer up for the user until Ctrl-C.
 """
@@ -14,8 +16,11 @@ from __future__ import annotations
 import sys
 import time
 
+from dataclasses import replace
+
+from ..plotting import MAGNIFICATION
 from .camera import CameraFrame, CameraView
-from .geometry import tube_mesh
+from .geometry import magnify, tube_mesh
 from .scene import DEFAULT_PALETTE, MeshcatScene, RunTrace, SceneStyle
 from .server import MeshcatServer, MeshcatServerError
 from .trace import LiveDrawing, MeshcatTrace
@@ -34,10 +39,34 @@ __all__ = [
     "serve_until_interrupt",
     "study_observers",
     "tube_mesh",
+    "magnify",
+    "viewer_scene",
 ]
 
 
-def study_observers(scene: MeshcatScene | None = None, live: LiveDrawing = LiveDrawing(), stream=None):
+def viewer_scene(magnify=MAGNIFICATION, camera=CameraView(fit="contour"), style=SceneStyle(), **kwargs):
+    """A :class:`MeshcatScene` as the viewer commands draw it.
+
+    Each trace is drawn as desired + ``magnify`` x (actual - desired), with the
+    desired contour and a legend of the controllers' colours, and the camera
+    frames the contour (not the whole arm).
+
+    Parameters
+    ----------
+    magnify : float
+        Default :data:`pdsc.plotting.MAGNIFICATION`, the path figures' factor; 1 draws
+        the traces where the end effector was.
+    camera : CameraView
+    style : SceneStyle
+        Its ``magnify`` and ``legend`` are replaced.
+    **kwargs
+        Passed to :class:`MeshcatScene` (``server``, ``zmq_url``, ...).
+    """
+    return MeshcatScene(camera=camera, style=replace(style, magnify=float(magnify), legend=True), **kwargs)
+
+
+def study_observers(scene: MeshcatScene | None = None, live: LiveDrawing = LiveDrawing(), stream=None,
+                    magnify=MAGNIFICATION):
     """A viewer for a study: the scene, and the ``observers_for`` that ``run_study`` takes.
 
     Each (contour, controller) run is drawn by its own :class:`MeshcatTrace`,
@@ -47,11 +76,13 @@ def study_observers(scene: MeshcatScene | None = None, live: LiveDrawing = LiveD
     Parameters
     ----------
     scene : MeshcatScene, optional
-        Default: a new scene with its own server.
+        Default: a new :func:`viewer_scene` with its own server.
     live : LiveDrawing
     stream : file, optional
         Where the viewer's URL is printed, right away so that the runs can be
         watched (default ``sys.stdout``).
+    magnify : float
+        Magnification of the new scene's traces (see :func:`viewer_scene`).
 
     Returns
     -------
@@ -60,7 +91,7 @@ def study_observers(scene: MeshcatScene | None = None, live: LiveDrawing = LiveD
         ``observers_for(contour, controller) -> [MeshcatTrace]``; the contour may be
         a name or an object with a ``name``.
     """
-    scene = MeshcatScene() if scene is None else scene
+    scene = viewer_scene(magnify) if scene is None else scene
     print(f"Meshcat viewer: {scene.url}", file=sys.stdout if stream is None else stream, flush=True)
 
     def observers_for(contour, controller):

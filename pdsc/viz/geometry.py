@@ -112,3 +112,45 @@ def tube_mesh(points, radius, sides=8, normal_hint=(0.0, -1.0, 0.0)):
     d = b + sides
     faces = np.concatenate([np.stack([a, c, b], axis=-1), np.stack([b, c, d], axis=-1)], axis=1).reshape(-1, 3)
     return vertices.astype(np.float32), faces.astype(np.uint32)
+
+
+def nearest_on_polyline(points, polyline, chunk=256):
+    """For each point, the nearest point of a polyline (its segments, not only its vertices).
+
+    Parameters
+    ----------
+    points : (n, 3) array
+    polyline : (m, 3) array, m >= 2
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    line = np.asarray(polyline, dtype=float).reshape(-1, 3)
+    a, ab = line[:-1], np.diff(line, axis=0)
+    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    out = np.empty_like(p)
+    for lo in range(0, len(p), chunk):
+        q = p[lo:lo + chunk, None, :]
+        s = np.clip(np.einsum("kij,ij->ki", q - a, ab) / ab2, 0.0, 1.0)
+        foot = a + s[..., None] * ab
+        best = np.argmin(np.einsum("kij,kij->ki", q - foot, q - foot), axis=1)
+        out[lo:lo + chunk] = foot[np.arange(len(best)), best]
+    return out
+
+
+def magnify(points, polyline, factor):
+    """Points moved away from the polyline: nearest + ``factor`` x (point - nearest).
+
+    With ``factor`` = 1 the points are returned as they are; with ``factor`` = K a
+    trace's distance from the desired contour is drawn K times larger, as the
+    path figures of :mod:`pdsc.plotting` draw it.
+
+    Examples
+    --------
+    >>> line = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    >>> magnify(np.array([[0.5, 0.0, 0.001]]), line, 50.0)
+    array([[0.5 , 0.  , 0.05]])
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    if factor == 1.0 or len(p) == 0:
+        return p
+    near = nearest_on_polyline(p, polyline)
+    return near + float(factor) * (p - near)

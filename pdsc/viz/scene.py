@@ -41,7 +41,7 @@ from pinocchio.visualize import MeshcatVisualizer
 
 from ..errors import PdscError
 from .camera import CameraFrame, CameraView
-from .geometry import color_hex, color_rgb, parse_color, tube_mesh
+from .geometry import color_hex, color_rgb, magnify, parse_color, tube_mesh
 from .server import MeshcatServer, MeshcatServerError
 
 #: Trace colours, chosen apart from the bundled arm's blue, orange and green links
@@ -81,6 +81,14 @@ class SceneStyle:
         Simulated seconds per second of replay.
     max_replay_segments : int
         Most pieces a finished trace is split into for the replay to grow it.
+    magnify : float
+        Each trace is drawn as desired + ``magnify`` x (actual - desired), the desired
+        point being the nearest of the run's desired contour (as in the path figures
+        of :mod:`pdsc.plotting`); 1 draws it where the end effector was. The arm is
+        always drawn as it moved.
+    legend : bool
+        Draw the legend (desired contour and each label's colour) in the top-left
+        corner of the picture (:mod:`pdsc.viz.legend`).
     """
 
     trace_radius: float = 0.005
@@ -95,6 +103,8 @@ class SceneStyle:
     replay_fps: int = 30
     replay_speed: float = 1.0
     max_replay_segments: int = 60
+    magnify: float = 1.0
+    legend: bool = False
 
     def __post_init__(self):
         if not self.trace_radius > 0:
@@ -117,6 +127,8 @@ class SceneStyle:
             raise PdscError(f"replay_speed {self.replay_speed!r} must be > 0")
         if int(self.max_replay_segments) < 1:
             raise PdscError(f"max_replay_segments {self.max_replay_segments!r} must be >= 1")
+        if not (np.isfinite(self.magnify) and self.magnify > 0):
+            raise PdscError(f"magnify {self.magnify!r} must be a finite number > 0")
 
 
 @dataclass
@@ -133,7 +145,8 @@ class RunTrace:
     desired : (N, 3) array
         The desired contour, world frame.
     points : (n, 3) array
-        End-effector positions drawn so far.
+        End-effector positions drawn so far (as they were; the trace shows them
+        magnified by ``SceneStyle.magnify``).
     pieces : int
         Number of trace meshes in the scene now.
     finished : bool
@@ -406,10 +419,26 @@ class MeshcatScene:
             node.set_object(mg.PerspectiveCamera(fov=frame.fov, aspect=frame.aspect, near=0.01, far=far))
         node.set_property("position", frame.local_position())
         self.frame = frame
+        self._draw_legend()
         return frame
 
-    def _include_in_frame(self, points):
-        """Add points the camera must show; refit it when one falls outside the picture."""
+    def _draw_legend(self):
+        if not self.style.legend or not self.runs:
+            return
+        from .legend import legend_object, legend_png
+        png, w, h = legend_png(self.legend(), self.style.desired_color, self.style.magnify)
+        depth = max(float(np.max(self._frame_points @ np.asarray(self.frame.back_axis))), 0.0) + 0.05
+        geometry, material, pose = legend_object(png, w, h, self.frame, depth)
+        self.vis[f"{ROOT}/legend"].set_object(geometry, material)
+        self.vis[f"{ROOT}/legend"].set_transform(pose)
+
+    def _include_in_frame(self, points, arm=False):
+        """Add points the camera must show; refit it when one falls outside the picture.
+
+        The arm's points (``arm=True``) are left out when the camera frames the contour only.
+        """
+        if arm and self.camera.fit == "contour":
+            return
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         points = points[np.all(np.isfinite(points), axis=1)]
         self._frame_points = np.vstack([self._frame_points, points])
@@ -452,6 +481,7 @@ class MeshcatScene:
         if not np.all(np.isfinite(desired)):
             bad = int(np.argmax(~np.all(np.isfinite(desired), axis=1)))
             raise PdscError(f"desired path of run {label!r} has a non-finite point at row {bad}: {desired[bad]}")
+        new_label = label not in self.legend()
         run = RunTrace(label, group, self.color_of(label), robot, desired, np.zeros((0, 3)))
         if run.key in self.runs:
             self.vis[run.path].delete()
@@ -481,7 +511,10 @@ class MeshcatScene:
             mg.PointsGeometry(desired.T.astype(np.float32)),
             mg.LineBasicMaterial(color=parse_color(self.style.desired_color))))
         base = robot.model.jointPlacements[1].translation
-        self._include_in_frame(np.vstack([desired, base]))
+        self._include_in_frame(desired)
+        self._include_in_frame(base, arm=True)
+        if new_label:
+            self._draw_legend()
         return run
 
     @_talks_to_server(wait=False)
@@ -509,12 +542,14 @@ class MeshcatScene:
         new = self._ee_positions(run, theta[keep])
         self._show_pose(run)
         # The piece starts at the previous piece's end, so that pieces join.
-        piece = np.vstack([run.points[-1:], new])
+        piece = self._magnified(run, np.vstack([run.points[-1:], new]))
         if self._draw_piece(run, f"live{run.pieces:05d}", piece):
             run.pieces += 1
         run.points = np.vstack([run.points, new])
+        if self.style.magnify != 1.0:
+            self._include_in_frame(piece)
         if first == 0:
-            self._include_in_frame(self._robot_extent(run))
+            self._include_in_frame(self._robot_extent(run), arm=True)
 
     @_talks_to_server(wait=False)
     def finish_run(self, key, t, theta) -> None:
@@ -551,6 +586,7 @@ class MeshcatScene:
         keep[-1] = True
         tk = t[keep]
         points = self._ee_positions(run, theta[keep])
+        drawn = self._magnified(run, points)
         # Equal slices of time, each drawn when the replay reaches its end.
         n_seg = max(1, min(n_frames - 1, int(self.style.max_replay_segments)))
         edges = np.linspace(t[0], t[-1], n_seg + 1)
@@ -559,7 +595,7 @@ class MeshcatScene:
             idx = np.flatnonzero(seg == s)
             if len(idx) == 0:
                 continue
-            piece = points[max(idx[0] - 1, 0):idx[-1] + 1]
+            piece = drawn[max(idx[0] - 1, 0):idx[-1] + 1]
             name = f"{run.pieces:04d}"
             if self._draw_piece(run, name, piece):
                 run.pieces += 1
@@ -589,11 +625,12 @@ class MeshcatScene:
                     {"name": ".quaternion", "type": "quaternion", "times": key_times,
                      "values": _float32(quaternion[i])}]
         # Frame the whole motion (the arm at a score of instants), not only its start.
-        extent = [points]
+        extent = []
         for th in theta[np.linspace(0, len(theta) - 1, min(len(theta), 20)).astype(int)]:
             self._ee_positions(run, th[None, :])
             extent.append(self._robot_extent(run))
-        self._include_in_frame(np.vstack(extent))
+        self._include_in_frame(drawn)
+        self._include_in_frame(np.vstack(extent), arm=True)
         self._ee_positions(run, theta[-1:])
         self._show_pose(run)
 
@@ -602,6 +639,9 @@ class MeshcatScene:
             raise PdscError(f"no run {key!r} in the scene (runs: {', '.join(self.runs) or 'none'}); "
                             "start it with add_run")
         return self.runs[key]
+
+    def _magnified(self, run, points):
+        return magnify(points, run.desired, self.style.magnify)
 
     def _ee_positions(self, run, theta):
         """End-effector positions of rows of angles; leaves run._data at the last row."""

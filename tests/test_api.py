@@ -1,0 +1,183 @@
+"""The public API (pdsc.api, re-exported by pdsc): its docstring examples, its choices, its errors,
+the README's quickstart, and what the notebooks import."""
+
+import ast
+import doctest
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+import pdsc
+import pdsc.api
+import pdsc.progress
+from pdsc.controllers import gain_preset
+from pdsc.errors import PdscError
+from pdsc.study import StudyConfig, run_case
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run_doctests(module):
+    finder = doctest.DocTestFinder()
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    tests = [t for t in finder.find(module, module.__name__) if t.examples]
+    for t in tests:
+        runner.run(t)
+    return tests, runner.summarize(verbose=False)
+
+
+@pytest.mark.parametrize("module", [pdsc.api, pdsc.progress], ids=lambda m: m.__name__)
+def test_docstring_examples_run(module):
+    tests, result = _run_doctests(module)
+    assert result.attempted > 0 and result.failed == 0, f"{result.failed} of {result.attempted} examples failed"
+    # Every public name has an example of its own that runs (not one skipped as a whole).
+    with_examples = {t.name.split(".")[-1] for t in tests
+                     if any(not e.options.get(doctest.SKIP) for e in t.examples)}
+    assert set(module.__all__) <= with_examples, sorted(set(module.__all__) - with_examples)
+
+
+def test_the_flat_namespace_is_the_api_and_import_is_light():
+    assert pdsc.__all__ == pdsc.api.__all__
+    for name in pdsc.__all__:
+        assert getattr(pdsc, name) is getattr(pdsc.api, name)
+    code = "import sys, pdsc; heavy = [m for m in ('pinocchio', 'scipy', 'numpy', 'pdsc.api') if m in sys.modules]; " \
+           "print(heavy)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        pdsc.nope
+
+
+def test_version_on_the_command_line():
+    out = subprocess.run([sys.executable, "-m", "pdsc", "--version"], capture_output=True, text=True, check=True)
+    import importlib.metadata
+    assert out.stdout.strip() == f"pdsc {importlib.metadata.version('pdsc')}" == f"pdsc {pdsc.__version__}"
+
+
+def test_run_is_the_study_run_with_the_cli_choices():
+    """pdsc.run gives exactly what the study's own functions give for the same case."""
+    r = pdsc.run("planar_3r", "diamond", "PDSC", t_end=0.3)
+    config = StudyConfig(contours=("diamond",), controllers=("PDSC",), t_end=0.3)
+    direct = run_case(config, "diamond", "PDSC")
+    np.testing.assert_array_equal(r.simulation.theta, direct.simulation.theta)
+    assert r.gains.to_dict() == gain_preset("linear").to_dict()
+    assert r.placement.to_dict() == direct.placement.to_dict()
+    assert r.config.urdf == "planar_3r" and r.config.ik.elbow == 1
+
+
+def test_overrides_reach_the_run():
+    r = pdsc.run("planar_3r", "zigzag", "PDSC", t_end=0.2, gains={"B": 3.0}, elbow=-1)
+    assert r.config.ik.elbow == -1
+    np.testing.assert_array_equal(r.gains.B, [3.0, 3.0, 3.0])
+    np.testing.assert_array_equal(r.gains.Kp, gain_preset("linear").Kp)
+    # elbow -1 is another joint path to the same contour
+    default = pdsc.run("planar_3r", "zigzag", "PDSC", t_end=0.2)
+    assert np.sign(r.simulation.theta[0, 1]) == -np.sign(default.simulation.theta[0, 1])
+    given = gain_preset("linear")
+    assert pdsc.run("planar_3r", "zigzag", "TDC-PD", t_end=0.1, gains=given).gains is given
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(t_stop=1.0), "unknown option(s) t_stop; choose from elbow, "),
+    (dict(elbow=0), "elbow must be +1 or -1, got 0"),
+    (dict(gains={"Kq": 1.0}), "gains must be a pdsc.controllers.Gains or a dict with keys from Kp, Kd, Ks, B"),
+])
+def test_bad_options_are_named(kwargs, message):
+    with pytest.raises(PdscError, match=re.escape(message)):
+        pdsc.run("planar_3r", "zigzag", "PDSC", **kwargs)
+
+
+def test_bad_controller_and_arm_are_named():
+    with pytest.raises(PdscError, match="unknown controller 'PID'"):
+        pdsc.run("planar_3r", "zigzag", "PID")
+    with pytest.raises(PdscError, match="nope.urdf"):
+        pdsc.load_robot("nope.urdf")
+
+
+def test_an_arm_that_cannot_be_reloaded_is_refused():
+    from pdsc.robot import Robot, bundled_urdf
+    arm = Robot.from_xml(bundled_urdf().read_text(), ee_frame="ee", name="mine")
+    with pytest.raises(PdscError, match="mine .from <URDF string>. cannot be loaded again"):
+        pdsc.run(arm, "zigzag", "PDSC", t_end=0.1)
+
+
+def test_study_results_and_reprs(tmp_path):
+    s = pdsc.compare(contours=["zigzag", "circle"], controllers=["TDC-PD", "PDSC"], t_end=0.2, progress=False)
+    table = s.table()
+    assert list(table.index) == [("zigzag", "TDC-PD"), ("zigzag", "PDSC"), ("circle", "TDC-PD"), ("circle", "PDSC")]
+    for r in s.runs:
+        row = table.loc[(r.contour.name, r.controller)]
+        assert row["contour mean [mm]"] == pytest.approx(r.metrics.contour_error.mean[0] * 1e3, rel=1e-12)
+        assert row["status"] == "ok"
+    assert "<table" in s._repr_html_() and "<table" in s["circle", "PDSC"]._repr_html_()
+    assert repr(s).count("(contour error in mm, joint errors in mrad)") == 2
+    assert s.plot().axes[1].get_title().startswith("circle")
+    with pytest.raises(PdscError, match="choose one contour"):
+        s.plot("tracking_error")
+    with pytest.raises(KeyError, match="no run of 'PSC' on 'zigzag'"):
+        s["zigzag", "PSC"]
+    out = s.save(tmp_path / "study", figures=False)
+    assert (out / "summary.csv").read_text().count("\n") == len(s.to_frame()) + 1
+
+
+# ---------------------------------------------------------------------- README and notebooks
+def readme_quickstart() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("\n## Quickstart\n", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    assert len(blocks) == 1, "the Quickstart section has one python block"
+    return blocks[0]
+
+
+def test_readme_quickstart_runs_verbatim(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code = readme_quickstart()
+    namespace = {}
+    exec(compile(code, "README.md#quickstart", "exec"), namespace)
+    assert isinstance(namespace["run"], pdsc.Run) and isinstance(namespace["study"], pdsc.Study)
+
+
+def _documented_submodules():
+    """The pdsc modules the README's layout lists."""
+    text = (ROOT / "README.md").read_text()
+    names = set()
+    for path in re.findall(r"^pdsc/(\S+)", text, re.M):
+        path = path.rstrip("/")
+        names.add("pdsc." + path.removesuffix(".py").replace("/", "."))
+    return names
+
+
+def test_notebooks_import_only_the_public_api():
+    modules = _documented_submodules()
+    assert {"pdsc.robot", "pdsc.viz", "pdsc.study"} <= modules
+    bad = []
+    for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        source = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+        tree = ast.parse("\n".join(line for line in source.splitlines() if not line.startswith(("%", "!"))))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "pdsc":
+                if node.module == "pdsc":
+                    bad += [f"{path.name}: from pdsc import {a.name}" for a in node.names
+                            if a.name not in pdsc.__all__ and f"pdsc.{a.name}" not in modules]
+                elif node.module not in modules:
+                    bad.append(f"{path.name}: from {node.module} import ...")
+                else:
+                    bad += [f"{path.name}: {node.module}.{a.name} is private" for a in node.names
+                            if a.name.startswith("_")]
+            elif isinstance(node, ast.Import):
+                bad += [f"{path.name}: import {a.name}" for a in node.names
+                        if a.name.split(".")[0] == "pdsc" and a.name != "pdsc" and a.name not in modules]
+        assert "import pdsc\n" in source, f"{path.name} does not use the public API"
+    assert not bad, bad
+
+
+def test_the_notebook_import_check_can_fail():
+    modules = _documented_submodules()
+    assert "pdsc.api" not in modules or "pdsc._nope" not in modules
+    assert "pdsc._nope" not in modules
