@@ -167,7 +167,7 @@ def run(arm=None, contour="zigzag", controller="PDSC", **options) -> Run:
     return Run(case, arm, config)
 
 
-def compare(arm=None, contours=None, controllers=None, *, progress=True, **options) -> Study:
+def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=None, live=None, **options) -> Study:
     """The paper's study on ``arm``: every contour with every controller, side by side.
 
     (Named ``compare`` because ``pdsc.study`` is the module that does the work.)
@@ -180,6 +180,11 @@ def compare(arm=None, contours=None, controllers=None, *, progress=True, **optio
         Default all four of each.
     progress : bool
         A progress bar (terminal or notebook).
+    viewer : pdsc.viz.MeshcatScene, optional
+        Draw the runs into this scene while they are computed (serially), one group
+        per contour (e.g. :func:`pdsc.viz.viewer_scene`).
+    live : pdsc.viz.LiveDrawing, optional
+        How often the live trace is redrawn, and real-time pacing.
     **options
         As for :func:`run`; ``jobs=2`` runs in two worker processes (from a script,
         call it under ``if __name__ == "__main__":``).
@@ -202,8 +207,14 @@ def compare(arm=None, contours=None, controllers=None, *, progress=True, **optio
     arm = _arm(arm)
     base = StudyConfig()
     config = _config(arm, contours or base.contours, controllers or base.controllers, options)
+    observers_for = None
+    if viewer is not None:
+        import io
+
+        from .viz import LiveDrawing, study_observers
+        _, observers_for = study_observers(viewer, live or LiveDrawing(), stream=io.StringIO())
     with progress_bar(len(config.contours) * len(config.controllers), "pdsc.compare", enabled=progress) as bar:
-        results = run_study(config, study_callback(bar), robot=arm)
+        results = run_study(config, study_callback(bar), observers_for, robot=arm)
     return Study([Run(case, arm, config) for case in results], config)
 
 
@@ -256,6 +267,9 @@ class Run:
     metrics : pdsc.metrics.RunMetrics or None
         ``metrics.contour_error.mean`` (m), ``tracking_error``, ``sync_error`` (rad), ...
     gains : pdsc.controllers.Gains
+    gain_info : dict
+        Where the gains came from (the paper's preset, or the rule's derivation:
+        ``rule``, ``inertia``, ``effective_inertia``, ``disturbance``).
     placement : pdsc.placement.PlacementResult
     config : pdsc.study.StudyConfig
         Every reading and setting of the run.
@@ -283,6 +297,7 @@ class Run:
         self.simulation = case.simulation
         self.metrics = case.metrics
         self.gains = case.gains
+        self.gain_info = case.gain_info
         self.placement = case.placement
         self.error = case.error
 

@@ -152,32 +152,40 @@ def _documented_submodules():
     return names
 
 
+def bad_imports(source, modules, where="") -> list:
+    """Imports of pdsc names in ``source`` that are neither in ``pdsc.__all__`` nor a documented submodule."""
+    tree = ast.parse("\n".join(line for line in source.splitlines() if not line.lstrip().startswith(("%", "!"))))
+    bad = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "pdsc":
+            if node.module == "pdsc":
+                bad += [f"{where}from pdsc import {a.name}" for a in node.names
+                        if a.name not in pdsc.__all__ and f"pdsc.{a.name}" not in modules]
+            elif node.module not in modules:
+                bad.append(f"{where}from {node.module} import ...")
+            else:
+                bad += [f"{where}{node.module}.{a.name} is private" for a in node.names if a.name.startswith("_")]
+        elif isinstance(node, ast.Import):
+            bad += [f"{where}import {a.name}" for a in node.names
+                    if a.name.split(".")[0] == "pdsc" and a.name != "pdsc" and a.name not in modules]
+    return bad
+
+
 def test_notebooks_import_only_the_public_api():
     modules = _documented_submodules()
-    assert {"pdsc.robot", "pdsc.viz", "pdsc.study"} <= modules
+    assert {"pdsc.robot", "pdsc.viz", "pdsc.study", "pdsc.api"} <= modules
     bad = []
     for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
         nb = nbformat.read(path, as_version=4)
         source = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
-        tree = ast.parse("\n".join(line for line in source.splitlines() if not line.startswith(("%", "!"))))
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "pdsc":
-                if node.module == "pdsc":
-                    bad += [f"{path.name}: from pdsc import {a.name}" for a in node.names
-                            if a.name not in pdsc.__all__ and f"pdsc.{a.name}" not in modules]
-                elif node.module not in modules:
-                    bad.append(f"{path.name}: from {node.module} import ...")
-                else:
-                    bad += [f"{path.name}: {node.module}.{a.name} is private" for a in node.names
-                            if a.name.startswith("_")]
-            elif isinstance(node, ast.Import):
-                bad += [f"{path.name}: import {a.name}" for a in node.names
-                        if a.name.split(".")[0] == "pdsc" and a.name != "pdsc" and a.name not in modules]
-        assert "import pdsc\n" in source, f"{path.name} does not use the public API"
+        assert re.search(r"^import pdsc$", source, re.M), f"{path.name} does not use the public API"
+        bad += bad_imports(source, modules, f"{path.name}: ")
     assert not bad, bad
 
 
 def test_the_notebook_import_check_can_fail():
-    modules = _documented_submodules()
-    assert "pdsc.api" not in modules or "pdsc._nope" not in modules
-    assert "pdsc._nope" not in modules
+    modules = {"pdsc.robot", "pdsc.viz"}
+    source = ("%matplotlib inline\nimport pdsc\nfrom pdsc import run, Secret\nfrom pdsc.robot import load_robot, _x\n"
+              "from pdsc.hidden import y\nimport pdsc.other\nfrom pdsc import viz\n")
+    assert bad_imports(source, modules) == ["from pdsc import Secret", "pdsc.robot._x is private",
+                                            "from pdsc.hidden import ...", "import pdsc.other"]

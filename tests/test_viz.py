@@ -830,3 +830,81 @@ def test_meshes_of_an_example_robot_data_arm_are_drawn(chromium, tmp_path):
         window = robotish[int(v) - 15:int(v) + 16, int(u) - 15:int(u) + 16]
         assert window.mean() > 0.3, (u, v)
     assert robotish.mean() > 0.03
+
+
+# ---------------------------------------------------------------------- error magnification
+def magnified_independently(actual, desired, factor):
+    """desired_nearest + factor x (actual - desired_nearest), the nearest point taken on the
+    desired polyline densified to 0.05 mm (a KD-tree, not pdsc.viz.geometry's projection)."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(desired, axis=0), axis=1))])
+    dense = np.column_stack([np.interp(np.arange(0.0, s[-1], 5e-5), s, desired[:, k]) for k in range(3)])
+    near = dense[cKDTree(dense).query(actual)[1]]
+    return near + factor * (actual - near)
+
+
+def test_magnify_moves_points_away_from_the_polyline_by_the_factor():
+    from pdsc.viz.geometry import magnify
+    line = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 1.0]])
+    points = np.array([[0.5, 0.0, 0.002], [1.001, 0.0, 0.5], [1.2, 0.0, 1.1], [1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(magnify(points, line, 10.0),
+                               [[0.5, 0.0, 0.02], [1.01, 0.0, 0.5], [3.0, 0.0, 2.0], [1.0, 0.0, 0.0]], atol=1e-12)
+    np.testing.assert_array_equal(magnify(points, line, 1.0), points)
+    with pytest.raises(PdscError, match="magnify 0 must be a finite number > 0"):
+        SceneStyle(magnify=0)
+
+
+LEGEND = (slice(0, 110), slice(0, 170))   # rows, columns of the picture the legend covers at most
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("factor", [50.0, 1.0])
+def test_traces_are_apart_magnified_and_together_at_true_scale(chromium, robot, tmp_path, factor):
+    """Two runs 0.002 rad apart on joint 1 (about 1.5 mm at the tip): at K = 50 their traces
+    lie where desired + 50 x error puts them, apart; at K = 1 on top of each other."""
+    from pdsc.viz import viewer_scene
+    t, theta = synthetic_run()
+    theta_b = theta + np.array([0.002, 0.0, 0.0])
+    desired = ee_path(robot, theta[::5])
+    with viewer_scene(factor) as scene:
+        observer = MeshcatTrace(scene)
+        observer.on_start(robot, desired, "PDSC")
+        observer.on_finish(t, theta)
+        observer.on_start(robot, desired, "TDC-PD")
+        observer.on_finish(t, theta_b)
+        html = scene.save_html(tmp_path / f"k{factor:g}.html")
+        frame, pieces = scene.frame, scene.runs["TDC-PD"].pieces
+    show(chromium, html.as_uri(), "TDC-PD", pieces)
+    image = chromium.screenshot(tmp_path / f"k{factor:g}.png")
+
+    # The legend: a swatch of each controller's colour in the top-left corner.
+    for color in (RED, PURPLE):
+        assert color_mask(image[LEGEND], color).sum() > 100, color
+    red, purple = (color_mask(image, c) for c in (RED, PURPLE))
+    for mask in (red, purple):
+        mask[LEGEND] = False
+
+    def visible(points):
+        # The camera is close on the contour: the arm's links and joints are some 60 px wide.
+        uv = unoccluded(project(frame, along(points)), robot, frame, theta_b[-1], clearance=40.0)
+        return uv[~((uv[:, 1] < LEGEND[0].stop) & (uv[:, 0] < LEGEND[1].stop))]
+
+    path_a = ee_path(robot, theta)
+    drawn_b = magnified_independently(ee_path(robot, theta_b), desired, factor)
+    uv_a, uv_b = visible(path_a), visible(drawn_b)
+    # The camera frames the contour: it fills most of the picture.
+    spread = np.ptp(project(frame, path_a), axis=0)
+    assert spread[0] > 0.5 * W or spread[1] > 0.7 * H
+    # A trace's pixels lie within its tube's radius (in pixels, plus anti-aliasing) of its path.
+    tube = scene.style.trace_radius / ((frame.top - frame.bottom) / H) + 3.0
+    assert coverage(purple, uv_b) > 0.9
+    assert len(stray(purple, project(frame, along(drawn_b, 400)), radius=tube)) < 10
+    if factor == 50.0:
+        # Apart: each trace where its own magnified path is, not on the other's.
+        assert np.median(cKDTree(uv_b).query(uv_a)[0]) > 4 * tube
+        assert coverage(red, uv_a) > 0.9
+        assert coverage(purple, uv_a) < 0.1 and coverage(red, uv_b) < 0.1
+    else:
+        # Together: each trace lies on the other's path, within a tube's width.
+        assert coverage(red | purple, uv_a) > 0.9
+        assert len(stray(purple, project(frame, along(path_a, 400)), radius=tube)) < 10
+        assert len(stray(red, project(frame, along(drawn_b, 400)), radius=tube)) < 10

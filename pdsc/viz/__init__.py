@@ -44,7 +44,7 @@ __all__ = [
 ]
 
 
-def viewer_scene(magnify=MAGNIFICATION, camera=CameraView(fit="contour"), style=SceneStyle(), **kwargs):
+def viewer_scene(magnify=MAGNIFICATION, camera=CameraView(fit_to="contour"), style=SceneStyle(), **kwargs):
     """A :class:`MeshcatScene` as the viewer commands draw it.
 
     Each trace is drawn as desired + ``magnify`` x (actual - desired), with the

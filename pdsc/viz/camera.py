@@ -46,7 +46,7 @@ class CameraView:
     bounds : (4,) tuple, optional
         ``(left, right, bottom, top)`` of the picture in metres, along the screen's
         right and up axes through the world origin; default: fitted to the scene.
-    fit : {"all", "contour"}
+    fit_to : {"all", "contour"}
         What the fitted picture must show: the arms, contours and traces (``"all"``),
         or the desired contours and the traces as drawn (``"contour"``), which fills
         the picture with the contour so that the traces' differences show.
@@ -58,11 +58,11 @@ class CameraView:
     aspect: float = 4.0 / 3.0
     fov: float = 50.0
     bounds: tuple[float, float, float, float] | None = None
-    fit: str = "all"
+    fit_to: str = "all"
 
     def __post_init__(self):
-        if self.fit not in ("all", "contour"):
-            raise PdscError(f"camera fit {self.fit!r} is not 'all' or 'contour'")
+        if self.fit_to not in ("all", "contour"):
+            raise PdscError(f"camera fit_to {self.fit_to!r} is not 'all' or 'contour'")
         if self.projection not in ("orthographic", "perspective"):
             raise PdscError(f"camera projection {self.projection!r} is not 'orthographic' or 'perspective'")
         v = np.asarray(self.view_from, dtype=float)

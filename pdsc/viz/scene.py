@@ -427,7 +427,8 @@ class MeshcatScene:
             return
         from .legend import legend_object, legend_png
         png, w, h = legend_png(self.legend(), self.style.desired_color, self.style.magnify)
-        depth = max(float(np.max(self._frame_points @ np.asarray(self.frame.back_axis))), 0.0) + 0.05
+        # Half way to the camera: in front of every arm and trace (the camera backs off 2 reach + 2 m).
+        depth = 0.5 * self.frame.distance
         geometry, material, pose = legend_object(png, w, h, self.frame, depth)
         self.vis[f"{ROOT}/legend"].set_object(geometry, material)
         self.vis[f"{ROOT}/legend"].set_transform(pose)
@@ -437,7 +438,7 @@ class MeshcatScene:
 
         The arm's points (``arm=True``) are left out when the camera frames the contour only.
         """
-        if arm and self.camera.fit == "contour":
+        if arm and self.camera.fit_to == "contour":
             return
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         points = points[np.all(np.isfinite(points), axis=1)]
