@@ -132,3 +132,16 @@ def test_bad_option_in_a_fresh_process_has_no_traceback(tmp_path):
         "pdsc study: error: argument --t-end: must be a finite number > 0, got -5.0",
         "(all options: pdsc study --help)"]
     assert "Traceback" not in proc.stderr and not (tmp_path / "o").exists()
+
+
+def test_viewer_host_option(capsys, no_leftover_processes):
+    """--host reaches the server (a loopback address other than the default); a host that cannot be used stops
+    the command with its name."""
+    assert main(["view", "--contour", "zigzag", "--controller", "PDSC", "--t-end", "0.1", "--no-serve", "--quiet",
+                 "--host", "127.0.0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "Meshcat viewer: http://127.0.0.2:" in out
+    assert main(["view", "--t-end", "0.1", "--no-serve", "--host", "no-such-host.invalid"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == ("pdsc view: error: meshcat server host 'no-such-host.invalid': not an address "
+                           "(Name or service not known)")

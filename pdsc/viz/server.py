@@ -50,7 +50,9 @@ class Bridge(ZMQWebSocketBridge):
 bridge = Bridge(zmq_url=zmq_url, port=port)
 print("zmq_url=" + bridge.zmq_url, flush=True)
 url_host = web_host if web_host not in ("", "0.0.0.0", "::") else "127.0.0.1"
-print("web_url=" + bridge.web_url.replace("//127.0.0.1:", "//" + (f"[{url_host}]" if ":" in url_host else url_host) + ":", 1), flush=True)
+# The URL the bridge hands to clients (Visualizer.url()) too, not only the one printed here.
+bridge.web_url = bridge.web_url.replace("//127.0.0.1:", "//" + (f"[{url_host}]" if ":" in url_host else url_host) + ":", 1)
+print("web_url=" + bridge.web_url, flush=True)
 if parent:
     def check_parent():
         if os.getppid() != parent:
