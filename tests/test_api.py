@@ -189,3 +189,14 @@ def test_the_notebook_import_check_can_fail():
               "from pdsc.hidden import y\nimport pdsc.other\nfrom pdsc import viz\n")
     assert bad_imports(source, modules) == ["from pdsc import Secret", "pdsc.robot._x is private",
                                             "from pdsc.hidden import ...", "import pdsc.other"]
+
+
+@pytest.mark.usefixtures("no_leftover_processes")
+def test_show_is_a_static_viewer_cell_and_stops_its_server():
+    r = pdsc.run("planar_3r", "circle", "PDSC", t_end=0.1)
+    cell = r.show(magnify=1.0)
+    assert "<iframe srcdoc=" in cell.data and "octet-binary;base64" in cell.data   # the scene, embedded
+    with r.scene(magnify=5.0) as scene:
+        assert list(scene.runs) == ["circle/PDSC"] and scene.style.magnify == 5.0
+        np.testing.assert_allclose(scene.runs["circle/PDSC"].desired,
+                                   r.placement.task.placement.to_world(r.contour.sample_path()))

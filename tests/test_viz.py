@@ -908,3 +908,14 @@ def test_traces_are_apart_magnified_and_together_at_true_scale(chromium, robot, 
         assert coverage(red | purple, uv_a) > 0.9
         assert len(stray(purple, project(frame, along(path_a, 400)), radius=tube)) < 10
         assert len(stray(red, project(frame, along(drawn_b, 400)), radius=tube)) < 10
+
+
+def test_magnify_option_reaches_the_viewer_scene(capsys):
+    from pdsc.cli import build_parser, main
+    from pdsc.cli._viewer import new_scene
+    from pdsc.plotting import MAGNIFICATION
+    assert build_parser().parse_args(["view"]).magnify == MAGNIFICATION == 50.0
+    with new_scene(build_parser().parse_args(["view", "--magnify", "7"])) as scene:
+        assert scene.style.magnify == 7.0 and scene.style.legend and scene.camera.fit_to == "contour"
+    assert main(["view", "--magnify", "0"]) == 2
+    assert "--magnify" in capsys.readouterr().err
