@@ -406,7 +406,10 @@ class Study:
     Study(planar_3r: 2 runs, circle x PSC, PDSC)
     circle (contour error in mm, joint errors in mrad)
     ...
-    >>> out = s.save(tempfile.mkdtemp())                   # doctest: +SKIP
+    >>> import tempfile
+    >>> out = s.save(tempfile.mkdtemp(), figures=False)
+    >>> (out / "summary.csv").is_file() and (out / "metadata.json").is_file()
+    True
     >>> fig = s.plot("contour_error")
     >>> len(s.to_frame()) == sum(len(r.to_frame()) for r in s.runs)
     True
