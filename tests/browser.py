@@ -82,6 +82,21 @@ def tagged_processes(tag) -> list[tuple[int, str]]:
     return found
 
 
+def processes_left(tag, grace=5.0) -> list[tuple[int, str]]:
+    """:func:`tagged_processes` that are still alive after ``grace`` seconds.
+
+    A process on its way out (a server noticing its parent is gone, a browser's helper
+    processes after their leader) is not left behind; checking at the very instant a
+    test ends made the leftover checks fail now and then on a loaded machine.
+    """
+    deadline = time.monotonic() + grace
+    while True:
+        left = tagged_processes(tag)
+        if not left or time.monotonic() > deadline:
+            return left
+        time.sleep(0.05)
+
+
 class Chromium:
     """A headless Chromium with one page, driven over the DevTools protocol.
 

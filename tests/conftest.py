@@ -7,7 +7,7 @@ import uuid
 
 import pytest
 
-from browser import TAG_VARIABLE, tagged_processes
+from browser import TAG_VARIABLE, processes_left
 from pdsc.contours import paper_contour
 from pdsc.reference import PositionDomainReference
 from pdsc.robot import load_robot
@@ -37,7 +37,7 @@ def no_leftover_processes(monkeypatch):
     tag = uuid.uuid4().hex
     monkeypatch.setenv(TAG_VARIABLE, tag)
     yield tag
-    left = tagged_processes(tag)
+    left = processes_left(tag)
     for pid, _ in left:
         try:
             os.kill(pid, signal.SIGKILL)

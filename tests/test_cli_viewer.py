@@ -15,7 +15,7 @@ import urllib.request
 import numpy as np
 import umsgpack
 
-from browser import tagged_processes
+from browser import processes_left
 from pdsc.kinematics import ee_positions
 from pdsc.robot import load_robot
 
@@ -96,4 +96,4 @@ def test_study_meshcat_serves_until_ctrl_c(tmp_path, no_leftover_processes):
             proc.communicate()
     assert proc.returncode == 0, f"stdout:\n{''.join(lines)}{rest}\nstderr:\n{err}"
     assert rest.strip().splitlines()[0] == "Stopped."
-    assert not tagged_processes(no_leftover_processes)
+    assert not processes_left(no_leftover_processes)

@@ -34,7 +34,7 @@ from matplotlib.colors import rgb_to_hsv
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from browser import TAG_VARIABLE, Chromium, require_chromium, tagged_processes
+from browser import TAG_VARIABLE, Chromium, processes_left, require_chromium, tagged_processes
 from pdsc.errors import PdscError
 from pdsc.robot import load_robot
 from pdsc.viz import (CameraView, LiveDrawing, MeshcatScene, MeshcatServer, MeshcatServerError, MeshcatTrace,
@@ -56,7 +56,7 @@ def chromium():
     browser = Chromium(W, H, executable=exe, env={**os.environ, TAG_VARIABLE: tag}).start()
     yield browser
     browser.close()
-    assert not tagged_processes(tag), "Chromium processes left behind"
+    assert not processes_left(tag), "Chromium processes left behind"
 
 
 @pytest.fixture(scope="module")
