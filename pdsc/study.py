@@ -12,6 +12,7 @@ tables, metadata, figures and time series (see ``pdsc study --help``).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import multiprocessing
@@ -413,8 +414,18 @@ def _cost_estimate(prepared, controller_name):
     return prepared.trajectory.duration * (2.0 if controller_name in POSITION_DOMAIN else 1.0)
 
 
+def worker_pool(jobs: int) -> ProcessPoolExecutor:
+    """``jobs`` spawned worker processes for :func:`run_study` (close it with ``shutdown()`` or ``with``)."""
+    # Spawned, not forked: forked workers inherit the parent's BLAS thread pool and ran
+    # 3-5x slower here; spawned ones start with one thread (and _worker_init pins it).
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init)
+
+
 def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True, figures_dir=None,
-              robot=None) -> list:
+              robot=None, executor=None) -> list:
     """Run every (contour, controller) pair of ``config``.
 
     Parameters
@@ -435,6 +446,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         Draw each contour's figures (:func:`contour_figures`) into this folder as
         soon as its runs are done, in a worker when there are workers; then pass
         ``figures=False`` to :func:`write_outputs`.
+    executor : concurrent.futures.ProcessPoolExecutor, optional
+        With ``config.jobs > 1``, a pool to run on instead of a new one (several
+        studies in a row then share its worker processes, see :func:`worker_pool`).
 
     Returns
     -------
@@ -451,14 +465,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
     prepared = {c: prepare(config, c, robot) for c in config.contours}
     if config.jobs > 1 and observers_for is None and len(pairs) > 1:
-        # Spawned, not forked: forked workers inherit the parent's BLAS thread pool and ran
-        # 3-5x slower here; spawned ones start with one thread (and _worker_init pins it).
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
         order = sorted(range(len(pairs)), key=lambda i: -_cost_estimate(prepared[pairs[i][0]], pairs[i][1]))
         results = [None] * len(pairs)
-        with ProcessPoolExecutor(max_workers=config.jobs, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_worker_init) as pool:
+        with (worker_pool(config.jobs) if executor is None else contextlib.nullcontext(executor)) as pool:
             futures = {pool.submit(_worker, (config, pairs[i][0], pairs[i][1], prepared[pairs[i][0]], stability)): i
                        for i in order}
             drawing = []
