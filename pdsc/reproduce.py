@@ -144,12 +144,12 @@ def run_one(key, config: StudyConfig, callback=None, executor=None) -> StudyRun:
     cases, results = {}, []
     step = (lambda done, total, case: callback(case)) if callback else None
     try:
-        results = run_study(config, step, executor=executor)
+        results = run_study(config, step, stability=False, executor=executor)
     except PdscError:
         # Study by study failed; contour by contour, to keep what can run and say why the rest cannot.
         for contour in config.contours:
             try:
-                part = run_study(replace(config, contours=(contour,)), step, executor=executor)
+                part = run_study(replace(config, contours=(contour,)), step, stability=False, executor=executor)
             except PdscError as exc:
                 for k in config.controllers:
                     cases[(contour, k)] = (np.nan, np.nan, np.nan, f"not run: {exc}")
