@@ -68,6 +68,7 @@ from .friction import StribeckFriction
 from .metrics import compute_metrics
 from .perturbations import (SATURATIONS, VELOCITY_ESTIMATES, BandLimitedNoise, Measurement, ModelError,
                             NoiseDisturbance, Perturbation, Quantizer, SineDisturbance, StepDisturbance, TorqueLimit)
+from .robot import PLANAR_NAME, REGISTRY
 from .simulation import SOLVERS, SolverOptions, simulate
 from .study import POSITION_DOMAIN, StudyConfig, prepare
 from .trajectory import IKOptions
@@ -174,8 +175,12 @@ class RunParams:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def check(self, where="<run>"):
-        """Build the run's parts that need no robot (perturbation, solver, floor): their own checks
-        refuse combinations that each value alone cannot show, before any run starts."""
+        """Check the arm is known, and build the run's parts that need no robot (perturbation, solver,
+        floor): their own checks refuse combinations that each value alone cannot show."""
+        if self.urdf is not None and not (self.urdf in REGISTRY or PLANAR_NAME.fullmatch(self.urdf)
+                                          or os.path.isfile(self.urdf)):
+            raise PdscError(f"{where}: parameter urdf = {self.urdf!r} is neither a URDF file nor an arm's name "
+                            f"({', '.join(sorted(REGISTRY))}, planar_<N>r)")
         try:
             self.perturbation()
             self.solver()
@@ -319,7 +324,8 @@ class SweepSpec:
             keys = []
             for combo in itertools.product(*grid.values()):
                 params = RunParams.from_dict({**base, **gbase, **dict(zip(grid, combo))}, where)
-                params.check(f"{where}: run with " + ", ".join(f"{k}={v!r}" for k, v in zip(grid, combo)))
+                params.check(f"{where}: run with " + ", ".join(f"{k}={v!r}" for k, v in zip(grid, combo))
+                             if grid else where)
                 runs.setdefault(params.key, params)
                 keys.append(params.key)
             groups[gname] = (tuple(grid), tuple(dict.fromkeys(keys)))
