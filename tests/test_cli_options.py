@@ -13,10 +13,8 @@ import sys
 
 import pytest
 
-from pdsc.cli import _args, build_parser, main
+from pdsc.cli import build_parser, main
 
-VALIDATING = {_args.positive_float, _args.nonnegative_float, _args.finite_float, _args.fraction,
-              _args.positive_int, _args.nonnegative_int}
 #: Values each type refuses (the option's own range comes from the type's name).
 BAD = {"positive_float": ["0", "-1"], "nonnegative_float": ["-1"], "positive_int": ["0", "1.5"],
        "nonnegative_int": ["-1"], "fraction": ["1.5"], "finite_float": ["inf"], "float": [], "int": []}
