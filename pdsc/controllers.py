@@ -256,8 +256,8 @@ class MasterRateFloor:
     form: str = "max"
 
     def __post_init__(self):
-        if not self.v_min > 0:
-            raise GainError(f"the master-rate floor v_min = {self.v_min} must be > 0 (rad/s)")
+        if not (np.isfinite(self.v_min) and self.v_min > 0):
+            raise GainError(f"the master-rate floor v_min = {self.v_min} must be > 0 and finite (rad/s)")
         if self.form not in ("max", "smooth"):
             raise GainError(f"unknown floor form {self.form!r}; choose 'max' or 'smooth'")
 

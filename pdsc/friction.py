@@ -58,11 +58,13 @@ class StribeckFriction:
         if self.stribeck_form not in ("velocity", "multiplier"):
             raise PdscError(f"friction stribeck_form {self.stribeck_form!r} must be 'velocity' or 'multiplier'")
         for name in ("f_c", "f_s", "b"):
-            if np.any(np.asarray(getattr(self, name)) < 0):
-                raise PdscError(f"friction parameter {name} = {getattr(self, name)} must be >= 0")
+            v = np.asarray(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(v) & (v >= 0)):
+                raise PdscError(f"friction parameter {name} = {getattr(self, name)} must be finite and >= 0")
         for name in ("f_t", "d", "v_smooth"):
-            if np.any(np.asarray(getattr(self, name)) <= 0):
-                raise PdscError(f"friction parameter {name} = {getattr(self, name)} must be > 0")
+            v = np.asarray(getattr(self, name), dtype=float)
+            if not np.all(np.isfinite(v) & (v > 0)):
+                raise PdscError(f"friction parameter {name} = {getattr(self, name)} must be finite and > 0")
 
     def _rate(self):
         """da/d|qd| of the exponent's base a (module docstring: 1 / f_t or f_t)."""

@@ -24,6 +24,7 @@ from .contours import Contour
 from .errors import ContourError
 from .interpolation import QuinticHermite
 from .kinematics import Planar3R, Task, ik_dls, ik_planar_3r
+from .validation import check_number
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,13 @@ class IKOptions:
     theta0: tuple | None = None
     nodes_per_segment: int = 801
     min_singular_value: float = 1e-3
+
+    def __post_init__(self):
+        # method and elbow are checked where they are used (JointTrajectory, ik_planar_3r).
+        object.__setattr__(self, "nodes_per_segment",
+                           check_number("IK nodes_per_segment", self.nodes_per_segment, low=2, integer=True))
+        object.__setattr__(self, "min_singular_value",
+                           check_number("IK min_singular_value", self.min_singular_value, low=0.0))
 
 
 class JointTrajectory:
