@@ -6,8 +6,10 @@ Run: ``.venv/bin/python benchmarks/bench_main_job.py [--arms planar_3r ur5 panda
 
 Wall time: for each arm in turn, ``pdsc study [--urdf ARM] --jobs J --quiet --out TMP`` as a
 fresh process (imports, placement, runs, stability section, figures, every file), once per J,
-one after the other; printed with the exit status (0 all runs fine, other: see
-``pdsc study --help``) and the speed-up of the largest J over J = 1.
+one after the other; printed with the CPU time of the process and its workers, the exit status
+(0 all runs fine, other: see ``pdsc study --help``), the load average of the machine before
+each (other work on the machine slows the wall time, and a parallel study most) and the
+speed-up of the largest J over the smallest.
 
 Split (unless ``--no-split``): the same study on each arm in this process with one worker,
 its wall time divided, exclusively (a part called inside another counts in the inner one),
@@ -18,6 +20,8 @@ one invocation.
 """
 
 import argparse
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -33,17 +37,25 @@ def study_command(arm, jobs, out):
     return cmd + ([] if arm == "planar_3r" else ["--urdf", arm])
 
 
+def children_cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def wall_times(arms, jobs_list):
+    """(arm, jobs, wall s, CPU s of the process and its workers, exit status, load average before)."""
     rows = []
     for arm in arms:
         for jobs in jobs_list:
             with tempfile.TemporaryDirectory() as out:
-                t0 = time.perf_counter()
+                load = os.getloadavg()[0]
+                cpu0, t0 = children_cpu(), time.perf_counter()
                 proc = subprocess.run(study_command(arm, jobs, out), capture_output=True, text=True)
-                rows.append((arm, jobs, time.perf_counter() - t0, proc.returncode))
+                rows.append((arm, jobs, time.perf_counter() - t0, children_cpu() - cpu0, proc.returncode, load))
                 if proc.returncode not in (0, 1):
                     print(f"  {arm} --jobs {jobs}: exit {proc.returncode}: {proc.stderr.strip()[-300:]}", flush=True)
-            print(f"  {arm:<11} --jobs {jobs}: {rows[-1][2]:6.1f} s wall, exit {rows[-1][3]}", flush=True)
+            print(f"  {arm:<11} --jobs {jobs}: {rows[-1][2]:6.1f} s wall, {rows[-1][3]:6.1f} s CPU, "
+                  f"exit {rows[-1][4]}, load average {load:.1f} before", flush=True)
     return rows
 
 
@@ -78,7 +90,6 @@ class Split:
 
 
 def split_times(arm):
-    import pdsc.plotting
     import pdsc.study
     from pdsc.cli import main
     from pdsc.contours import Contour
@@ -88,8 +99,7 @@ def split_times(arm):
             split.wrap(pdsc.study, "simulate", "simulations"),
             split.wrap(Contour, "distance", "distances"), split.wrap(Contour, "project", "distances"),
             split.wrap(pdsc.study, "case_stability", "stability"),
-            split.wrap(pdsc.plotting, "study_figures", "figures"),
-            split.wrap(pdsc.study, "stability_section", "figures")]
+            split.wrap(pdsc.study, "contour_figures", "figures")]
     try:
         with tempfile.TemporaryDirectory() as out:
             argv = ["study", "--jobs", "1", "--quiet", "--out", out] + ([] if arm == "planar_3r" else ["--urdf", arm])
@@ -113,13 +123,15 @@ def main():
     print("wall time of the whole main job (a fresh `pdsc study --quiet` process each):", flush=True)
     rows = wall_times(args.arms, args.jobs)
     j_max = max(args.jobs)
-    print(f"\n{'arm':<11}" + "".join(f" {'jobs ' + str(j) + ' [s]':>12}" for j in args.jobs)
+    print(f"\n{'arm':<11}" + "".join(f" {'jobs ' + str(j) + ' wall':>12} {'CPU':>6}" for j in args.jobs)
           + f" {'speed-up':>9}  exit")
     for arm in args.arms:
-        w = {j: (t, rc) for a, j, t, rc in rows if a == arm}
+        w = {j: (t, cpu, rc) for a, j, t, cpu, rc, _ in rows if a == arm}
         speed = w[min(args.jobs)][0] / w[j_max][0]
-        print(f"{arm:<11}" + "".join(f" {w[j][0]:12.1f}" for j in args.jobs)
-              + f" {speed:8.2f}x  {','.join(str(w[j][1]) for j in args.jobs)}")
+        print(f"{arm:<11}" + "".join(f" {w[j][0]:12.1f} {w[j][1]:6.1f}" for j in args.jobs)
+              + f" {speed:8.2f}x  {','.join(str(w[j][2]) for j in args.jobs)}")
+    print(f"(wall and CPU in s; CPU summed over the process and its workers; {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f} now)")
     if args.no_split:
         return
     print("\nwhere a serial study (--jobs 1, in this process) spends its time [s]:")
