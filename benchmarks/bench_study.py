@@ -16,7 +16,7 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
 
-    serial = run_study(StudyConfig(jobs=1))
+    serial = run_study(StudyConfig(jobs=1), stability=False)
     print(f"{'contour':<12} {'controller':<8} {'simulated [s]':>13} {'wall [s]':>9} {'sim/wall':>9} {'steps':>7}")
     for c in serial:
         sim_t = c.simulation.t[-1]
@@ -25,7 +25,7 @@ def main():
     total_sim = sum(c.simulation.t[-1] for c in serial)
     total_serial = sum(c.wall_time for c in serial)
     t0 = time.perf_counter()
-    run_study(StudyConfig(jobs=args.jobs))
+    run_study(StudyConfig(jobs=args.jobs), stability=False)
     wall = time.perf_counter() - t0
     print(f"\nserial: {total_sim:.1f} s simulated in {total_serial:.1f} s wall (sim/wall {total_sim / total_serial:.2f})")
     print(f"study with {args.jobs} workers: {wall:.1f} s wall (sim/wall {total_sim / wall:.2f}); "

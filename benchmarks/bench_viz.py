@@ -23,7 +23,7 @@ from pdsc.viz import MeshcatScene, MeshcatTrace, study_observers
 
 def timed_study(config, observers_for=None):
     t0 = time.perf_counter()
-    cases = run_study(config, observers_for=observers_for)
+    cases = run_study(config, observers_for=observers_for, stability=False)
     return time.perf_counter() - t0, cases
 
 
