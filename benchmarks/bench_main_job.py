@@ -2,7 +2,7 @@
 side by side, and where a serial study spends its time.
 
 Run: ``.venv/bin/python benchmarks/bench_main_job.py [--arms planar_3r ur5 panda planar_10r]
-[--jobs 1 2] [--no-split]``.
+[--jobs 1 2] [--split-arms ARM ...]``.
 
 Wall time: for each arm in turn, ``pdsc study [--urdf ARM] --jobs J --quiet --out TMP`` as a
 fresh process (imports, placement, runs, stability section, figures, every file), once per J,
@@ -11,7 +11,8 @@ one after the other; printed with the CPU time of the process and its workers, t
 each (other work on the machine slows the wall time, and a parallel study most) and the
 speed-up of the largest J over the smallest.
 
-Split (unless ``--no-split``): the same study on each arm in this process with one worker,
+Split (on ``--split-arms``, default every arm; none with an empty list): the same study in
+this process with one worker,
 its wall time divided, exclusively (a part called inside another counts in the inner one),
 into set-up (loading, placement, trajectories, gains), simulations, contour distances
 (``Contour.distance`` / ``project``, in the metrics and the path figures), the stability
@@ -117,7 +118,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--arms", nargs="+", default=list(ARMS))
     ap.add_argument("--jobs", nargs="+", type=int, default=[1, 2])
-    ap.add_argument("--no-split", action="store_true")
+    ap.add_argument("--split-arms", nargs="*", default=None, help="arms of the split (default: --arms; none: no split)")
     args = ap.parse_args()
 
     print("wall time of the whole main job (a fresh `pdsc study --quiet` process each):", flush=True)
@@ -132,11 +133,12 @@ def main():
               + f" {speed:8.2f}x  {','.join(str(w[j][2]) for j in args.jobs)}")
     print(f"(wall and CPU in s; CPU summed over the process and its workers; {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f} now)")
-    if args.no_split:
+    split_arms = args.arms if args.split_arms is None else args.split_arms
+    if not split_arms:
         return
     print("\nwhere a serial study (--jobs 1, in this process) spends its time [s]:")
     print(f"{'arm':<11} {'wall':>6}" + "".join(f" {p:>11}" for p in PARTS))
-    for arm in args.arms:
+    for arm in split_arms:
         wall, status, parts = split_times(arm)
         print(f"{arm:<11} {wall:6.1f}" + "".join(f" {parts[p]:11.2f}" for p in PARTS)
               + ("" if status == 0 else f"  (exit {status})"), flush=True)

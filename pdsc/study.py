@@ -19,7 +19,7 @@ import multiprocessing
 import os
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -371,6 +371,10 @@ def _worker_init():
     threadpool_limits(limits=1)
 
 
+def _prepare_worker(args):
+    return prepare(*args)
+
+
 def _worker(args):
     return _run_with_stability(*args)
 
@@ -458,31 +462,40 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     -----
     With ``config.jobs > 1`` runs go to spawned worker processes, which re-import
     the calling script: call this from under ``if __name__ == "__main__":``. Each
-    contour is placed and prepared once, here, and sent to the workers with its
-    trajectory, reference and gains (the arm without its visual geometry).
+    contour is placed and prepared once, in a worker, and its runs sent to the workers
+    with its trajectory, reference and gains (the arm without its visual geometry).
     """
     pairs = [(c, k) for c in config.contours for k in config.controllers]
     robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
-    prepared = {c: prepare(config, c, robot) for c in config.contours}
     if config.jobs > 1 and observers_for is None and len(pairs) > 1:
-        order = sorted(range(len(pairs)), key=lambda i: -_cost_estimate(prepared[pairs[i][0]], pairs[i][1]))
         results = [None] * len(pairs)
+        done = 0
         with (worker_pool(config.jobs) if executor is None else contextlib.nullcontext(executor)) as pool:
-            futures = {pool.submit(_worker, (config, pairs[i][0], pairs[i][1], prepared[pairs[i][0]], stability)): i
-                       for i in order}
-            drawing = []
-            for done, future in enumerate(as_completed(futures), 1):
-                i = futures[future]
-                case = results[i] = future.result()
-                if progress:
-                    progress(done, len(pairs), case)
-                cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[i][0]]
-                if figures_dir is not None and all(cases):
-                    drawing.append(pool.submit(_figure_worker, (config, [_for_figures(c) for c in cases
-                                                                         if c.metrics is not None], figures_dir)))
-            for future in drawing:
-                future.result()
+            # The contours are placed and prepared in the workers too (a placement search takes
+            # seconds on a spatial arm); each contour's runs go out, longest first, as soon as it
+            # is ready, and its figures as soon as its runs are done.
+            pending = {pool.submit(_prepare_worker, (config, c, robot)): ("prepared", c) for c in config.contours}
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    kind, key = pending.pop(future)
+                    value = future.result()
+                    if kind == "prepared":
+                        runs = sorted((i for i, (c, _) in enumerate(pairs) if c == key),
+                                      key=lambda i: -_cost_estimate(value, pairs[i][1]))
+                        pending.update({pool.submit(_worker, (config, key, pairs[i][1], value, stability)): ("run", i)
+                                        for i in runs})
+                    elif kind == "run":
+                        results[key] = value
+                        done += 1
+                        if progress:
+                            progress(done, len(pairs), value)
+                        cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
+                        if figures_dir is not None and all(cases):
+                            figures = [_for_figures(c) for c in cases if c.metrics is not None]
+                            pending[pool.submit(_figure_worker, (config, figures, figures_dir))] = ("figures", key)
         return results
+    prepared = {c: prepare(config, c, robot) for c in config.contours}
     results = []
     for c, k in pairs:
         obs = observers_for(c, k) if observers_for else ()
