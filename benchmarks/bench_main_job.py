@@ -12,8 +12,7 @@ each (other work on the machine slows the wall time, and a parallel study most) 
 speed-up of the largest J over the smallest.
 
 Split (on ``--split-arms``, default every arm; none with an empty list): the same study in
-this process with one worker,
-its wall time divided, exclusively (a part called inside another counts in the inner one),
+this process with one worker, its wall time divided, exclusively (a part called inside another counts in the inner one),
 into set-up (loading, placement, trajectories, gains), simulations, contour distances
 (``Contour.distance`` / ``project``, in the metrics and the path figures), the stability
 section and figures, and the rest (metrics' other parts, writing files). All measured in this
