@@ -43,3 +43,40 @@ class SimulationError(RuntimeError):
         self.t = t
         self.state = state
         self.result = result
+
+
+class PlacementError(ContourError):
+    """No placement of a contour on an arm passed the checks (:func:`pdsc.placement.place_contour`).
+
+    Its message is a short report: the checks that failed most often with one
+    example each, the candidates that came closest, and what to try.
+
+    Attributes
+    ----------
+    contour, robot : str
+    candidates : int
+        Candidates checked.
+    failures : list of dict
+        Per check, most frequent first: ``reason``, ``count``, ``example``.
+    closest : list of dict
+        The candidates that got furthest along the path: ``progress`` (fraction of
+        the path checked before the failure; 1 = failed only the full trajectory
+        check), ``option`` (scale, plane height, centre, tool, IK start), ``reason``,
+        ``message``.
+    suggestions : list of str
+        What to try, from the checks that failed.
+    """
+
+    def __init__(self, message, contour, robot, candidates, failures, closest, suggestions):
+        super().__init__(message)
+        self.contour = contour
+        self.robot = robot
+        self.candidates = candidates
+        self.failures = list(failures)
+        self.closest = list(closest)
+        self.suggestions = list(suggestions)
+
+    def to_dict(self) -> dict:
+        return {"contour": self.contour, "robot": self.robot, "candidates": self.candidates,
+                "failures": self.failures, "closest": self.closest, "suggestions": self.suggestions,
+                "message": str(self)}

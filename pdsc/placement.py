@@ -38,10 +38,10 @@ import numpy as np
 import pinocchio as pin
 
 from .contours import Contour, LineSegment, PathSample, Segment, TrochoidSegment
-from .errors import ContourError, PdscError, SegmentError
-from .kinematics import TASKS, Placement, Planar3R, Task, ik_dls, ik_planar_3r
-from .reference import PositionDomainReference
-from .trajectory import IKOptions, JointTrajectory
+from .errors import ContourError, PlacementError, SegmentError
+from .kinematics import TASKS, Placement, Task, ik_dls
+from .placement_checks import Failure, coarse_check, full_check, ik_method
+from .trajectory import IKOptions
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 WORLD = pin.ReferenceFrame.WORLD
@@ -207,7 +207,11 @@ def effective_limits(robot, full_turn_unlimited=True):
     return lo, hi
 
 
-# ------------------------------------------------------------------------ checks
+# ------------------------------------------------------------------------ the search
+_AXES = {"x": (1.0, 0, 0), "-x": (-1.0, 0, 0), "y": (0, 1.0, 0), "-y": (0, -1.0, 0), "z": (0, 0, 1.0),
+         "-z": (0, 0, -1.0)}
+
+
 @dataclass(frozen=True)
 class PlacementSearch:
     """Settings of the placement checks and of the automatic search.
@@ -248,6 +252,10 @@ class PlacementSearch:
         contours on the paper's arm stay above 0.12.
     limit_margin : float
         Clearance (rad) kept from the joint limits.
+    min_master_inertia : float
+        Smallest ratio ``(M_mm + M_ms q_s') / M_mm`` accepted along the path: the
+        master's inertia as the position-domain loops leave it (see
+        :func:`master_inertia_ratio`); at or below 0 those loops are unstable.
     max_relative_rate : float
         Largest |dq_s/dq_m| (Eq. 1) accepted along the path. Where it is large the
         master hardly moves while a slave does, and the position-domain loops, whose
@@ -264,6 +272,20 @@ class PlacementSearch:
         Initial guesses tried for the IK at the contour's start (the home angles,
         then random ones): the IK branch is that of the first guess that passes.
     rng_seed : int
+    extend : bool
+        When no candidate passes, try further options before giving up (see
+        :func:`place_contour`).
+    extra_heights : tuple of float
+        Further plane heights, in units of the arm's reach, about the first height
+        (spatial arms).
+    tool_axes : tuple of str
+        End-effector axes ("x", "-x", "y", ...) put along the plane's normal (then
+        held) as further tool orientations (``"pose"`` and ``"planar"`` tasks on a
+        spatial arm).
+    extended_min_scale : float
+        Smallest scale of the extended search.
+    max_extra_candidates : int
+        Candidates the extended search may add (its cost bound).
     """
 
     rotation: tuple | None = None
@@ -281,10 +303,16 @@ class PlacementSearch:
     min_singular_value: float = 0.02
     limit_margin: float = 0.02
     max_relative_rate: float = 25.0
+    min_master_inertia: float = 0.05
     full_turn_unlimited: bool = True
     tool: tuple | None = None
     seeds: int = 12
     rng_seed: int = 0
+    extend: bool = True
+    extra_heights: tuple = (-0.15, 0.15, -0.45, 0.45)
+    tool_axes: tuple = ("-z", "z", "-x", "x", "-y", "y")
+    extended_min_scale: float = 0.01
+    max_extra_candidates: int = 150
 
     def __post_init__(self):
         if not 0 < self.min_scale <= self.max_scale:
@@ -294,6 +322,12 @@ class PlacementSearch:
             raise ContourError(f"placement search: scale_factor must be in (0, 1); got {self.scale_factor}")
         if self.scale is not None and not self.scale > 0:
             raise ContourError(f"placement search: scale must be > 0; got {self.scale}")
+        if not 0 < self.extended_min_scale <= self.min_scale:
+            raise ContourError(f"placement search: need 0 < extended_min_scale <= min_scale; got "
+                               f"{self.extended_min_scale}, {self.min_scale}")
+        bad = [a for a in self.tool_axes if a not in _AXES]
+        if bad:
+            raise ContourError(f"placement search: unknown tool axis {bad[0]!r}; choose from {', '.join(_AXES)}")
         if self.coarse_nodes < 3 or self.seeds < 1:
             raise ContourError("placement search: coarse_nodes must be >= 3 and seeds >= 1")
 
@@ -332,6 +366,8 @@ class PlacementResult:
         Candidates checked (auto).
     trajectory : JointTrajectory or None
         The full joint trajectory the check built (not compared, not pickled by the study).
+    elbow : int or None
+        The elbow branch of a closed-form IK (None for DLS); the study's trajectory uses it.
     """
 
     contour: Contour
@@ -343,6 +379,7 @@ class PlacementResult:
     limit_clearance: float
     candidates: int = 1
     trajectory: object = field(default=None, compare=False, repr=False)
+    elbow: int | None = None
 
     def to_dict(self) -> dict:
         p = self.task.placement
@@ -350,129 +387,7 @@ class PlacementResult:
                 "origin": [float(x) for x in p.origin], "rotation": np.asarray(p.rotation).tolist(),
                 "tool": np.asarray(p.tool).tolist(), "theta0": list(self.theta0),
                 "min_singular_value": self.min_singular_value, "limit_clearance_rad": self.limit_clearance,
-                "candidates_checked": self.candidates}
-
-
-class _Failure(Exception):
-    """A candidate that fails a check; ``reason`` is the tally key."""
-
-    def __init__(self, reason, message):
-        super().__init__(message)
-        self.reason = reason
-
-
-def _ik_method(robot, task, ik):
-    if ik.method != "auto":
-        return ik.method
-    try:
-        Planar3R.of(robot, task)
-    except PdscError:
-        return "dls"
-    return "closed_form"
-
-
-def _limit_clearance(robot, theta, lo, hi, margin, where):
-    """Smallest clearance from the limits along ``theta`` (N, nv); raises _Failure if below ``margin``."""
-    clear = np.minimum(theta - lo, hi - theta)
-    worst = np.unravel_index(np.argmin(clear), clear.shape)
-    c = float(clear[worst])
-    if c < margin:
-        j = worst[1]
-        raise _Failure(f"joint limit of {robot.joint_names[j]!r}",
-                       f"joint {robot.joint_names[j]!r} reaches {theta[worst]:.4f} rad {where}, limits "
-                       f"[{lo[j]:.4f}, {hi[j]:.4f}] (margin {margin} rad)")
-    return c
-
-
-def _relative_rate(robot, d1, where, limit):
-    """Largest |dq_s/dq_m| over joint-path derivatives ``d1`` (N, nv); raises _Failure above ``limit``."""
-    m, sl = robot.master, robot.slaves
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel = np.abs(d1[:, sl] / d1[:, [m]])
-    rel = np.where(np.isnan(rel), 0.0, rel)
-    i, j = np.unravel_index(np.argmax(rel), rel.shape)
-    if rel[i, j] > limit:
-        raise _Failure("slaves race the master",
-                       f"|dq_s/dq_m| of {robot.joint_names[sl[j]]!r} reaches {rel[i, j]:.3g} {where} (limit {limit:g})")
-    return float(rel[i, j])
-
-
-def _flow_rate(robot, task, seg, u, theta):
-    s = seg.path(np.array([u]))
-    return np.linalg.lstsq(task.jacobian(robot, theta), task.desired(s.p[0], s.dp[0], s.ddp[0])[0], rcond=None)[0]
-
-
-def _next_node(robot, task, seg, u0, u1, pose, theta):
-    """The joint path's next node, found as :class:`JointTrajectory` finds it.
-
-    A redundant arm follows the minimum-norm flow theta' = J^+ p'(u) (one RK4
-    step, then DLS to the IK tolerance), any other arm DLS warm-started from the
-    previous node: a candidate that passes here lands on the same IK branch as the
-    study's trajectory.
-    """
-    if task.dim < robot.nv:
-        h = u1 - u0
-        k1 = _flow_rate(robot, task, seg, u0, theta)
-        k2 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k1)
-        k3 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k2)
-        k4 = _flow_rate(robot, task, seg, u1, theta + h * k3)
-        theta = theta + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ik_dls(robot, task, pose[None], theta)[0]
-
-
-def _coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
-    """Quick check on a few nodes a segment: IK, limits, singular values, master direction.
-
-    Returns the start angles; raises _Failure at the first violation.
-    """
-    u = np.linspace(0.0, 1.0, search.coarse_nodes)
-    samples = [seg.path(u) for seg in contour.segments]
-    if method == "closed_form":
-        try:
-            thetas = ik_planar_3r(Planar3R.of(robot, task), np.concatenate([s.p for s in samples]), ik.elbow)
-        except ContourError as exc:
-            raise _Failure("IK failed", str(exc)) from None
-        thetas = thetas.reshape(len(samples), len(u), robot.nv)
-    theta = np.asarray(theta0, dtype=float)
-    for k, (seg, s) in enumerate(zip(contour.segments, samples)):
-        sign = 0
-        for i in range(len(u)):
-            if method == "closed_form":
-                theta = thetas[k, i]
-            elif i > 0:
-                try:
-                    theta = _next_node(robot, task, seg, u[i - 1], u[i], s.p[i], theta)
-                except ContourError:
-                    raise _Failure("IK failed", f"IK fails in segment {k + 1} at (x, y) = ({s.p[i, 0]:.4f}, "
-                                                f"{s.p[i, 1]:.4f})") from None
-            _limit_clearance(robot, theta[None], lo, hi, search.limit_margin, f"in segment {k + 1}")
-            J = task.jacobian(robot, theta)
-            sv = np.linalg.svd(J, compute_uv=False)[-1]
-            if sv < search.min_singular_value:
-                raise _Failure("near a singularity", f"task Jacobian singular value {sv:.3g} in segment {k + 1}")
-            d1 = np.linalg.lstsq(J, task.desired(s.p[i], s.dp[i], s.ddp[i])[0], rcond=None)[0]
-            _relative_rate(robot, d1[None], f"in segment {k + 1}", search.max_relative_rate)
-            if 0 < i < len(u) - 1:
-                now = int(np.sign(d1[robot.master]))
-                if sign and now != sign:
-                    raise _Failure("master reverses in a segment",
-                                   f"master joint {robot.joint_names[robot.master]!r} reverses in segment {k + 1}")
-                sign = now or sign
-    return thetas[0, 0] if method == "closed_form" else np.asarray(theta0, dtype=float)
-
-
-def _full_check(robot, contour, task, theta0, ik, search, lo, hi, lookup_margin, sv_floor):
-    """The study's own trajectory and position-domain reference, then limits and singular values on every node."""
-    traj = JointTrajectory(robot, contour, task, replace(ik, theta0=tuple(float(x) for x in theta0)))
-    PositionDomainReference(traj, margin=lookup_margin)
-    for k, (_, _, d1, _) in enumerate(traj.nodes):
-        _relative_rate(robot, d1, f"in segment {k + 1}", search.max_relative_rate)
-    nodes = np.concatenate([th for _, th, _, _ in traj.nodes])
-    clearance = _limit_clearance(robot, nodes, lo, hi, search.limit_margin, "along the path")
-    sv = min(np.linalg.svd(task.jacobian(robot, th), compute_uv=False)[-1] for th in nodes)
-    if sv < sv_floor:
-        raise _Failure("near a singularity", f"task Jacobian singular value {sv:.3g} along the path")
-    return traj, float(sv), float(clearance)
+                "candidates_checked": self.candidates, "elbow": self.elbow}
 
 
 def check_placement(robot, contour: Contour, task: Task, ik: IKOptions = IKOptions(),
@@ -494,8 +409,8 @@ def check_placement(robot, contour: Contour, task: Task, ik: IKOptions = IKOptio
     lo, hi = effective_limits(robot, search.full_turn_unlimited)
     theta0 = np.zeros(robot.nv) if ik.theta0 is None else np.asarray(ik.theta0, dtype=float)
     try:
-        traj, sv, clearance = _full_check(robot, placed, task, theta0, ik, search, lo, hi, lookup_margin, 0.0)
-    except _Failure as exc:
+        traj, sv, clearance = full_check(robot, placed, task, theta0, ik, search, lo, hi, lookup_margin, 0.0)
+    except Failure as exc:
         raise ContourError(f"contour {contour.name!r} at the given placement on {robot.name}: {exc}") from None
     start = traj.nodes[0][1][0]
     return PlacementResult(placed, task, scale, tuple(float(x) for x in start), "given", sv, clearance, 1, traj)
@@ -530,11 +445,20 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     position-domain reference. The largest passing scale is then refined by
     bisection towards the next grid scale.
 
+    When none passes and ``search.extend`` is set, the search tries what a user
+    would before giving up, in this order (at most ``search.max_extra_candidates``
+    more candidates): the other elbow branch of a closed-form IK, tool
+    orientations with one end-effector axis along the plane's normal (``"pose"``
+    and ``"planar"`` tasks on a spatial arm), other plane heights
+    (``search.extra_heights`` times the reach about the first), and scales below
+    ``search.min_scale`` down to ``search.extended_min_scale``.
+
     The end-effector orientation: for the ``"planar"`` and ``"pose"`` tasks on a
-    spatial arm, the tool orientation is the one the arm has where the IK of the
-    contour's start *position* lands (from the home angles, then random guesses),
-    and is then held (``"pose"``) or its in-plane angle follows phi (``"planar"``);
-    set ``search.tool`` to impose one. A planar arm uses ``search.tool`` or the identity.
+    spatial arm, the tool orientation is first the one the arm has where the IK of
+    the contour's start *position* lands (from the home angles, then random
+    guesses), and is then held (``"pose"``) or its in-plane angle follows phi
+    (``"planar"``); set ``search.tool`` to impose one. A planar arm uses
+    ``search.tool`` or the identity.
 
     Parameters
     ----------
@@ -550,8 +474,9 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
 
     Raises
     ------
-    ContourError
-        If no candidate passes; the message counts the failures by reason.
+    PlacementError
+        If no candidate passes: a short report of the checks that failed most
+        often, the candidates that came closest and what to try.
     """
     kind = kind or default_task_kind(robot)
     if kind not in TASKS:
@@ -582,26 +507,30 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     rng = np.random.default_rng(search.rng_seed)
     seeds = [home_angles(robot)] + [robot.random_angles(rng) for _ in range(search.seeds - 1)]
     base_point = robot.model.jointPlacements[1].translation
-    failures: dict[str, list] = {}
+    failures = []
     tried = 0
 
-    def attempt(h, centre_of, s, full):
+    def attempt(opt: _Option, s, full):
         nonlocal tried
         tried += 1
+        label = opt.label(s)
         scaled = scale_contour(contour, s, c, search.duration_power) if s != 1.0 else contour
-        centre = centre_of(s)
-        o = origin + h * n + R[:, :2] @ (centre - c)
-        plane = Placement(tuple(float(x) for x in o), _nested(R), _nested(base_tool))
+        o = origin + opt.height * n + R[:, :2] @ (opt.centre_of(s) - c)
+        plane = Placement(tuple(float(x) for x in o), _nested(R), _nested(base_tool if opt.tool is None else opt.tool))
         pts = plane.to_world(scaled.sample_path(50)[:, :2])
         far = np.linalg.norm(pts - base_point, axis=1).max()
         if far > r_max * (1 - 1e-3):
-            raise _Failure("beyond the reach", f"a point {far:.3f} m from the base, reach {r_max:.3f} m")
+            raise Failure("beyond the reach", f"a point {far:.3f} m from the base, reach {r_max:.3f} m",
+                          option=label)
         task = Task(kind, plane)
-        method = _ik_method(robot, task, ik)
+        ik_k = ik if opt.elbow is None else replace(ik, elbow=opt.elbow)
+        method = ik_method(robot, task, ik_k)
         start = scaled.pose(np.array([0.0])).p[0]
-        derive_tool = method == "dls" and not planar and kind in ("planar", "pose") and search.tool is None
-        last = None
-        for guess in (seeds if method == "dls" else seeds[:1]):
+        derive_tool = (method == "dls" and not planar and kind in ("planar", "pose") and search.tool is None
+                       and opt.tool is None)
+        closest = None
+        for g, guess in enumerate(seeds if method == "dls" else seeds[:1]):
+            coarse_passed = False
             try:
                 task_k, at_start = task, guess
                 if method == "dls":
@@ -609,63 +538,76 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
                         at_start = ik_dls(robot, Task("position", plane) if derive_tool else task, start[None],
                                           guess)[0]
                     except ContourError:
-                        raise _Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
-                                                                 f"({start[0]:.4f}, {start[1]:.4f})") from None
+                        raise Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
+                                                                f"({start[0]:.4f}, {start[1]:.4f})") from None
                     if derive_tool:
                         R_tool = _tool_at(robot, plane, at_start, start[2])
                         task_k = Task(kind, replace(plane, tool=_nested(R_tool)))
-                theta0 = _coarse_check(robot, scaled, task_k, at_start, method, ik, search, lo, hi)
+                theta0 = coarse_check(robot, scaled, task_k, at_start, method, ik_k, search, lo, hi)
+                coarse_passed = True
                 if not full:
                     return None
-                traj, sv, clearance = _full_check(robot, scaled, task_k, theta0, ik, search, lo, hi,
-                                                  lookup_margin, search.min_singular_value)
+                traj, sv, clearance = full_check(robot, scaled, task_k, theta0, ik_k, search, lo, hi,
+                                                 lookup_margin, search.min_singular_value)
                 return PlacementResult(scaled, task_k, float(s), tuple(float(x) for x in theta0), "auto", sv,
-                                       clearance, tried, traj)
-            except _Failure as exc:
-                last = exc
+                                       clearance, tried, traj, ik_k.elbow if method == "closed_form" else None)
+            except Failure as exc:
+                fail = exc
             except SegmentError as exc:
-                last = _Failure("master reverses in a segment", str(exc))
+                fail = Failure("master reverses in a segment", str(exc))
             except ContourError as exc:
-                last = _Failure("full trajectory check", str(exc))
-        raise last
+                fail = Failure("full trajectory check", str(exc))
+            if coarse_passed:
+                fail.progress = 1.0
+            fail.option = label + (f", IK start guess {g + 1}" if method == "dls" else "")
+            if closest is None or fail.progress > closest.progress:
+                closest = fail
+        raise closest
 
-    def record(exc):
-        failures.setdefault(exc.reason, []).append(str(exc))
+    best, best_opt = None, None
 
-    best, best_cand = None, None
-    candidates = [(h, rule) for h in heights for rule in _centre_rules(c, search, r_max, h, n, origin, base_point)]
-    for h, rule in candidates:
-        for s in search.scales():
-            if best is not None and s <= best.scale * (1 + 1e-9):
-                break
-            try:
-                best, best_cand = attempt(h, rule, s, full=True), (h, rule)
-                break
-            except _Failure as exc:
-                record(exc)
-        if best is not None and best.scale >= search.scales()[0]:
-            break
+    def run(options, scales, until=None):
+        nonlocal best, best_opt
+        for opt in options:
+            for s in scales:
+                if best is not None and s <= best.scale * (1 + 1e-9):
+                    break
+                if until is not None and tried >= until:
+                    return
+                try:
+                    best, best_opt = attempt(opt, s, full=True), opt
+                    break
+                except Failure as exc:
+                    failures.append(exc)
+            if best is not None and best.scale >= scales[0]:
+                return
+
+    rules = [_centre_rules(c, search, r_max, h, n, origin, base_point) for h in heights]
+    first = [_Option(h, name, rule) for h, hr in zip(heights, rules) for name, rule in hr]
+    run(first, search.scales())
+    if best is None and search.extend and search.scale is None:
+        extended = replace(search, min_scale=search.extended_min_scale).scales()
+        more = _extra_options(robot, search, kind, ik, planar, heights, r_max, c, n, origin, base_point)
+        run(more, extended, until=tried + search.max_extra_candidates)
+        smaller = [s for s in extended if s < search.min_scale * (1 - 1e-12)]
+        if best is None and smaller:
+            run(first, smaller)
     if best is None:
-        summary = "; ".join(f"{reason}: {len(msgs)} (e.g. {msgs[0]})" for reason, msgs in failures.items())
-        raise ContourError(
-            f"no placement of contour {contour.name!r} on {robot.name} ({kind} task, master "
-            f"{robot.joint_names[robot.master]!r}) at scales {search.scales()[-1]:.3g}..{search.scales()[0]:.3g}: "
-            f"{tried} candidates failed - {summary}. Try another master joint, task or plane, or a smaller min_scale")
+        raise _placement_error(robot, contour, kind, tried, failures, search)
     if search.scale is None and best.scale < search.max_scale:
         lo_s, hi_s = best.scale, min(best.scale / search.scale_factor, search.max_scale)
         for _ in range(search.refine_steps):
             mid = 0.5 * (lo_s + hi_s)
             try:
-                attempt(*best_cand, mid, full=False)
+                attempt(best_opt, mid, full=False)
                 lo_s = mid
-            except _Failure as exc:
-                record(exc)
+            except Failure:
                 hi_s = mid
         if lo_s > best.scale:
             try:
-                best = attempt(*best_cand, lo_s, full=True)
-            except _Failure as exc:
-                record(exc)
+                best = attempt(best_opt, lo_s, full=True)
+            except Failure:
+                pass
     return replace(best, candidates=tried)
 
 
@@ -690,10 +632,11 @@ def _heights(robot, search, origin, n, r_max, planar):
 
 
 def _centre_rules(c, search, r_max, h, n, origin, base_point):
-    """Functions scale -> where the contour's centre goes, in plane coordinates about the origin."""
+    """(name, function scale -> where the contour's centre goes, in plane coordinates about the origin)."""
     # With its centre on the axis a closed contour winds once around it (about its
     # own centre the epitrochoid's polar angle grows monotonically).
-    rules = [lambda s: s * c, lambda s: c, lambda s: np.zeros(2)]
+    rules = [("scaled about the axis", lambda s: s * c), ("as given", lambda s: c),
+             ("on the axis", lambda s: np.zeros(2))]
     # In-plane reach at this height, from the base.
     off = (origin + h * n - base_point) @ n
     r_plane = np.sqrt(max(r_max**2 - off**2, 0.0))
@@ -701,5 +644,97 @@ def _centre_rules(c, search, r_max, h, n, origin, base_point):
     for k in range(search.ring_directions):
         a = angle0 + 2 * np.pi * k / search.ring_directions
         p = search.ring_radius * r_plane * np.array([np.cos(a), np.sin(a)])
-        rules.append(lambda s, p=p: p)
+        rules.append((f"at ({p[0]:.2f}, {p[1]:.2f}) m", lambda s, p=p: p))
     return rules
+
+
+@dataclass(frozen=True)
+class _Option:
+    """One way of placing a contour, but for its scale."""
+
+    height: float
+    centre: str
+    centre_of: object
+    tool: np.ndarray | None = None
+    tool_name: str = ""
+    elbow: int | None = None
+
+    def label(self, scale):
+        out = f"scale {scale:.3g}, plane height {self.height:+.3f} m, centre {self.centre}"
+        if self.tool_name:
+            out += f", tool {self.tool_name}"
+        if self.elbow is not None:
+            out += f", elbow {self.elbow:+d}"
+        return out
+
+
+def _tool_with_axis_along_normal(axis):
+    """A tool orientation (plane frame <- end-effector frame) taking end-effector ``axis`` to the plane's -normal."""
+    return pin.Quaternion.FromTwoVectors(np.asarray(_AXES[axis], dtype=float),
+                                         np.array([0.0, 0.0, -1.0])).matrix()
+
+
+def _extra_options(robot, search, kind, ik, planar, heights, r_max, c, n, origin, base_point):
+    """What a user would try next: the other elbow, tools along the normal, other heights."""
+    rules = {h: _centre_rules(c, search, r_max, h, n, origin, base_point)[:3] for h in heights}
+    out = []
+    if ik.method in ("auto", "closed_form") and kind == "planar" and robot.nv == 3:
+        out += [_Option(h, name, rule, elbow=-ik.elbow) for h in heights
+                for name, rule in _centre_rules(c, search, r_max, h, n, origin, base_point)]
+    if not planar and kind in ("pose", "planar") and search.tool is None:
+        h = heights[0]
+        out += [_Option(h, name, rule, _tool_with_axis_along_normal(a), f"{a} along -normal")
+                for a in search.tool_axes for name, rule in rules[h]]
+    if not planar and search.heights is None and search.origin is None:
+        for k in search.extra_heights:
+            h = heights[0] + k * r_max
+            out += [_Option(h, name, rule) for name, rule in _centre_rules(c, search, r_max, h, n, origin,
+                                                                           base_point)[:3]]
+    return out
+
+
+_FEWER = {"pose": "position", "planar": "planar_position"}
+
+
+def _hint(reason, kind):
+    """What to try when the check ``reason`` fails."""
+    fewer = f"the {_FEWER[kind]!r} task (--task {_FEWER[kind]})" if kind in _FEWER else None
+    if reason.startswith(("beyond the reach", "full trajectory")):
+        return "a smaller contour (--max-scale)"
+    if reason.startswith("IK failed"):
+        return "a plane of your own (--placement given --origin X Y Z --plane-x ... --plane-y ...)"
+    if reason.startswith("joint limit"):
+        return fewer or "a plane of your own (--placement given --origin X Y Z ...)"
+    if reason.startswith("near a singularity"):
+        return fewer or "another plane (--plane-x ... --plane-y ...)"
+    return "another master joint (--master)"
+
+
+def _placement_error(robot, contour, kind, tried, failures, search) -> PlacementError:
+    """The report of a search that found nothing: checks most often failed, closest candidates, what to try."""
+    tally = {}
+    for f in failures:
+        tally.setdefault(f.reason, []).append(f)
+    ranked = sorted(tally.items(), key=lambda kv: -len(kv[1]))
+    table = [{"reason": r, "count": len(fs), "example": str(fs[0]), "example_option": fs[0].option}
+             for r, fs in ranked]
+    closest, seen = [], set()
+    for f in sorted(failures, key=lambda f: -f.progress):
+        if f.reason not in seen and len(closest) < 3 and f.progress > 0:
+            seen.add(f.reason)
+            closest.append({"progress": round(float(f.progress), 3), "option": f.option, "reason": f.reason,
+                            "message": str(f)})
+    tips = list(dict.fromkeys(_hint(r, kind) for r in [c["reason"] for c in closest] + [t["reason"] for t in table]))
+    scales = replace(search, min_scale=search.extended_min_scale).scales() if search.extend else search.scales()
+    lines = [f"no placement of contour {contour.name!r} on {robot.name} ({kind} task, master "
+             f"{robot.joint_names[robot.master]!r}): {tried} candidates at scales {scales[-1]:.3g}..{scales[0]:.3g} "
+             "failed. Checks failed most often:"]
+    for t in table[:4]:
+        lines.append(f"  {t['reason']}: {t['count']} (e.g. {t['example']})")
+    if len(table) > 4:
+        lines.append(f"  {len(table) - 4} more: " + ", ".join(f"{t['reason']} ({t['count']})" for t in table[4:]))
+    if closest:
+        lines.append("Closest candidates (share of the path that passed, then the check that failed):")
+        lines += [f"  {c['progress']:.0%}: {c['option']}; then {c['message']}" for c in closest]
+    lines.append("Try: " + "; ".join(tips) if tips else "Try another master joint, task or plane")
+    return PlacementError("\n".join(lines), contour.name, robot.name, tried, table, closest, tips)

@@ -287,7 +287,8 @@ def prepare(config: StudyConfig, contour_name, robot=None, placement: PlacementR
     placed = placement or config.place(robot, contour)
     trajectory = placed.trajectory
     if trajectory is None:
-        trajectory = JointTrajectory(robot, placed.contour, placed.task, replace(config.ik, theta0=placed.theta0))
+        ik = replace(config.ik, theta0=placed.theta0, elbow=placed.elbow or config.ik.elbow)
+        trajectory = JointTrajectory(robot, placed.contour, placed.task, ik)
     reference = PositionDomainReference(trajectory, margin=config.lookup_margin,
                                         merge_segments=config.merge_segments)
     gains, info = config.case_gains(robot, placed.contour, trajectory)

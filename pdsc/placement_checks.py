@@ -1,0 +1,201 @@
+"""The checks a placed contour must pass (:mod:`pdsc.placement`), each raising a tallied failure.
+
+Along the joint path: inverse kinematics succeeds, the joints stay inside their
+limits, the task Jacobian stays away from singularities, the master moves
+monotonically inside every segment, no slave races the master (bounded
+|dq_s/dq_m|), and the slaves do not push the master back
+(:func:`master_inertia_ratio`). :func:`coarse_check` runs them on a few nodes
+a segment (a candidate of the search), :func:`full_check` on the study's own
+trajectory and position-domain reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ContourError, PdscError
+from .kinematics import Planar3R, ik_dls, ik_planar_3r
+from .reference import PositionDomainReference
+from .trajectory import JointTrajectory
+
+
+class Failure(Exception):
+    """A candidate that fails a check; ``reason`` is the tally key."""
+
+    def __init__(self, reason, message, progress=0.0, option=""):
+        super().__init__(message)
+        self.reason = reason
+        self.progress = progress  # fraction of the path checked before it failed: 1 = failed the full check
+        self.option = option  # the candidate: scale, plane height, centre, tool, IK start
+
+
+def ik_method(robot, task, ik):
+    if ik.method != "auto":
+        return ik.method
+    try:
+        Planar3R.of(robot, task)
+    except PdscError:
+        return "dls"
+    return "closed_form"
+
+
+def limit_clearance(robot, theta, lo, hi, margin, where):
+    """Smallest clearance from the limits along ``theta`` (N, nv); raises Failure if below ``margin``."""
+    clear = np.minimum(theta - lo, hi - theta)
+    worst = np.unravel_index(np.argmin(clear), clear.shape)
+    c = float(clear[worst])
+    if c < margin:
+        j = worst[1]
+        raise Failure(f"joint limit of {robot.joint_names[j]!r}",
+                       f"joint {robot.joint_names[j]!r} reaches {theta[worst]:.4f} rad {where}, limits "
+                       f"[{lo[j]:.4f}, {hi[j]:.4f}] (margin {margin} rad)")
+    return c
+
+
+def relative_rate(robot, d1, where, limit):
+    """Largest |dq_s/dq_m| over joint-path derivatives ``d1`` (N, nv); raises Failure above ``limit``."""
+    m, sl = robot.master, robot.slaves
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.abs(d1[:, sl] / d1[:, [m]])
+    rel = np.where(np.isnan(rel), 0.0, rel)
+    i, j = np.unravel_index(np.argmax(rel), rel.shape)
+    if rel[i, j] > limit:
+        raise Failure("slaves race the master",
+                       f"|dq_s/dq_m| of {robot.joint_names[sl[j]]!r} reaches {rel[i, j]:.3g} {where} (limit {limit:g})")
+    return float(rel[i, j])
+
+
+def master_inertia_ratio(robot, theta, d1) -> np.ndarray:
+    """``(M_mm + M_ms q_s') / M_mm`` at joint angles ``theta`` (N, nv) along path tangents ``d1`` (N, nv).
+
+    Why it matters: the slaves' derivative action Kds e_s' / 1 = Kds (q_s' qd_m - qd_s) / w
+    (Eq. 13, w the regularised master rate, about v_min at a start) is a velocity
+    servo of gain Kds / w, far faster than the arm, that holds qd_s = q_s' qd_m. The
+    torques it applies push the master back through the inertia coupling M_ms: with
+    the slaves so held, the master moves as a body of inertia ``M_mm + M_ms q_s'``.
+    Where that is negative the servo's fast mode is unstable, at a rate of order
+    Kds / (w M) (UR10's epitrochoid at the first candidate: ratio -1.09, an
+    eigenvalue of +1.1e6 1/s at the start, divergence in 40 us). In formulas:
+    the servo's fast dynamics are ``z' = -(W_ss - q_s' W_ms) (Kds / w) z`` for
+    z = qd_s - q_s' qd_m and W = M^-1, and ``det(W_ss - q_s' W_ms) = det(W) (M_mm + M_ms q_s')``
+    (Jacobi's identity for the row operation taking qd to z), so a negative ratio
+    leaves it an eigenvalue of the wrong sign.
+
+    Returns the ratio per row; rows where the master does not move (d1_m = 0) give +inf.
+    """
+    theta, d1 = np.atleast_2d(theta), np.atleast_2d(d1)
+    m = robot.master
+    out = np.full(len(theta), np.inf)
+    for i, (th, d) in enumerate(zip(theta, d1)):
+        if abs(d[m]) < 1e-12:
+            continue
+        M = pin.crba(robot.model, robot.data, robot.configuration(th))
+        row = np.concatenate([M[:m, m], M[m, m:]])  # crba fills the upper triangle
+        out[i] = (row @ d) / (row[m] * d[m])
+    return out
+
+
+def master_inertia(robot, theta, d1, where, limit):
+    """Smallest :func:`master_inertia_ratio` along the rows; raises Failure below ``limit``."""
+    ratio = master_inertia_ratio(robot, theta, d1)
+    i = int(np.argmin(ratio))
+    if ratio[i] < limit:
+        raise Failure("slaves push the master back",
+                       f"master inertia left by the slaves (M_mm + M_ms q_s') / M_mm = {ratio[i]:.3g} {where} "
+                       f"(limit {limit:g}): the position-domain loops would be unstable")
+    return float(ratio[i])
+
+
+def _flow_rate(robot, task, seg, u, theta):
+    s = seg.path(np.array([u]))
+    return np.linalg.lstsq(task.jacobian(robot, theta), task.desired(s.p[0], s.dp[0], s.ddp[0])[0], rcond=None)[0]
+
+
+def _next_node(robot, task, seg, u0, u1, pose, theta):
+    """The joint path's next node, found as :class:`JointTrajectory` finds it.
+
+    A redundant arm follows the minimum-norm flow theta' = J^+ p'(u) (one RK4
+    step, then DLS to the IK tolerance), any other arm DLS warm-started from the
+    previous node: a candidate that passes here lands on the same IK branch as the
+    study's trajectory.
+    """
+    if task.dim < robot.nv:
+        h = u1 - u0
+        k1 = _flow_rate(robot, task, seg, u0, theta)
+        k2 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k1)
+        k3 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k2)
+        k4 = _flow_rate(robot, task, seg, u1, theta + h * k3)
+        theta = theta + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ik_dls(robot, task, pose[None], theta)[0]
+
+
+def coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
+    """Quick check on a few nodes a segment: IK, limits, singular values, master direction.
+
+    Returns the start angles; raises Failure at the first violation.
+    """
+    u = np.linspace(0.0, 1.0, search.coarse_nodes)
+    samples = [seg.path(u) for seg in contour.segments]
+    if method == "closed_form":
+        try:
+            thetas = ik_planar_3r(Planar3R.of(robot, task), np.concatenate([s.p for s in samples]), ik.elbow)
+        except ContourError as exc:
+            raise Failure("IK failed", str(exc)) from None
+        thetas = thetas.reshape(len(samples), len(u), robot.nv)
+    theta = np.asarray(theta0, dtype=float)
+    for k, (seg, s) in enumerate(zip(contour.segments, samples)):
+        sign = 0
+        for i in range(len(u)):
+            try:
+                theta, sign = _coarse_node(robot, task, search, lo, hi, method, thetas if method == "closed_form"
+                                           else None, seg, s, u, k, i, theta, sign)
+            except Failure as exc:
+                exc.progress = (k + i / len(u)) / len(samples)
+                raise
+    return thetas[0, 0] if method == "closed_form" else np.asarray(theta0, dtype=float)
+
+
+def _coarse_node(robot, task, search, lo, hi, method, thetas, seg, s, u, k, i, theta, sign):
+    """The checks of :func:`coarse_check` at node ``i`` of segment ``k``: the node's angles and master direction."""
+    if method == "closed_form":
+        theta = thetas[k, i]
+    elif i > 0:
+        try:
+            theta = _next_node(robot, task, seg, u[i - 1], u[i], s.p[i], theta)
+        except ContourError:
+            raise Failure("IK failed", f"IK fails in segment {k + 1} at (x, y) = ({s.p[i, 0]:.4f}, "
+                                        f"{s.p[i, 1]:.4f})") from None
+    where = f"in segment {k + 1}"
+    limit_clearance(robot, theta[None], lo, hi, search.limit_margin, where)
+    J = task.jacobian(robot, theta)
+    sv = np.linalg.svd(J, compute_uv=False)[-1]
+    if sv < search.min_singular_value:
+        raise Failure("near a singularity", f"task Jacobian singular value {sv:.3g} {where}")
+    d1 = np.linalg.lstsq(J, task.desired(s.p[i], s.dp[i], s.ddp[i])[0], rcond=None)[0]
+    relative_rate(robot, d1[None], where, search.max_relative_rate)
+    master_inertia(robot, theta, d1, where, search.min_master_inertia)
+    if 0 < i < len(u) - 1:
+        now = int(np.sign(d1[robot.master]))
+        if sign and now != sign:
+            raise Failure("master reverses in a segment",
+                           f"master joint {robot.joint_names[robot.master]!r} reverses {where}")
+        sign = now or sign
+    return theta, sign
+
+
+def full_check(robot, contour, task, theta0, ik, search, lo, hi, lookup_margin, sv_floor):
+    """The study's own trajectory and position-domain reference, then limits and singular values on every node."""
+    traj = JointTrajectory(robot, contour, task, replace(ik, theta0=tuple(float(x) for x in theta0)))
+    PositionDomainReference(traj, margin=lookup_margin)
+    for k, (_, th, d1, _) in enumerate(traj.nodes):
+        relative_rate(robot, d1, f"in segment {k + 1}", search.max_relative_rate)
+        master_inertia(robot, th, d1, f"in segment {k + 1}", search.min_master_inertia)
+    nodes = np.concatenate([th for _, th, _, _ in traj.nodes])
+    clearance = limit_clearance(robot, nodes, lo, hi, search.limit_margin, "along the path")
+    sv = min(np.linalg.svd(task.jacobian(robot, th), compute_uv=False)[-1] for th in nodes)
+    if sv < sv_floor:
+        raise Failure("near a singularity", f"task Jacobian singular value {sv:.3g} along the path")
+    return traj, float(sv), float(clearance)
