@@ -76,6 +76,11 @@ class PlacementError(ContourError):
         self.closest = list(closest)
         self.suggestions = list(suggestions)
 
+    def __reduce__(self):
+        # Raised in a worker process and pickled back to the parent.
+        return (type(self), (str(self), self.contour, self.robot, self.candidates, self.failures, self.closest,
+                             self.suggestions))
+
     def to_dict(self) -> dict:
         return {"contour": self.contour, "robot": self.robot, "candidates": self.candidates,
                 "failures": self.failures, "closest": self.closest, "suggestions": self.suggestions,

@@ -233,7 +233,10 @@ class PlacementSearch:
         Fixed scale: the search only positions the contour (and ``"given"``
         placement uses it; default 1 there).
     max_scale, min_scale, scale_factor : float
-        Scales tried, from ``max_scale`` down by ``scale_factor`` to ``min_scale``.
+        Scales tried, from ``max_scale`` down by ``scale_factor`` to ``min_scale``;
+        the first pass of the search stops at ``first_min_scale``, the extended one
+        (``extend``) goes on to ``min_scale``.
+    first_min_scale : float
     refine_steps : int
         Bisection steps between the largest passing scale of the grid and the next
         larger one.
@@ -252,10 +255,10 @@ class PlacementSearch:
         contours on the paper's arm stay above 0.12.
     limit_margin : float
         Clearance (rad) kept from the joint limits.
-    min_master_inertia : float
-        Smallest ratio ``(M_mm + M_ms q_s') / M_mm`` accepted along the path: the
-        master's inertia as the position-domain loops leave it (see
-        :func:`master_inertia_ratio`); at or below 0 those loops are unstable.
+    min_servo_margin : float
+        Smallest stability margin of the slaves' velocity servo accepted along the
+        path (:func:`pdsc.placement_checks.servo_margin`); below 0 the
+        position-domain loops diverge.
     max_relative_rate : float
         Largest |dq_s/dq_m| (Eq. 1) accepted along the path. Where it is large the
         master hardly moves while a slave does, and the position-domain loops, whose
@@ -282,8 +285,6 @@ class PlacementSearch:
         End-effector axes ("x", "-x", "y", ...) put along the plane's normal (then
         held) as further tool orientations (``"pose"`` and ``"planar"`` tasks on a
         spatial arm).
-    extended_min_scale : float
-        Smallest scale of the extended search.
     max_extra_candidates : int
         Candidates the extended search may add (its cost bound).
     """
@@ -293,7 +294,8 @@ class PlacementSearch:
     heights: tuple | None = None
     scale: float | None = None
     max_scale: float = 1.0
-    min_scale: float = 0.05
+    min_scale: float = 0.01
+    first_min_scale: float = 0.05
     scale_factor: float = 0.8
     refine_steps: int = 3
     duration_power: float = 0.0
@@ -303,7 +305,7 @@ class PlacementSearch:
     min_singular_value: float = 0.02
     limit_margin: float = 0.02
     max_relative_rate: float = 25.0
-    min_master_inertia: float = 0.05
+    min_servo_margin: float = 1e-3
     full_turn_unlimited: bool = True
     tool: tuple | None = None
     seeds: int = 12
@@ -311,7 +313,6 @@ class PlacementSearch:
     extend: bool = True
     extra_heights: tuple = (-0.15, 0.15, -0.45, 0.45)
     tool_axes: tuple = ("-z", "z", "-x", "x", "-y", "y")
-    extended_min_scale: float = 0.01
     max_extra_candidates: int = 150
 
     def __post_init__(self):
@@ -322,9 +323,6 @@ class PlacementSearch:
             raise ContourError(f"placement search: scale_factor must be in (0, 1); got {self.scale_factor}")
         if self.scale is not None and not self.scale > 0:
             raise ContourError(f"placement search: scale must be > 0; got {self.scale}")
-        if not 0 < self.extended_min_scale <= self.min_scale:
-            raise ContourError(f"placement search: need 0 < extended_min_scale <= min_scale; got "
-                               f"{self.extended_min_scale}, {self.min_scale}")
         bad = [a for a in self.tool_axes if a not in _AXES]
         if bad:
             raise ContourError(f"placement search: unknown tool axis {bad[0]!r}; choose from {', '.join(_AXES)}")
@@ -450,8 +448,8 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     more candidates): the other elbow branch of a closed-form IK, tool
     orientations with one end-effector axis along the plane's normal (``"pose"``
     and ``"planar"`` tasks on a spatial arm), other plane heights
-    (``search.extra_heights`` times the reach about the first), and scales below
-    ``search.min_scale`` down to ``search.extended_min_scale``.
+    (``search.extra_heights`` times the reach about the first), and the first
+    candidates at scales below ``search.first_min_scale``, down to ``search.min_scale``.
 
     The end-effector orientation: for the ``"planar"`` and ``"pose"`` tasks on a
     spatial arm, the tool orientation is first the one the arm has where the IK of
@@ -504,15 +502,17 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     c = contour_centre(contour)
     base_tool = np.eye(3) if search.tool is None else np.asarray(search.tool, dtype=float)
     lo, hi = effective_limits(robot, search.full_turn_unlimited)
+    free = ~np.isfinite(lo) & ~np.isfinite(hi)
     rng = np.random.default_rng(search.rng_seed)
     seeds = [home_angles(robot)] + [robot.random_angles(rng) for _ in range(search.seeds - 1)]
     base_point = robot.model.jointPlacements[1].translation
-    failures = []
+    failures, scales_tried = [], set()
     tried = 0
 
     def attempt(opt: _Option, s, full):
         nonlocal tried
         tried += 1
+        scales_tried.add(s)
         label = opt.label(s)
         scaled = scale_contour(contour, s, c, search.duration_power) if s != 1.0 else contour
         o = origin + opt.height * n + R[:, :2] @ (opt.centre_of(s) - c)
@@ -528,7 +528,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
         start = scaled.pose(np.array([0.0])).p[0]
         derive_tool = (method == "dls" and not planar and kind in ("planar", "pose") and search.tool is None
                        and opt.tool is None)
-        closest = None
+        closest, starts = None, []
         for g, guess in enumerate(seeds if method == "dls" else seeds[:1]):
             coarse_passed = False
             try:
@@ -540,6 +540,12 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
                     except ContourError:
                         raise Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
                                                                 f"({start[0]:.4f}, {start[1]:.4f})") from None
+                    # Guesses that land on a start already checked (up to turns of unlimited
+                    # joints, which no check sees) would fail the same way.
+                    key = np.where(free, np.mod(at_start, 2 * np.pi), at_start)
+                    if any(np.allclose(key, k, rtol=0, atol=1e-7) for k in starts):
+                        continue
+                    starts.append(key)
                     if derive_tool:
                         R_tool = _tool_at(robot, plane, at_start, start[2])
                         task_k = Task(kind, replace(plane, tool=_nested(R_tool)))
@@ -562,7 +568,7 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
             fail.option = label + (f", IK start guess {g + 1}" if method == "dls" else "")
             if closest is None or fail.progress > closest.progress:
                 closest = fail
-        raise closest
+        raise closest  # at least the first guess was checked
 
     best, best_opt = None, None
 
@@ -584,16 +590,16 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
 
     rules = [_centre_rules(c, search, r_max, h, n, origin, base_point) for h in heights]
     first = [_Option(h, name, rule) for h, hr in zip(heights, rules) for name, rule in hr]
-    run(first, search.scales())
+    grid = search.scales()
+    floor = max(search.first_min_scale, search.min_scale) * (1 - 1e-12)
+    run(first, [s for s in grid if s >= floor])
     if best is None and search.extend and search.scale is None:
-        extended = replace(search, min_scale=search.extended_min_scale).scales()
         more = _extra_options(robot, search, kind, ik, planar, heights, r_max, c, n, origin, base_point)
-        run(more, extended, until=tried + search.max_extra_candidates)
-        smaller = [s for s in extended if s < search.min_scale * (1 - 1e-12)]
-        if best is None and smaller:
-            run(first, smaller)
+        run(more, grid, until=tried + search.max_extra_candidates)
+        if best is None:
+            run(first, [s for s in grid if s < floor])
     if best is None:
-        raise _placement_error(robot, contour, kind, tried, failures, search)
+        raise _placement_error(robot, contour, kind, tried, failures, scales_tried)
     if search.scale is None and best.scale < search.max_scale:
         lo_s, hi_s = best.scale, min(best.scale / search.scale_factor, search.max_scale)
         for _ in range(search.refine_steps):
@@ -710,7 +716,7 @@ def _hint(reason, kind):
     return "another master joint (--master)"
 
 
-def _placement_error(robot, contour, kind, tried, failures, search) -> PlacementError:
+def _placement_error(robot, contour, kind, tried, failures, scales) -> PlacementError:
     """The report of a search that found nothing: checks most often failed, closest candidates, what to try."""
     tally = {}
     for f in failures:
@@ -725,16 +731,14 @@ def _placement_error(robot, contour, kind, tried, failures, search) -> Placement
             closest.append({"progress": round(float(f.progress), 3), "option": f.option, "reason": f.reason,
                             "message": str(f)})
     tips = list(dict.fromkeys(_hint(r, kind) for r in [c["reason"] for c in closest] + [t["reason"] for t in table]))
-    scales = replace(search, min_scale=search.extended_min_scale).scales() if search.extend else search.scales()
     lines = [f"no placement of contour {contour.name!r} on {robot.name} ({kind} task, master "
-             f"{robot.joint_names[robot.master]!r}): {tried} candidates at scales {scales[-1]:.3g}..{scales[0]:.3g} "
-             "failed. Checks failed most often:"]
-    for t in table[:4]:
-        lines.append(f"  {t['reason']}: {t['count']} (e.g. {t['example']})")
+             f"{robot.joint_names[robot.master]!r}): {tried} candidates failed, scales {min(scales):.3g}.."
+             f"{max(scales):.3g}", "checks failed most often (candidates), with an example:"]
+    lines += [f"  {t['reason']} ({t['count']}): {t['example']}" for t in table[:4]]
     if len(table) > 4:
-        lines.append(f"  {len(table) - 4} more: " + ", ".join(f"{t['reason']} ({t['count']})" for t in table[4:]))
+        lines.append("  also " + ", ".join(f"{t['reason']} ({t['count']})" for t in table[4:]))
     if closest:
-        lines.append("Closest candidates (share of the path that passed, then the check that failed):")
-        lines += [f"  {c['progress']:.0%}: {c['option']}; then {c['message']}" for c in closest]
-    lines.append("Try: " + "; ".join(tips) if tips else "Try another master joint, task or plane")
+        lines.append("closest candidates (share of the path that passed the checks):")
+        lines += [f"  {c['progress']:.0%}: {c['option']} -> {c['message']}" for c in closest]
+    lines.append("try " + "; or ".join(tips))
     return PlacementError("\n".join(lines), contour.name, robot.name, tried, table, closest, tips)

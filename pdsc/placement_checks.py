@@ -3,8 +3,7 @@
 Along the joint path: inverse kinematics succeeds, the joints stay inside their
 limits, the task Jacobian stays away from singularities, the master moves
 monotonically inside every segment, no slave races the master (bounded
-|dq_s/dq_m|), and the slaves do not push the master back
-(:func:`master_inertia_ratio`). :func:`coarse_check` runs them on a few nodes
+|dq_s/dq_m|), and the slaves' velocity servo is stable (:func:`servo_margin`). :func:`coarse_check` runs them on a few nodes
 a segment (a candidate of the search), :func:`full_check` on the study's own
 trajectory and position-domain reference.
 """
@@ -68,45 +67,54 @@ def relative_rate(robot, d1, where, limit):
     return float(rel[i, j])
 
 
-def master_inertia_ratio(robot, theta, d1) -> np.ndarray:
-    """``(M_mm + M_ms q_s') / M_mm`` at joint angles ``theta`` (N, nv) along path tangents ``d1`` (N, nv).
+def servo_margin(robot, theta, d1) -> np.ndarray:
+    """Stability margin of the slaves' velocity servo at joint angles ``theta`` (N, nv) along path tangents ``d1``.
 
-    Why it matters: the slaves' derivative action Kds e_s' / 1 = Kds (q_s' qd_m - qd_s) / w
-    (Eq. 13, w the regularised master rate, about v_min at a start) is a velocity
-    servo of gain Kds / w, far faster than the arm, that holds qd_s = q_s' qd_m. The
-    torques it applies push the master back through the inertia coupling M_ms: with
-    the slaves so held, the master moves as a body of inertia ``M_mm + M_ms q_s'``.
-    Where that is negative the servo's fast mode is unstable, at a rate of order
-    Kds / (w M) (UR10's epitrochoid at the first candidate: ratio -1.09, an
-    eigenvalue of +1.1e6 1/s at the start, divergence in 40 us). In formulas:
-    the servo's fast dynamics are ``z' = -(W_ss - q_s' W_ms) (Kds / w) z`` for
-    z = qd_s - q_s' qd_m and W = M^-1, and ``det(W_ss - q_s' W_ms) = det(W) (M_mm + M_ms q_s')``
-    (Jacobi's identity for the row operation taking qd to z), so a negative ratio
-    leaves it an eigenvalue of the wrong sign.
+    Why it matters: the slaves' derivative action Kds e_s' = Kds (q_s' qd_m - qd_s) / w
+    (Eq. 13, w the regularised master rate, v_min at a start) is a velocity servo
+    of gain Kds / w, far faster than the arm, that holds qd_s = q_s' qd_m. For
+    z = qd_s - q_s' qd_m and W = M^-1 its fast dynamics are
 
-    Returns the ratio per row; rows where the master does not move (d1_m = 0) give +inf.
+        z' = -P (Kds / w) z,    P = W_ss - q_s' W_ms,
+
+    stable only if every eigenvalue of P Kds has a positive real part. By Jacobi's
+    identity ``det P = det(W) (M_mm + M_ms q_s')``: where the slaves so held leave
+    the master a negative inertia M_mm + M_ms q_s', pushing it back harder than its
+    own inertia resists, P has an eigenvalue of the wrong sign and the loop diverges
+    at a rate of order Kds / (w M) (UR10's epitrochoid at the search's first
+    candidate: M_mm + M_ms q_s' = -1.35 kg m^2, an eigenvalue of +1.1e6 1/s at the
+    start, divergence in 40 us). With two or more slaves a positive master inertia
+    is not enough, so the whole spectrum is checked.
+
+    **Reading**: Kds is not known when a contour is placed (the gains follow from
+    the trajectory); the check takes it proportional to diag(M_ss), the shape of
+    the gain rule's (:mod:`pdsc.tuning`), and returns min Re eig(P diag(M_ss)),
+    dimensionless (where q_s' = 0 it is eig(W_ss diag(M_ss)) > 0). Rows where the
+    master does not move (d1_m = 0) give +inf.
     """
     theta, d1 = np.atleast_2d(theta), np.atleast_2d(d1)
-    m = robot.master
+    m, s = robot.master, robot.slaves
     out = np.full(len(theta), np.inf)
     for i, (th, d) in enumerate(zip(theta, d1)):
         if abs(d[m]) < 1e-12:
             continue
         M = pin.crba(robot.model, robot.data, robot.configuration(th))
-        row = np.concatenate([M[:m, m], M[m, m:]])  # crba fills the upper triangle
-        out[i] = (row @ d) / (row[m] * d[m])
+        M = np.triu(M) + np.triu(M, 1).T  # Pinocchio < 4 fills only the upper triangle
+        W = np.linalg.inv(M)
+        P = W[np.ix_(s, s)] - np.outer(d[s] / d[m], W[m, s])
+        out[i] = np.linalg.eigvals(P * np.diag(M)[s]).real.min()
     return out
 
 
-def master_inertia(robot, theta, d1, where, limit):
-    """Smallest :func:`master_inertia_ratio` along the rows; raises Failure below ``limit``."""
-    ratio = master_inertia_ratio(robot, theta, d1)
-    i = int(np.argmin(ratio))
-    if ratio[i] < limit:
-        raise Failure("slaves push the master back",
-                       f"master inertia left by the slaves (M_mm + M_ms q_s') / M_mm = {ratio[i]:.3g} {where} "
-                       f"(limit {limit:g}): the position-domain loops would be unstable")
-    return float(ratio[i])
+def servo_check(robot, theta, d1, where, limit):
+    """Smallest :func:`servo_margin` along the rows; raises Failure below ``limit``."""
+    margin = servo_margin(robot, theta, d1)
+    i = int(np.argmin(margin))
+    if margin[i] < limit:
+        raise Failure("slaves' velocity servo unstable",
+                      f"the slaves' velocity servo has margin {margin[i]:.3g} {where} (limit {limit:g}): the "
+                      "position-domain loops would diverge")
+    return float(margin[i])
 
 
 def _flow_rate(robot, task, seg, u, theta):
@@ -176,7 +184,7 @@ def _coarse_node(robot, task, search, lo, hi, method, thetas, seg, s, u, k, i, t
         raise Failure("near a singularity", f"task Jacobian singular value {sv:.3g} {where}")
     d1 = np.linalg.lstsq(J, task.desired(s.p[i], s.dp[i], s.ddp[i])[0], rcond=None)[0]
     relative_rate(robot, d1[None], where, search.max_relative_rate)
-    master_inertia(robot, theta, d1, where, search.min_master_inertia)
+    servo_check(robot, theta, d1, where, search.min_servo_margin)
     if 0 < i < len(u) - 1:
         now = int(np.sign(d1[robot.master]))
         if sign and now != sign:
@@ -192,7 +200,7 @@ def full_check(robot, contour, task, theta0, ik, search, lo, hi, lookup_margin, 
     PositionDomainReference(traj, margin=lookup_margin)
     for k, (_, th, d1, _) in enumerate(traj.nodes):
         relative_rate(robot, d1, f"in segment {k + 1}", search.max_relative_rate)
-        master_inertia(robot, th, d1, f"in segment {k + 1}", search.min_master_inertia)
+        servo_check(robot, th, d1, f"in segment {k + 1}", search.min_servo_margin)
     nodes = np.concatenate([th for _, th, _, _ in traj.nodes])
     clearance = limit_clearance(robot, nodes, lo, hi, search.limit_margin, "along the path")
     sv = min(np.linalg.svd(task.jacobian(robot, th), compute_uv=False)[-1] for th in nodes)

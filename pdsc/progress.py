@@ -69,6 +69,13 @@ class Progress:
     def enabled(self) -> bool:
         return self._bar is not None
 
+    def set_total(self, total):
+        """Change the number of steps (e.g. when some turn out to be skipped)."""
+        self.total = int(total)
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.refresh()
+
     def update_to(self, done, postfix=None):
         """Advance to ``done`` steps in all (for callbacks that report a running count)."""
         self.update(done - self.n, postfix)
@@ -146,6 +153,9 @@ def study_callback(bar: Progress):
     1
     """
     def callback(done, total, case):
+        if total != bar.total:
+            # Fewer runs than announced: the study skipped contours it could not place.
+            bar.set_total(total)
         bar.update(1, postfix=f"{case.contour} {case.controller}")
         if case.error:
             bar.write(f"{case.contour} {case.controller}: DIVERGED: {case.error}")

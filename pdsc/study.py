@@ -27,7 +27,7 @@ import numpy as np
 
 from .contours import PAPER_CONTOURS, paper_contour
 from .controllers import CONTROLLERS, PSC_COUPLINGS, Gains, MasterRateFloor, gain_preset, make_controller
-from .errors import GainError, PdscError, SimulationError
+from .errors import GainError, PdscError, PlacementError, SimulationError
 from .friction import StribeckFriction
 from .kinematics import TASKS, Task
 from .metrics import compute_metrics
@@ -103,6 +103,10 @@ class StudyConfig:
         Gains (and ``v_min``) tuned per controller and contour kind, for the
         execution model of ``solver`` (continuous, or ``zoh_rate``); they replace
         every other gain source, and a missing entry is an error.
+    strict : bool
+        False (default): a contour that the automatic placement cannot fit is
+        skipped (:attr:`StudyResults.skipped` says why) and the others run. True:
+        the study stops with its :class:`~pdsc.errors.PlacementError`.
     """
 
     contours: tuple = tuple(PAPER_CONTOURS)
@@ -130,6 +134,7 @@ class StudyConfig:
     gain_rule: GainRule = field(default_factory=GainRule)
     gain_overrides: dict | None = None
     tuned: object | None = None
+    strict: bool = False
 
     def __post_init__(self):
         if not self.contours or not self.controllers:
@@ -229,6 +234,7 @@ class StudyConfig:
             "gain_overrides": self.gain_overrides,
             "tuned_gains": None if self.tuned is None else {"file": self.tuned.source,
                                                             "execution": self.execution_name},
+            "strict": self.strict,
         }
 
 
@@ -373,7 +379,7 @@ def _worker_init():
 
 
 def _prepare_worker(args):
-    return prepare(*args)
+    return _prepare_or_skip(*args)
 
 
 def _worker(args):
@@ -429,9 +435,52 @@ def worker_pool(jobs: int) -> ProcessPoolExecutor:
                                initializer=_worker_init)
 
 
+class StudyResults(list):
+    """The runs of a study, a list of :class:`CaseResult`, and the contours it skipped.
+
+    Attributes
+    ----------
+    skipped : dict
+        Contour name -> the :class:`~pdsc.errors.PlacementError` of each contour that
+        no placement fits (empty with ``StudyConfig(strict=True)``, which raises instead).
+    """
+
+    def __init__(self, runs=(), skipped=None):
+        super().__init__(runs)
+        self.skipped = dict(skipped or {})
+
+    def skipped_table(self, examples=2, width=118) -> str:
+        """The skipped contours, a few lines each: the checks that failed most often, an example, what to try."""
+        if not self.skipped:
+            return ""
+        lines = [f"skipped {len(self.skipped)} contour(s) that no placement fits (the full report of each: "
+                 "metadata.json, \"skipped\"):"]
+        for name, exc in self.skipped.items():
+            lines.append(_clip(f"  {name:<12} {exc.candidates} candidates failed; try "
+                               f"{'; '.join(exc.suggestions[:2]) or 'another master joint, task or plane'}", width))
+            for f in exc.failures[:examples]:
+                lines.append(_clip(f"  {'':<12}   {f['reason']} ({f['count']}), e.g. {f['example']}", width))
+        return "\n".join(lines)
+
+
+def _clip(line, width):
+    return line if len(line) <= width else line[:width - 3] + "..."
+
+
+def _prepare_or_skip(config: StudyConfig, contour, robot):
+    """:func:`prepare`, or the :class:`~pdsc.errors.PlacementError` of a contour that no
+    placement fits (raised instead with ``config.strict``)."""
+    try:
+        return prepare(config, contour, robot)
+    except PlacementError as exc:
+        if config.strict:
+            raise
+        return exc
+
+
 def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True, figures_dir=None,
-              robot=None, executor=None) -> list:
-    """Run every (contour, controller) pair of ``config``.
+              robot=None, executor=None) -> "StudyResults":
+    """Run every (contour, controller) pair of ``config`` whose contour can be placed.
 
     Parameters
     ----------
@@ -457,7 +506,10 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
 
     Returns
     -------
-    list of CaseResult, in the order of ``config.contours`` x ``config.controllers``.
+    StudyResults
+        The runs (a list of CaseResult, in the order of ``config.contours`` x
+        ``config.controllers``), and in ``.skipped`` the contours no placement fits
+        (unless ``config.strict``, which raises the first).
 
     Notes
     -----
@@ -468,8 +520,15 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     """
     pairs = [(c, k) for c in config.contours for k in config.controllers]
     robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
+    skipped = {}
+
+    def skip(contour, exc):
+        skipped[contour if isinstance(contour, str) else contour.name] = exc
+        return [i for i, (c, _) in enumerate(pairs) if c != contour]
+
     if config.jobs > 1 and observers_for is None and len(pairs) > 1:
         results = [None] * len(pairs)
+        live = list(range(len(pairs)))
         done = 0
         with (worker_pool(config.jobs) if executor is None else contextlib.nullcontext(executor)) as pool:
             # The contours are placed and prepared in the workers too (a placement search takes
@@ -481,7 +540,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                 for future in finished:
                     kind, key = pending.pop(future)
                     value = future.result()
-                    if kind == "prepared":
+                    if kind == "prepared" and isinstance(value, PlacementError):
+                        live = [i for i in skip(key, value) if i in live]
+                    elif kind == "prepared":
                         runs = sorted((i for i, (c, _) in enumerate(pairs) if c == key),
                                       key=lambda i: -_cost_estimate(value, pairs[i][1]))
                         pending.update({pool.submit(_worker, (config, key, pairs[i][1], value, stability)): ("run", i)
@@ -490,14 +551,20 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                         results[key] = value
                         done += 1
                         if progress:
-                            progress(done, len(pairs), value)
+                            progress(done, len(live), value)
                         cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
                         if figures_dir is not None and all(cases):
                             figures = [_for_figures(c) for c in cases if c.metrics is not None]
                             pending[pool.submit(_figure_worker, (config, figures, figures_dir))] = ("figures", key)
-        return results
-    prepared = {c: prepare(config, c, robot) for c in config.contours}
-    results = []
+        return StudyResults([results[i] for i in live], skipped)
+    prepared = {}
+    for c in config.contours:
+        value = _prepare_or_skip(config, c, robot)
+        if isinstance(value, PlacementError):
+            pairs = [pairs[i] for i in skip(c, value)]
+        else:
+            prepared[c] = value
+    results = StudyResults(skipped=skipped)
     for c, k in pairs:
         obs = observers_for(c, k) if observers_for else ()
         case = _run_with_stability(config, c, k, prepared[c], stability, obs)
@@ -589,6 +656,7 @@ def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
                    for kind in ("linear", "nonlinear")}
                   if all((c.gain_info or {"source": "paper"})["source"] in ("paper", "given") for c in results)
                   else "per run: runs[].gain_derivation"),
+        "skipped": [exc.to_dict() for exc in getattr(results, "skipped", {}).values()],
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
     }
     (out / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))

@@ -3,6 +3,7 @@
 import csv
 import functools
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from pdsc.cli import main
 from pdsc.contours import Contour, paper_contour
 from pdsc.controllers import GAIN_PRESETS, gain_preset, make_controller
 from pdsc.dynamics import gravity, mass_matrix
-from pdsc.errors import ContourError, GainError, RobotModelError
+from pdsc.errors import ContourError, GainError, PlacementError, RobotModelError
 from pdsc.friction import StribeckFriction
 from pdsc.kinematics import Placement, Task
 from pdsc.placement import (PlacementSearch, ScaledSegment, contour_centre, effective_limits, place_contour,
@@ -204,13 +205,27 @@ def test_a_slave_racing_the_master_is_refused():
 
 def test_contours_that_cannot_be_placed_get_a_clear_error():
     twodofs = load_robot("twodofs")
-    # The 0.21 m arm takes the zigzag at about a third of its size, not half.
-    with pytest.raises(ContourError, match=r"no placement of contour 'zigzag' on twodofs \(planar_position task, "
-                                           r"master 'J1'\) at scales 0\.512\.\.1: \d+ candidates failed") as exc:
+    # The 0.21 m arm takes the zigzag at 0.41 of its size, not half.
+    with pytest.raises(PlacementError, match=r"no placement of contour 'zigzag' on twodofs \(planar_position task, "
+                                             r"master 'J1'\): (\d+) candidates failed, scales 0\.512\.\.1\n") as exc:
         place_contour(twodofs, paper_contour("zigzag"), search=PlacementSearch(min_scale=0.5), ik=IK)
-    assert "beyond the reach: " in str(exc.value) and "master reverses in a segment: " in str(exc.value)
-    with pytest.raises(ContourError, match=r"beyond the reach: \d+ \(e\.g\. a point [\d.]+ m from the base, "
-                                           r"reach 0\.211 m\)"):
+    err, text = exc.value, str(exc.value)
+    lines = text.splitlines()
+    assert len(lines) <= 15 and max(map(len, lines)) < 250
+    # Every candidate is counted once, under the check that stopped it; the report leads with the most frequent.
+    counts = [f["count"] for f in err.failures]
+    assert sum(counts) == err.candidates == int(lines[0].split("): ")[1].split()[0])
+    assert counts == sorted(counts, reverse=True)
+    reasons = {f["reason"] for f in err.failures}
+    assert "beyond the reach" in reasons and len(reasons) > 1
+    assert f"  {err.failures[0]['reason']} ({counts[0]}): {err.failures[0]['example']}" in lines
+    assert lines[-1].startswith("try ") and "another master joint (--master)" in lines[-1]
+    # The closest candidates got furthest along the path; each names its scale, height, centre and IK start.
+    assert err.closest and all(0 < c["progress"] <= 1 for c in err.closest)
+    assert all(re.match(r"scale [\d.]+, plane height [+-][\d.]+ m, centre .*, IK start guess \d+$", c["option"])
+               for c in err.closest)
+    with pytest.raises(ContourError, match=r"beyond the reach \(\d+\): a point [\d.]+ m from the base, "
+                                           r"reach 0\.211 m"):
         place_contour(twodofs, paper_contour("zigzag"), search=PlacementSearch(scale=3.0), ik=IK)
     with pytest.raises(ContourError, match=r"the 'pose' task prescribes 6 coordinates; planar_2r has 2 joints"):
         place_contour(load_robot("planar_2r"), paper_contour("zigzag"), kind="pose")

@@ -25,14 +25,25 @@ from ._args import (creatable_dir, finite_float, master_joint, nonnegative_float
 from ._viewer import add_viewer_arguments, close_viewer, viewer
 
 
+EXIT_CODES = """exit status:
+  0  every contour placed and every run finished
+  1  a run diverged or stalled (its error is printed; the results are written)
+  2  an error: bad input, no contour could be placed, or (with --strict) one could not
+  3  some contours were skipped because no placement fits them (a short report is
+     printed, the full one is in metadata.json, "skipped"); the others ran and finished"""
+
+
 def register(sub):
     p = sub.add_parser("study", help="run the paper's simulation study (contours x controllers) and write its results",
                        description="Run the contours x controllers of Ouyang & Pano (2014), Sec. 5, print one table "
                                    "per contour and write summary.csv, metadata.json, stability.json, figures/ and "
-                                   "runs/ to --out.")
+                                   "runs/ to --out.",
+                       epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=creatable_dir, default="results/study", help="output folder (default: results/study)")
     p.add_argument("--jobs", type=positive_int, default=2, help="local worker processes (default 2; 1 with --meshcat)")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--strict", action="store_true",
+                   help="stop at the first contour that no placement fits (default: skip it, run the others, exit 3)")
     add_quiet_argument(p)
     add_run_arguments(p, list(PAPER_CONTOURS))
     add_viewer_arguments(p)
@@ -170,7 +181,8 @@ def config_from_args(args):
                   StribeckFriction(v_smooth=args.friction_smoothing, stribeck_form=args.stribeck_form)),
         jobs=getattr(args, "jobs", 1),
         task=task, placement=args.placement, placement_search=search, task_kind=args.task,
-        gain_source=source, gain_rule=rule, gain_overrides=overrides or None, tuned=tuned)
+        gain_source=source, gain_rule=rule, gain_overrides=overrides or None, tuned=tuned,
+        strict=getattr(args, "strict", False))
 
 
 def _describe_setup(results) -> str:
@@ -219,12 +231,20 @@ def run(args):
             # Figures are drawn as each contour's runs finish (in the workers, when there are some).
             results = run_study(config, study_callback(bar), observers_for,
                                 figures_dir=None if args.no_figures else Path(args.out) / "figures")
-        print(format_tables(results))
-        print(_describe_setup(results))
+        if results:
+            print(format_tables(results))
+            print(_describe_setup(results))
         out = write_outputs(config, results, args.out, figures=False)
+        if results.skipped:
+            print("\n" + results.skipped_table())
+        if not results:
+            raise PdscError(f"no contour could be placed on {config.urdf} (report above; --strict shows the first "
+                            f"in full); metadata.json is in {out}/")
         print(_stability_table(out / "stability.json"))
         print(f"\nwall time {time.perf_counter() - t0:.1f} s; results in {out}/ (summary.csv, metadata.json, "
               f"stability.json, figures/, runs/)")
     finally:
         close_viewer(args, scene)
-    return 1 if any(c.error for c in results) else 0
+    if any(c.error for c in results):
+        return 1
+    return 3 if results.skipped else 0

@@ -1,0 +1,47 @@
+"""``pdsc arms``: the registry table (every named arm, its placements, gains and contour errors)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..contours import PAPER_CONTOURS
+from ..controllers import CONTROLLERS
+from ..progress import add_quiet_argument, progress_bar
+from ..robot import REGISTRY
+from ..study import StudyConfig
+
+
+def register(sub):
+    p = sub.add_parser("arms", help="the registry table: each named arm's placements, gains and contour errors",
+                       description="Run the study (pdsc study --urdf NAME, without its figures and stability "
+                                   "section) on every arm of the registry and print, as Markdown tables, each "
+                                   "arm's joints, master, task, the scale at which each contour places, the range "
+                                   "of the gains' Kp and each controller's mean contour error on each placed "
+                                   "contour. Exit status 0, or 1 if a run diverged.")
+    p.add_argument("--arm", nargs="+", choices=list(REGISTRY), default=list(REGISTRY),
+                   help="arms of the registry (default: all)")
+    p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=list(PAPER_CONTOURS))
+    p.add_argument("--controller", nargs="+", choices=list(CONTROLLERS), default=list(CONTROLLERS))
+    p.add_argument("--t-end", type=float, default=None, help="cut every run at this time (a quick table)")
+    p.add_argument("--jobs", type=int, default=1, help="local worker processes per arm (default 1)")
+    p.add_argument("--json", default=None, metavar="FILE", help="also write the table as JSON records")
+    add_quiet_argument(p)
+    p.set_defaults(func=run)
+
+
+def run(args):
+    from ..arms import registry_table
+    total = len(args.arm) * len(args.contour) * len(args.controller)
+    with progress_bar(total, "pdsc arms", enabled=not args.quiet) as bar:
+        def progress(arm, done, n, case):
+            bar.update(1, postfix=f"{arm} {case.contour} {case.controller}")
+            if case.error:
+                bar.write(f"{arm} {case.contour} {case.controller}: DIVERGED: {case.error}")
+        table = registry_table(args.arm, args.contour, args.controller, args.t_end, StudyConfig(jobs=args.jobs),
+                               progress)
+    print(table.to_markdown())
+    if args.json:
+        frame = table.to_frame()
+        Path(args.json).write_text(json.dumps(frame.to_dict(orient="records"), indent=1, default=str))
+    return 1 if any(r.diverged for r in table.rows) else 0
