@@ -305,7 +305,7 @@ class PlacementSearch:
     min_singular_value: float = 0.02
     limit_margin: float = 0.02
     max_relative_rate: float = 25.0
-    min_servo_margin: float = 1e-3
+    min_servo_margin: float = 0.0
     full_turn_unlimited: bool = True
     tool: tuple | None = None
     seeds: int = 12
