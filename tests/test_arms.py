@@ -204,8 +204,11 @@ def test_a_study_runs_the_contours_that_place_and_reports_the_others(tmp_path, c
 
 
 def test_study_help_documents_the_exit_codes(capsys):
-    with pytest.raises(SystemExit):
-        main(["study", "--help"])
+    try:
+        code = main(["study", "--help"])
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 0
     text = capsys.readouterr().out
     for code in ("0  every contour placed", "1  a run diverged", "2  an error", "3  some contours were skipped"):
         assert code in text
