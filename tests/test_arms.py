@@ -178,9 +178,9 @@ def test_pdsc_arms_prints_the_table_of_the_underlying_objects(tmp_path, capsys):
 # ------------------------------------------------------------------ a study that finishes
 def test_a_study_runs_the_contours_that_place_and_reports_the_others(tmp_path, capsys):
     out = tmp_path / "study"
-    args = ["study", "--urdf", "twodofs", "--controller", "PDSC", "--t-end", "0.05", "--no-figures", "--jobs", "1",
-            "--quiet"]
-    assert main(args + ["--contour", "zigzag", "epitrochoid", "--out", str(out)]) == 3
+    args = ["study", "--urdf", "twodofs", "--controller", "PDSC", "--t-end", "0.05", "--no-figures", "--quiet"]
+    # Two workers: the contours are placed in them, and the placement's report comes back.
+    assert main(args + ["--contour", "zigzag", "epitrochoid", "--jobs", "2", "--out", str(out)]) == 3
     text = capsys.readouterr().out
     report = text[text.index("skipped 1 contour(s)"):].split("\n\n")[0].splitlines()
     assert 2 <= len(report) <= 15 and all(len(line) <= 118 for line in report)
@@ -197,7 +197,7 @@ def test_a_study_runs_the_contours_that_place_and_reports_the_others(tmp_path, c
     assert skip["closest"] and skip["message"].startswith("no placement of contour 'epitrochoid' on twodofs")
     # --strict stops at the first contour that cannot be placed: exit 2, the full report, nothing written.
     strict = tmp_path / "strict"
-    assert main(args + ["--contour", "epitrochoid", "zigzag", "--strict", "--out", str(strict)]) == 2
+    assert main(args + ["--contour", "epitrochoid", "zigzag", "--strict", "--jobs", "1", "--out", str(strict)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("pdsc study: error: no placement of contour 'epitrochoid' on twodofs")
     assert 5 <= len(err.splitlines()) <= 15 and not (strict / "summary.csv").exists()
