@@ -213,8 +213,12 @@ def _conclusion_blocks(comparison, claims, summaries):
             items.append(f"Without {what} (a diagnostic) the contour errors are ×{diag[key]['lo']:.2g}–"
                          f"{diag[key]['hi']:.2g} of the defaults' ({diag[key]['n_lower']} of {diag[key]['n_cases']} "
                          f"cases lower).")
+    for s in summaries:
+        if s["failed"]:
+            items.append(f"Under {s['key']} ({s['setting']}) some runs could not be made: {s['failed'][0]}"
+                         + (f" (and {len(s['failed']) - 1} more)" if len(s["failed"]) > 1 else "") + ".")
     return [("h", 2, "Conclusion"), ("ul", items),
-            ("p", "The paper does not state the readings of the table above (the floor on the master's rate, "
+            ("p", "The paper does not state these readings (the floor on the master's rate, "
                   "the friction's smoothing, the PSC law, the sampling of the statistics, the lookup outside a "
                   "segment), and its numbers depend on them by the factors shown; where a claim does not hold, the "
                   "measurements point to those choices and do not settle which the authors made.")]
