@@ -539,7 +539,13 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:
                     kind, key = pending.pop(future)
-                    value = future.result()
+                    try:
+                        value = future.result()
+                    except BaseException:
+                        # Fail as the serial study does, without running what is still queued.
+                        for queued in pending:
+                            queued.cancel()
+                        raise
                     if kind == "prepared" and isinstance(value, PlacementError):
                         live = [i for i in skip(key, value) if i in live]
                     elif kind == "prepared":
