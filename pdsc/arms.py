@@ -112,7 +112,7 @@ class RegistryTable:
 def arm_row(arm: str, config: StudyConfig = StudyConfig(), progress=None) -> ArmRow:
     """Run ``config``'s study on registry arm ``arm`` and sum it up as an :class:`ArmRow`."""
     cfg = replace(config, urdf=arm)
-    return summarize(cfg, run_study(cfg, progress))
+    return summarize(cfg, run_study(cfg, progress, stability=False))
 
 
 def summarize(config: StudyConfig, results) -> ArmRow:

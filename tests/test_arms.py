@@ -27,7 +27,7 @@ EARLY = StudyConfig(ik=IK, t_end=0.1)
 @pytest.fixture(scope="module")
 def early_runs():
     """Each registry arm x each paper contour that places x the four controllers, for the first 0.1 s."""
-    return {arm: run_study(replace(EARLY, urdf=arm)) for arm in REGISTRY}
+    return {arm: run_study(replace(EARLY, urdf=arm), stability=False) for arm in REGISTRY}
 
 
 # About 2 minutes of CPU for the 11 arms; the timeout is for a machine shared with other work.
@@ -154,7 +154,7 @@ def test_pdsc_arms_prints_the_table_of_the_underlying_objects(tmp_path, capsys):
         robot = load_robot(arm)
         head, *errors = rows[arm]
         assert head[1:4] == [str(robot.nv), f"`{robot.joint_names[robot.master]}`", default_task_kind(robot)]
-        runs = run_study(replace(config, urdf=arm))
+        runs = run_study(replace(config, urdf=arm), stability=False)
         row = summarize(replace(config, urdf=arm), runs)
         for i, c in enumerate(contours):
             placed = [case for case in runs if case.contour == c]
