@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from ..contours import PAPER_CONTOURS
 from ..controllers import CONTROLLERS
 from ..progress import add_quiet_argument, progress_bar
 from ..robot import REGISTRY
 from ..study import StudyConfig
+from ._args import positive_float, positive_int, writable_file
 
 
 def register(sub):
@@ -23,9 +23,9 @@ def register(sub):
                    help="arms of the registry (default: all)")
     p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=list(PAPER_CONTOURS))
     p.add_argument("--controller", nargs="+", choices=list(CONTROLLERS), default=list(CONTROLLERS))
-    p.add_argument("--t-end", type=float, default=None, help="cut every run at this time (a quick table)")
-    p.add_argument("--jobs", type=int, default=1, help="local worker processes per arm (default 1)")
-    p.add_argument("--json", default=None, metavar="FILE", help="also write the table as JSON records")
+    p.add_argument("--t-end", type=positive_float, default=None, help="cut every run at this time (a quick table)")
+    p.add_argument("--jobs", type=positive_int, default=1, help="local worker processes per arm (default 1)")
+    p.add_argument("--json", type=writable_file, default=None, metavar="FILE", help="also write the table as JSON records")
     add_quiet_argument(p)
     p.set_defaults(func=run)
 
@@ -43,5 +43,6 @@ def run(args):
     print(table.to_markdown())
     if args.json:
         frame = table.to_frame()
-        Path(args.json).write_text(json.dumps(frame.to_dict(orient="records"), indent=1, default=str))
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(frame.to_dict(orient="records"), indent=1, default=str))
     return 1 if any(r.diverged for r in table.rows) else 0
