@@ -143,8 +143,10 @@ def run_one(key, config: StudyConfig, callback=None, executor=None) -> StudyRun:
     t0 = time.perf_counter()
     cases, results = {}, []
     step = (lambda done, total, case: callback(case)) if callback else None
+    skipped = {}
     try:
         results = run_study(config, step, stability=False, executor=executor)
+        skipped.update(getattr(results, "skipped", {}))
     except PdscError:
         # Study by study failed; contour by contour, to keep what can run and say why the rest cannot.
         for contour in config.contours:
@@ -157,9 +159,16 @@ def run_one(key, config: StudyConfig, callback=None, executor=None) -> StudyRun:
                         callback(None)
                 continue
             results.extend(part)
+            skipped.update(getattr(part, "skipped", {}))
     for case in results:
         cases[(case.contour, case.controller)] = _case_stats(case)
-    order = [(c, k) for c in config.contours for k in config.controllers]
+    # Contours the study skipped (no placement fits them) are recorded with the reason.
+    for name, exc in skipped.items():
+        for k in config.controllers:
+            cases[(name, k)] = (np.nan, np.nan, np.nan, f"not run: {exc}")
+            if callback:
+                callback(None)
+    order = [(c if isinstance(c, str) else c.name, k) for c in config.contours for k in config.controllers]
     cases = {pair: cases[pair] for pair in order}
     return StudyRun(key, cases, results, time.perf_counter() - t0, config.readings())
 

@@ -171,3 +171,15 @@ def test_unknown_reading_is_an_error_naming_the_choices(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "pdsc", "reproduce", "--out", str(tmp_path), "--reading", "bogus"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "unknown reading 'bogus'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_skipped_contours_are_recorded_with_their_reason(monkeypatch):
+    from pdsc import reproduce as rp
+    from pdsc.errors import PdscError
+    from pdsc.study import StudyResults
+    monkeypatch.setattr(rp, "run_study", lambda config, step, stability, executor: StudyResults(
+        [], {"zigzag": PdscError("no placement fits")}))
+    steps = []
+    run = rp.run_one("x", StudyConfig(contours=("zigzag",)), steps.append)
+    assert list(run.cases) == [("zigzag", k) for k in CONTROLLERS] and steps == [None] * 4
+    assert all(np.isnan(v[0]) and v[3] == "not run: no placement fits" for v in run.cases.values())
