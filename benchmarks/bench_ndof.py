@@ -1,6 +1,6 @@
 """How the cost of one simulated second grows with the number of joints.
 
-Run: ``.venv/bin/python benchmarks/bench_ndof.py [--t-end 2] [--repeat 2]``.
+Run: ``.venv/bin/python benchmarks/bench_ndof.py [--t-end 2] [--repeat 2] [--engine native]``.
 Every arm follows the zigzag (automatic placement, gains from the inertia rule
 on every arm, the 3-link one included, so that only the arm changes), for
 ``--t-end`` simulated seconds and each of the four controllers. Printed per
@@ -15,6 +15,7 @@ trajectory. All measured in this one invocation.
 import argparse
 import time
 
+from pdsc.simulation import SolverOptions
 from pdsc.study import StudyConfig, prepare, run_case
 
 CONTROLLERS = ("TDC-PD", "PSC", "PDC-PD", "PDSC")
@@ -27,12 +28,14 @@ def main():
     ap.add_argument("--t-end", type=float, default=2.0, help="simulated seconds per run (default 2)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per case; the fastest counts (default 2)")
     ap.add_argument("--arms", nargs="+", default=list(PLANAR + SPATIAL))
+    ap.add_argument("--engine", default="native", choices=["native", "python"])
     args = ap.parse_args()
 
     rows, setup = [], {}
     for urdf in args.arms:
         # planar_3r is the bundled (the paper's) arm, here on the rule's gains like the others.
-        config = StudyConfig(urdf=urdf, contours=("zigzag",), t_end=args.t_end, gain_source="rule")
+        config = StudyConfig(urdf=urdf, contours=("zigzag",), t_end=args.t_end, gain_source="rule",
+                             solver=SolverOptions(engine=args.engine))
         t0 = time.perf_counter()
         case = prepare(config, "zigzag")
         setup[urdf] = (case.robot.nv, time.perf_counter() - t0, case.placement.scale, case.placement.task.kind)
@@ -46,7 +49,8 @@ def main():
             rows.append((urdf, case.robot.nv, k, st["wall_time"] / best.t[-1], st["steps"], st["rhs_evaluations"],
                          st["wall_time"] / max(st["rhs_evaluations"], 1), best.status))
     ref = {k: next((r[3] for r in rows if r[0] == "planar_3r" and r[2] == k), float("nan")) for k in CONTROLLERS}
-    print(f"zigzag, {args.t_end:g} s simulated per run, best of {args.repeat}; ratio = wall per simulated second "
+    print(f"{args.engine} engine; zigzag, {args.t_end:g} s simulated per run, best of {args.repeat}; "
+          "ratio = wall per simulated second "
           "over the 3-link arm's, same controller\n")
     print(f"{'arm':<11} {'nv':>3} {'controller':<8} {'wall/sim s':>10} {'ratio':>6} {'steps':>6} {'rhs evals':>9} "
           f"{'us/eval':>7} status")

@@ -1,6 +1,6 @@
 """Sweep throughput (runs per minute): serially in-process, and on 1 and 2 local Dask workers.
 
-Run: ``.venv/bin/python benchmarks/bench_sweep.py [--t-end 1.0] [--payloads 0 0.5 1 2]``.
+Run: ``.venv/bin/python benchmarks/bench_sweep.py [--t-end 1.0] [--payloads 0 0.5 1 2] [--engine native]``.
 The sweep is the four controllers x the payload levels on the zigzag, cut at
 ``--t-end`` (default 1 s simulated per run), each configuration into a fresh
 results folder. Printed per configuration: the cluster's start-up time (not
@@ -21,10 +21,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--t-end", type=float, default=1.0, help="simulated seconds per run (default 1)")
     ap.add_argument("--payloads", type=float, nargs="+", default=[0.0, 0.5, 1.0, 2.0])
+    ap.add_argument("--engine", default="native", choices=["native", "python"])
     args = ap.parse_args()
     from dask.distributed import Client, LocalCluster
 
-    spec = SweepSpec.from_dict({"name": "bench", "base": {"contour": "zigzag", "t_end": args.t_end},
+    spec = SweepSpec.from_dict({"name": "bench", "base": {"contour": "zigzag", "t_end": args.t_end,
+                                                               "engine": args.engine},
                                 "grid": {"controller": ["TDC-PD", "PSC", "PDC-PD", "PDSC"],
                                          "payload_mass": args.payloads}})
     n = len(spec.runs)
@@ -44,7 +46,8 @@ def main():
             rows.append((f"Dask LocalCluster, {workers} worker(s)", startup, time.perf_counter() - t0, out))
             client.close()
             cluster.close()
-    print(f"{n} runs (4 controllers x {len(args.payloads)} payloads, zigzag, {args.t_end:g} s simulated each)\n")
+    print(f"{n} runs (4 controllers x {len(args.payloads)} payloads, zigzag, {args.t_end:g} s simulated each, "
+          f"{args.engine} engine)\n")
     print(f"{'configuration':<32} {'start-up [s]':>12} {'sweep [s]':>10} {'runs/min':>9} {'speed-up vs 1':>14}"
           f" {'sum of run wall times [s]':>26}")
     one = next(r[2] for r in rows if "1 worker" in r[0])

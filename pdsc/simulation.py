@@ -12,6 +12,10 @@ carrying what was logged.
 
 An optional zero-order-hold mode samples the controller at a fixed rate, to
 show why a 1 kHz ZOH controller with these gains is unstable.
+
+This module's loop is the *Python engine*: the readable reference, and the engine
+of any controller written in Python. :func:`simulate` runs the same loop compiled
+(the *native engine*, :mod:`pdsc.native`) by default.
 """
 
 from __future__ import annotations
@@ -24,12 +28,17 @@ import pinocchio as pin
 from scipy.integrate import BDF, LSODA, Radau
 from scipy.optimize import brentq
 
+from . import native
 from .errors import SimulationError
 from .friction import StribeckFriction
 from .kinematics import ee_positions
 from .validation import check_choice, check_number, optional, positive
 
 SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+ENGINES = ("native", "python")
+NATIVE_INTEGRATORS = ("radau5", "rosenbrock4")
+#: Samples per ``on_log`` call of the native engine.
+NATIVE_LOG_CHUNK = 50
 
 
 @dataclass(frozen=True)
@@ -39,6 +48,9 @@ class SolverOptions:
     Parameters
     ----------
     method : {"Radau", "BDF", "LSODA"}
+        The scipy solver of the Python engine. The native engine replaces Radau
+        (by ``native_integrator``); another method runs on the Python engine, and
+        the result's ``stats`` say so.
     rtol, atol : float
         Solver tolerances. The default is chosen so that every reported statistic
         changes by less than 0.5 % when both are tightened 100x (a test checks this).
@@ -57,6 +69,15 @@ class SolverOptions:
         between samples (zero-order hold) instead of acting in continuous time. A
         controller's internal state (PSC's integral coupling) keeps integrating
         continuously between samples: the hold is of the torque only.
+    engine : {"native", "python"}
+        ``"native"``: the compiled closed loop (:mod:`pdsc.native`); ``"python"``:
+        this module's scipy loop, the readable reference and the engine of a
+        controller written in Python (a run the native engine does not reproduce
+        falls back to it, see :func:`simulate`).
+    native_integrator : {"radau5", "rosenbrock4"}
+        The native engine's integrator: ``"radau5"``, scipy's Radau (Hairer's
+        RADAU5) ported to C++, the default because it measures better (README,
+        "Speed"), or Boost.Odeint's ``"rosenbrock4"``.
     """
 
     method: str = "Radau"
@@ -68,6 +89,8 @@ class SolverOptions:
     max_error: float = 1.0
     max_steps: int = 2_000_000
     zoh_rate: float | None = None
+    engine: str = "native"
+    native_integrator: str = "radau5"
 
     def __post_init__(self):
         check_choice("solver", self.method, SOLVERS)
@@ -76,6 +99,8 @@ class SolverOptions:
         object.__setattr__(self, "max_steps", check_number("solver option max_steps", self.max_steps, low=1,
                                                            integer=True))
         object.__setattr__(self, "zoh_rate", optional(positive, "solver option zoh_rate", self.zoh_rate))
+        check_choice("engine", self.engine, ENGINES)
+        check_choice("native integrator", self.native_integrator, NATIVE_INTEGRATORS)
 
     def tightened(self, factor=100.0) -> "SolverOptions":
         return replace(self, rtol=self.rtol / factor, atol=self.atol / factor)
@@ -216,13 +241,43 @@ def _settle_mode(controller, t, theta):
     return g
 
 
+def _divergence(robot, trajectory, options, t, x):
+    """Why the state ``x`` at ``t`` counts as diverged (None if it does not): the message."""
+    nv = robot.nv
+    th, thd = x[:nv], x[nv:2 * nv]
+    if not np.all(np.isfinite(x)):
+        return f"the state is not finite at t = {t:.6f} s"
+    if np.abs(thd).max() > options.max_velocity:
+        j = int(np.abs(thd).argmax())
+        return (f"joint {robot.joint_names[j]!r} reached {thd[j]:.3g} rad/s at t = {t:.6f} s "
+                f"(limit {options.max_velocity:g}); state theta = {np.array2string(th, precision=5)}")
+    err = trajectory.at(t)[0] - th
+    if np.abs(err).max() > options.max_error:
+        j = int(np.abs(err).argmax())
+        return (f"joint {robot.joint_names[j]!r} is {err[j]:.3g} rad off its desired angle at t = {t:.6f} s "
+                f"(limit {options.max_error:g}); state theta = {np.array2string(th, precision=5)}")
+    return None
+
+
+def _stalled(t, theta, why):
+    return f"the solver stopped at t = {t:.6f} s: {why}; state theta = {np.array2string(theta, precision=5)}"
+
+
 def simulate(robot, controller, trajectory, friction=StribeckFriction(), options: SolverOptions = SolverOptions(),
              observers=(), t_end=None, raise_on_failure=True) -> SimulationResult:
     """Run the closed loop from rest on the desired initial configuration.
 
+    The loop runs on ``options.engine``: ``"native"`` (default, the compiled loop of
+    :mod:`pdsc.native`, integrated by ``options.native_integrator``) or ``"python"``
+    (this module's scipy loop, ``options.method``). A run the native engine does not
+    reproduce, such as a controller written in Python, runs on the Python engine;
+    ``stats["engine"]`` says which engine ran and ``stats["engine_reason"]`` why it
+    is not the one asked for.
+
     Parameters
     ----------
     robot : Robot
+        The plant (with :class:`pdsc.perturbations.ModelError`, the perturbed one).
     controller : pdsc.controllers.Controller
     trajectory : pdsc.trajectory.JointTrajectory
         The desired motion (also logged beside the actual one).
@@ -230,8 +285,9 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
     options : SolverOptions
     observers : sequence
         Objects with ``on_start(robot, desired_path_world, label)``,
-        ``on_log(t, theta)`` (called with each new chunk of logged samples) and
-        ``on_finish(t, theta)``.
+        ``on_log(t, theta)`` (called with each new chunk of logged samples; the
+        native engine hands its log over after the run, :data:`NATIVE_LOG_CHUNK`
+        samples at a time) and ``on_finish(t, theta)``.
     t_end : float, optional
         Stop earlier than the contour's end.
     raise_on_failure : bool
@@ -242,19 +298,80 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
     -------
     SimulationResult
     """
-    loop = ClosedLoop(robot, controller, friction)
     nv, nz = robot.nv, controller.n_internal
     t_end = trajectory.duration if t_end is None else positive("t_end", t_end)
     th0, _, _ = trajectory.at(0.0)
     x0 = np.concatenate([th0, np.zeros(nv), np.zeros(nz)])
     t_log = np.arange(0.0, t_end + 0.5 / options.log_rate, 1.0 / options.log_rate)
     t_log = t_log[t_log <= t_end + 1e-12]
-    X = np.full((len(t_log), len(x0)), np.nan)
-    TAU = np.full((len(t_log), nv), np.nan)
+    # The references are C2 in time within a contour segment but not across (a master
+    # reversal switches the lookup): both engines restart the solver at each boundary.
+    b = trajectory.contour.boundaries
+    windows = [0.0] + [float(x) for x in b[1:-1] if x < t_end] + [t_end]
     for obs in observers:
         obs.on_start(robot, ee_positions(robot, trajectory.sample(np.linspace(0, t_end, 2000))[0]), controller.name)
-
     wall0 = time.perf_counter()
+    engine, reason = options.engine, None
+    if engine == "native":
+        try:
+            spec = native.pack(robot, controller, trajectory, friction, options, x0, t_log, windows)
+        except native.NativeUnsupported as exc:
+            engine, reason = "python", str(exc)
+    if engine == "native":
+        X, TAU, status, message, t_last, x_last, stats = _run_native(robot, trajectory, options, spec)
+        n = len(X)
+        # The compiled run is over before an observer could see it grow: hand the log
+        # over in chunks, so that a paced viewer (``realtime``) still plays it live.
+        for i in range(0, n, NATIVE_LOG_CHUNK):
+            for obs in observers:
+                obs.on_log(t_log[i:min(i + NATIVE_LOG_CHUNK, n)], X[i:i + NATIVE_LOG_CHUNK, :nv])
+    else:
+        X, TAU, status, message, t_last, x_last, stats = _run_python(
+            robot, controller, trajectory, friction, options, observers, x0, t_log, windows)
+        n = stats.pop("n_logged")
+    stats.update(wall_time=time.perf_counter() - wall0, t_end=float(t_last), rtol=options.rtol, atol=options.atol,
+                 engine=engine)
+    if reason:
+        stats["engine_reason"] = reason
+    if status != "ok":
+        message = f"{controller.name} on {trajectory.contour.name}: {message}"
+    theta_d, theta_dot_d, _ = trajectory.sample(t_log[:n])
+    result = SimulationResult(
+        t=t_log[:n], theta=X[:n, :nv], theta_dot=X[:n, nv:2 * nv], tau=TAU[:n], z=X[:n, 2 * nv:],
+        theta_d=theta_d, theta_dot_d=theta_dot_d, controller=controller.name, contour=trajectory.contour.name,
+        status=status, message=message, stats=stats)
+    for obs in observers:
+        obs.on_finish(result.t, result.theta)
+    if status != "ok" and raise_on_failure:
+        raise SimulationError(message, t_last, x_last, result)
+    return result
+
+
+def _run_native(robot, trajectory, options, spec):
+    out = native.run(spec)
+    nv = robot.nv
+    failure, t_f, x_f = out["failure"], out["t_fail"], out["x_fail"]
+    status, message = "ok", ""
+    if failure in ("not_finite", "velocity", "error"):
+        status, message = "diverged", _divergence(robot, trajectory, options, t_f, x_f)
+    elif failure == "stalled":
+        status, message = "stalled", _stalled(t_f, x_f[:nv], out["solver_message"])
+    elif failure == "max_steps":
+        status, message = "stalled", f"{out['steps']} solver steps by t = {t_f:.6f} s (max_steps)"
+    elif failure == "zoh_failed":
+        status, message = "diverged", f"the solver failed at t = {t_f:.6f} s"
+    stats = {"steps": out["steps"], "rhs_evaluations": out["rhs_evaluations"],
+             "jacobian_evaluations": out["jacobian_evaluations"], "events": out["events"],
+             "method": options.native_integrator, "integrator": options.native_integrator}
+    return out["X"], out["tau"], status, message, out["t_last"], out["x_last"], stats
+
+
+def _run_python(robot, controller, trajectory, friction, options, observers, x0, t_log, windows):
+    loop = ClosedLoop(robot, controller, friction)
+    nv = robot.nv
+    t_end = windows[-1]
+    X = np.full((len(t_log), len(x0)), np.nan)
+    TAU = np.full((len(t_log), nv), np.nan)
     status, message, n_logged, n_steps = "ok", "", 0, 0
 
     def log_until(t_hi, sol, tau_held=None):
@@ -272,29 +389,13 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
                 obs.on_log(t_log[start:n_logged], X[start:n_logged, :nv])
 
     def check(t, x):
-        th, thd, _ = loop.split(x)
-        if not np.all(np.isfinite(x)):
-            return f"the state is not finite at t = {t:.6f} s"
-        if np.abs(thd).max() > options.max_velocity:
-            j = int(np.abs(thd).argmax())
-            return (f"joint {robot.joint_names[j]!r} reached {thd[j]:.3g} rad/s at t = {t:.6f} s "
-                    f"(limit {options.max_velocity:g}); state theta = {np.array2string(th, precision=5)}")
-        err = trajectory.at(t)[0] - th
-        if np.abs(err).max() > options.max_error:
-            j = int(np.abs(err).argmax())
-            return (f"joint {robot.joint_names[j]!r} is {err[j]:.3g} rad off its desired angle at t = {t:.6f} s "
-                    f"(limit {options.max_error:g}); state theta = {np.array2string(th, precision=5)}")
-        return None
+        return _divergence(robot, trajectory, options, t, x)
 
     log_until(0.0, None)
     Solver = SOLVERS[options.method]
     controller.reset()
     if options.zoh_rate is None:
         jac = loop.jacobian if options.analytic_jacobian else None
-        # The references are C2 in time within a contour segment but not across (a
-        # master reversal switches the lookup): the solver restarts at each boundary.
-        b = trajectory.contour.boundaries
-        windows = [0.0] + [float(x) for x in b[1:-1] if x < t_end] + [t_end]
         t, x = 0.0, x0
         for w_end in windows[1:]:
             while status == "ok" and t < w_end - 1e-12:
@@ -305,8 +406,7 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
                     msg = solver.step()
                     n_steps += 1
                     if solver.status == "failed":
-                        status, message = "stalled", (f"the solver stopped at t = {solver.t:.6f} s: {msg}; "
-                                                      f"state theta = {np.array2string(solver.y[:nv], precision=5)}")
+                        status, message = "stalled", _stalled(solver.t, solver.y[:nv], msg)
                         break
                     sol = solver.dense_output()
                     g = controller.switching_surface(solver.t, solver.y[:nv])
@@ -355,19 +455,6 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
             x, t = solver.y, solver.t
         x_last, t_last = x, t
 
-    n = n_logged
-    if status != "ok":
-        message = f"{controller.name} on {trajectory.contour.name}: {message}"
-    theta_d, theta_dot_d, _ = trajectory.sample(t_log[:n])
-    result = SimulationResult(
-        t=t_log[:n], theta=X[:n, :nv], theta_dot=X[:n, nv:2 * nv], tau=TAU[:n], z=X[:n, 2 * nv:],
-        theta_d=theta_d, theta_dot_d=theta_dot_d, controller=controller.name, contour=trajectory.contour.name,
-        status=status, message=message,
-        stats={"steps": n_steps, "rhs_evaluations": loop.nfev, "jacobian_evaluations": loop.njev,
-               "wall_time": time.perf_counter() - wall0, "t_end": float(t_last), "method": options.method,
-               "rtol": options.rtol, "atol": options.atol})
-    for obs in observers:
-        obs.on_finish(result.t, result.theta)
-    if status != "ok" and raise_on_failure:
-        raise SimulationError(message, t_last, x_last, result)
-    return result
+    stats = {"steps": n_steps, "rhs_evaluations": loop.nfev, "jacobian_evaluations": loop.njev,
+             "method": options.method, "integrator": f"scipy {options.method}", "n_logged": n_logged}
+    return X, TAU, status, message, t_last, x_last, stats

@@ -69,7 +69,7 @@ from .metrics import compute_metrics
 from .perturbations import (SATURATIONS, VELOCITY_ESTIMATES, BandLimitedNoise, Measurement, ModelError,
                             NoiseDisturbance, Perturbation, Quantizer, SineDisturbance, StepDisturbance, TorqueLimit)
 from .robot import PLANAR_NAME, REGISTRY
-from .simulation import SOLVERS, SolverOptions, simulate
+from .simulation import ENGINES, SOLVERS, SolverOptions, simulate
 from .study import POSITION_DOMAIN, StudyConfig, prepare
 from .trajectory import IKOptions
 from .validation import check_number
@@ -143,7 +143,8 @@ class RunParams:
     friction_scale: float = _param(1.0, "float", "", "factor on the plant's dry friction f_c, f_s", bounds=NONNEGATIVE)
     viscous_scale: float = _param(1.0, "float", "", "factor on the plant's viscous friction b", bounds=NONNEGATIVE)
     seed: int = _param(0, "int", "", "seed of every random signal of the run", bounds=NONNEGATIVE)
-    method: str = _param(SolverOptions.method, "str", "", "ODE solver", tuple(SOLVERS))
+    engine: str = _param(SolverOptions.engine, "str", "", "closed-loop engine", ENGINES)
+    method: str = _param(SolverOptions.method, "str", "", "ODE solver of the python engine", tuple(SOLVERS))
     rtol: float = _param(SolverOptions.rtol, "float", "", "solver relative tolerance", bounds=POSITIVE)
     atol: float = _param(SolverOptions.atol, "float", "", "solver absolute tolerance", bounds=POSITIVE)
     max_steps: int = _param(SolverOptions.max_steps, "int", "", "solver steps after which a run is 'stalled'",
@@ -217,7 +218,8 @@ class RunParams:
                                    self.friction_scale, self.viscous_scale))
 
     def solver(self) -> SolverOptions:
-        return SolverOptions(method=self.method, rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
+        return SolverOptions(method=self.method, rtol=self.rtol, atol=self.atol, max_steps=self.max_steps,
+                             engine=self.engine)
 
 
 def _coerce(f, value, where):

@@ -150,6 +150,7 @@ def test_metadata(study):
     assert r["master_rate_floor"]["v_min_rad_s"] == V_MIN
     assert r["psc_coupling"] == "proportional"
     assert (r["solver"]["method"], r["solver"]["rtol"], r["solver"]["atol"]) == ("Radau", 1e-6, 1e-8)
+    assert (r["solver"]["engine"], r["solver"]["native_integrator"]) == ("native", "radau5")
     assert r["t_end"] == T_END
     for kind in ("linear", "nonlinear"):
         assert meta["gains"][kind] == gain_preset(kind).to_dict()
@@ -158,6 +159,7 @@ def test_metadata(study):
     for (c, k), run in runs.items():
         assert run["status"] == "ok" and run["error"] is None
         assert run["wall_time_s"] > 0 and run["solver_stats"]["steps"] > 0
+        assert (run["solver_stats"]["engine"], run["solver_stats"]["integrator"]) == ("native", "radau5")
         kind = "linear" if c in ("zigzag", "diamond") else "nonlinear"
         desc = run["controller_description"]
         expected_B = [0.0, 0.0, 0.0] if k == "PDC-PD" else list(gain_preset(kind).B)

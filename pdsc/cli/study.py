@@ -16,7 +16,7 @@ from ..friction import NoFriction, StribeckFriction
 from ..kinematics import TASKS, Placement, Task
 from ..placement import PlacementSearch
 from ..progress import add_quiet_argument, progress_bar, study_callback
-from ..simulation import SolverOptions
+from ..simulation import ENGINES, SolverOptions
 from ..study import StudyConfig
 from ..trajectory import IKOptions
 from ..tuning import GainRule
@@ -59,7 +59,10 @@ def add_run_arguments(p, contours):
                    help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled 3R arm)")
     p.add_argument("--ee-frame", default=None)
     p.add_argument("--master", type=master_joint, default=0, help="master joint: index (0-based) or name")
-    p.add_argument("--method", default="Radau", choices=["Radau", "BDF", "LSODA"])
+    p.add_argument("--engine", default=SolverOptions.engine, choices=list(ENGINES),
+                   help="closed-loop engine: the compiled loop (native) or the scipy reference loop (python)")
+    p.add_argument("--method", default="Radau", choices=["Radau", "BDF", "LSODA"],
+                   help="scipy solver of the python engine (another than Radau runs on the python engine)")
     p.add_argument("--rtol", type=positive_float, default=SolverOptions.rtol)
     p.add_argument("--atol", type=positive_float, default=SolverOptions.atol)
     p.add_argument("--v-min", type=positive_float, default=MasterRateFloor.v_min,
@@ -173,7 +176,7 @@ def config_from_args(args):
     return StudyConfig(
         contours=tuple(args.contour), controllers=tuple(args.controller), urdf=args.urdf, ee_frame=args.ee_frame,
         master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol,
-                                                 zoh_rate=args.rate),
+                                                 zoh_rate=args.rate, engine=args.engine),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
         ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end,
         lookup_margin=args.lookup_margin, merge_segments=args.merge_segments, gravity=not args.no_gravity,

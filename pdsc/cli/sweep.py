@@ -28,6 +28,8 @@ def register(sub):
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--params", action="store_true", help="list the sweep parameters and exit")
     add_quiet_argument(p)
+    p.add_argument("--engine", default=None, choices=["native", "python"],
+                   help="closed-loop engine of the runs, as the spec's base 'engine' (default: the spec's, else native)")
     p.set_defaults(func=run)
 
 
@@ -54,6 +56,9 @@ def run(args):
     if args.workers is not None and (args.scheduler or args.serial):
         raise PdscError("--workers sizes the local cluster; it does not go with --scheduler or --serial")
     spec = SweepSpec.from_file(args.spec)
+    if args.engine:
+        spec = SweepSpec.from_dict({**spec.raw, "base": {**spec.raw.get("base", {}), "engine": args.engine}},
+                                   spec.source)
     out = args.out or validation.creatable_dir(f"results/sweeps/{spec.name}", "--out")
     varied = spec.varied()
     where = ("serially" if args.serial else f"on the Dask scheduler at {args.scheduler}" if args.scheduler

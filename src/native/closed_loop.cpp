@@ -1,0 +1,145 @@
+// The plant on Pinocchio's C++ API and the controller (see closed_loop.hpp).
+#include "closed_loop.hpp"
+
+#include <stdexcept>
+
+#include <pinocchio/algorithm/aba-derivatives.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/serialization.hpp>
+
+#include "perturbations.hpp"
+
+namespace pdsc {
+
+namespace {
+pinocchio::Model load(const std::string& text) {
+  pinocchio::Model m;
+  m.loadFromString(text);
+  return m;
+}
+}  // namespace
+
+struct ClosedLoop::Impl {
+  explicit Impl(const RunSpec& s)
+      : spec(s), model(load(s.model)), data(model), nv(model.nv),
+        ctrl(s.law, s.perturbation, s.trajectory, s.reference.segments.empty() ? nullptr : &s.reference, model.nv),
+        nz(ctrl.n_internal()), nx(2 * nv + nz), q0(pinocchio::neutral(model)), q(model.nq), tau(nv), u(nv),
+        F(nv), dF(nv), A(nv, nv), D(nv, nv), Z(nv, nz), zq(nz, nv), zv(nz, nv), zz(nz, nz), Minv(nv, nv),
+        zrate(nz) {}
+
+  const RunSpec& spec;
+  pinocchio::Model model;
+  pinocchio::Data data;
+  Eigen::Index nv;
+  Controller ctrl;
+  Eigen::Index nz, nx;
+  Eigen::VectorXd q0, q, tau, u, F, dF;
+  Eigen::MatrixXd A, D, Z, zq, zv, zz, Minv;
+  Eigen::VectorXd zrate;
+};
+
+ClosedLoop::ClosedLoop(const RunSpec& spec) : impl_(std::make_unique<Impl>(spec)) {}
+ClosedLoop::~ClosedLoop() = default;
+
+Eigen::Index ClosedLoop::nv() const { return impl_->nv; }
+Eigen::Index ClosedLoop::nx() const { return impl_->nx; }
+
+void ClosedLoop::rhs(double t, const Eigen::VectorXd& x, Eigen::VectorXd& dx) {
+  ++nfev;
+  Impl& m = *impl_;
+  const Eigen::Index nv = m.nv, nz = m.nz;
+  const auto th = x.head(nv), thd = x.segment(nv, nv), z = x.tail(nz);
+  if (held_) m.tau = *held_;
+  else m.ctrl.torque(t, th, thd, z, m.tau);
+  pinocchio::integrate(m.model, m.q0, th, m.q);
+  m.spec.friction.torque(thd, m.F);
+  m.u = m.tau - m.F;
+  pinocchio::aba(m.model, m.data, m.q, thd, m.u);
+  dx.resize(m.nx);
+  dx.head(nv) = thd;
+  dx.segment(nv, nv) = m.data.ddq;
+  if (nz) m.ctrl.internal_rate(t, th, thd, z, dx.tail(nz));
+}
+
+void ClosedLoop::jacobian(double t, const Eigen::VectorXd& x, Eigen::MatrixXd& J) {
+  ++njev;
+  Impl& m = *impl_;
+  const Eigen::Index nv = m.nv, nz = m.nz;
+  const auto th = x.head(nv), thd = x.segment(nv, nv), z = x.tail(nz);
+  if (held_) m.tau = *held_;
+  else m.ctrl.torque(t, th, thd, z, m.tau, &m.A, &m.D, &m.Z);
+  pinocchio::integrate(m.model, m.q0, th, m.q);
+  m.spec.friction.torque(thd, m.F);
+  m.spec.friction.derivative(thd, m.dF);
+  m.u = m.tau - m.F;
+  pinocchio::computeABADerivatives(m.model, m.data, m.q, thd, m.u);
+  m.Minv = m.data.Minv.triangularView<Eigen::Upper>();
+  m.Minv.triangularView<Eigen::StrictlyLower>() = m.Minv.transpose();
+  J.setZero(m.nx, m.nx);
+  J.block(0, nv, nv, nv).setIdentity();
+  J.block(nv, 0, nv, nv) = m.data.ddq_dq;
+  J.block(nv, nv, nv, nv) = m.data.ddq_dv - m.Minv * m.dF.asDiagonal();
+  if (!held_) {
+    J.block(nv, 0, nv, nv).noalias() += m.Minv * m.A;
+    J.block(nv, nv, nv, nv).noalias() += m.Minv * m.D;
+    if (nz) J.block(nv, 2 * nv, nv, nz).noalias() = m.Minv * m.Z;
+  }
+  if (nz) {
+    m.ctrl.internal_rate(t, th, thd, z, m.zrate, &m.zq, &m.zv, &m.zz);
+    J.block(2 * nv, 0, nz, nv) = m.zq;
+    J.block(2 * nv, nv, nz, nv) = m.zv;
+    J.block(2 * nv, 2 * nv, nz, nz) = m.zz;
+  }
+}
+
+void ClosedLoop::torque(double t, const Eigen::VectorXd& x, Eigen::VectorXd& tau) {
+  Impl& m = *impl_;
+  tau.resize(m.nv);
+  m.ctrl.torque(t, x.head(m.nv), x.segment(m.nv, m.nv), x.tail(m.nz), tau);
+}
+
+bool ClosedLoop::switching_surface(double t, const Eigen::VectorXd& x, double& g) {
+  return impl_->ctrl.switching_surface(t, x.head(impl_->nv), g);
+}
+
+void ClosedLoop::do_switch(double t) { impl_->ctrl.do_switch(t); }
+
+bool ClosedLoop::settle(double t, const Eigen::VectorXd& x, double& g) {
+  while (switching_surface(t, x, g) && g >= 0) do_switch(t);
+  return switching_surface(t, x, g);
+}
+
+// ------------------------------------------------------------------ Probe
+struct Probe::Impl {
+  explicit Impl(const RunSpec& s) : loop(s) {}
+  ClosedLoop loop;
+};
+
+Probe::Probe(const RunSpec& spec) : impl(new Impl(spec)) {}
+Probe::~Probe() { delete impl; }
+
+Eigen::VectorXd Probe::rhs(double t, const Eigen::VectorXd& x) {
+  Eigen::VectorXd dx(impl->loop.nx());
+  impl->loop.rhs(t, x, dx);
+  return dx;
+}
+
+Eigen::MatrixXd Probe::jacobian(double t, const Eigen::VectorXd& x) {
+  Eigen::MatrixXd J(impl->loop.nx(), impl->loop.nx());
+  impl->loop.jacobian(t, x, J);
+  return J;
+}
+
+Eigen::VectorXd Probe::torque(double t, const Eigen::VectorXd& x) {
+  Eigen::VectorXd tau(impl->loop.nv());
+  impl->loop.torque(t, x, tau);
+  return tau;
+}
+
+void Probe::set_pieces(double t, int n_switches) {
+  for (int i = 0; i < n_switches; ++i) impl->loop.do_switch(t);
+}
+
+}  // namespace pdsc
