@@ -52,7 +52,7 @@ def wall_times(arms, jobs_list):
                 cpu0, t0 = children_cpu(), time.perf_counter()
                 proc = subprocess.run(study_command(arm, jobs, out), capture_output=True, text=True)
                 rows.append((arm, jobs, time.perf_counter() - t0, children_cpu() - cpu0, proc.returncode, load))
-                if proc.returncode not in (0, 1):
+                if proc.returncode not in (0, 1, 3):  # 1: a run diverged, 3: contours skipped
                     print(f"  {arm} --jobs {jobs}: exit {proc.returncode}: {proc.stderr.strip()[-300:]}", flush=True)
             print(f"  {arm:<11} --jobs {jobs}: {rows[-1][2]:6.1f} s wall, {rows[-1][3]:6.1f} s CPU, "
                   f"exit {rows[-1][4]}, load average {load:.1f} before", flush=True)
