@@ -748,10 +748,14 @@ class TuneResult:
         import optuna
         from optuna.importance import PedAnovaImportanceEvaluator
         with warnings.catch_warnings():
+            # Optuna's notes that the target is minimised and, with few trials, that the
+            # quantiles coincide (then the importances are equal, as the figure shows).
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            warnings.simplefilter("ignore", UserWarning)
             ax = optuna.visualization.matplotlib.plot_param_importances(
                 self.study, evaluator=PedAnovaImportanceEvaluator(),
-                target=lambda t: t.value if t.user_attrs.get("feasible") else PENALTY)
+                target=lambda t: t.value if t.user_attrs.get("feasible") else PENALTY,
+                target_name=f"objective (infeasible at {PENALTY:g})")
         ax.set_title(f"{self.controller}: parameter importance (PED-ANOVA)")
         return ax
 

@@ -131,9 +131,17 @@ def test_tuned_gains_file_lookup_and_errors(tmp_path):
         tg.lookup("PSC", "linear", "1000Hz")
 
 
-def test_study_cli_reports_a_missing_tuned_file(tmp_path, capsys):
+def test_study_cli_reports_a_missing_tuned_file_or_entry_before_running(tmp_path, capsys):
     assert main(["study", "--gains", f"tuned:{tmp_path / 'x.json'}", "--out", str(tmp_path / "o")]) == 2
     assert "tuned-gains file not found" in capsys.readouterr().err
+    f = tmp_path / "g.json"
+    TunedGains([{"controller": "PDSC", "kinds": ["linear"], "execution": {"name": "continuous"},
+                 "best": {"gains": gain_preset("linear").to_dict(), "v_min": 0.05}}]).save(f)
+    assert main(["study", "--gains", f"tuned:{f}", "--rate", "1000", "--contour", "zigzag", "--controller", "PDSC",
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "has no tuned gains for PDSC on linear contours (1000Hz); it has: PDSC/linear/continuous" in err
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.slow

@@ -173,7 +173,7 @@ def config_from_args(args):
                     B=args.sync_gain, ks_ratio=args.ks_ratio)
     overrides = {name: getattr(args, f"override_{name}") for name in ("Kp", "Kd", "Ks", "B")
                  if getattr(args, f"override_{name}") is not None}
-    return StudyConfig(
+    config = StudyConfig(
         contours=tuple(args.contour), controllers=tuple(args.controller), urdf=args.urdf, ee_frame=args.ee_frame,
         master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol,
                                                  zoh_rate=args.rate, engine=args.engine),
@@ -186,6 +186,12 @@ def config_from_args(args):
         task=task, placement=args.placement, placement_search=search, task_kind=args.task,
         gain_source=source, gain_rule=rule, gain_overrides=overrides or None, tuned=tuned,
         strict=getattr(args, "strict", False))
+    if tuned is not None:  # every run's entry checked before the first run
+        from ..contours import paper_contour
+        for controller in config.controllers:
+            for kind in dict.fromkeys(paper_contour(c).kind for c in config.contours):
+                tuned.lookup(controller, kind, config.execution_name)
+    return config
 
 
 def _describe_setup(results) -> str:
