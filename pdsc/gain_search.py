@@ -443,7 +443,12 @@ class _Runner:
 
     def close(self):
         if self.pool is not None:
-            self.pool.shutdown(cancel_futures=True)
+            # Trials still running are stopped, not awaited: they stay RUNNING in the
+            # storage and are evaluated again, with their parameters, on resume.
+            processes = list((self.pool._processes or {}).values())
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            for proc in processes:
+                proc.terminate()
         if self.client is not None:
             self.client.close()
         if self.cluster is not None:

@@ -33,6 +33,8 @@ def register(sub):
                    help="controller sampled at HZ behind a zero-order hold (default: continuous time)")
     p.add_argument("--all-rate", type=positive_float, default=1000.0, metavar="HZ",
                    help="with --all: the sampled execution model besides continuous time (default 1000)")
+    p.add_argument("--executions", nargs="+", choices=["continuous", "sampled"], default=["continuous", "sampled"],
+                   help="with --all: which execution models to tune (default both)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, metavar="RAD",
                    help="RMS measurement noise on each joint angle (pdsc.perturbations)")
     p.add_argument("--encoder-bits", type=positive_int, default=None, help="encoder quantisation (counts = 2**BITS)")
@@ -63,6 +65,8 @@ def register(sub):
     p.add_argument("--v-min", type=positive_float, default=None, help="v_min of the runs (rad/s; default the study's)")
     p.add_argument("--t-end", type=positive_float, default=None, help="cut every run at this time (s)")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--report", action="store_true",
+                   help="with --all: write table.md from OUT/gains.json without tuning (what is finished)")
     add_quiet_argument(p)
     p.set_defaults(func=run)
 
@@ -98,7 +102,8 @@ def _jobs(args, execution):
     groups = {}
     for c in contours:
         groups.setdefault(paper_contour(c).kind, []).append(c)
-    return [(ctrl, tuple(group), execution(rate)) for rate in (None, args.all_rate)
+    rates = [r for name, r in (("continuous", None), ("sampled", args.all_rate)) if name in args.executions]
+    return [(ctrl, tuple(group), execution(rate)) for rate in rates
             for ctrl in CONTROLLERS for group in groups.values()]
 
 
@@ -109,6 +114,14 @@ def run(args):
     jobs = _jobs(args, execution)
     out = Path(args.out)
     gains_file = out / "gains.json"
+    if args.report:
+        from ..tuned_gains import comparison_table
+        if not args.all:
+            raise PdscError("--report goes with --all")
+        table = comparison_table(TunedGains.load(gains_file).entries, args.trials, args.seed, args.sampler)
+        (out / "table.md").write_text(table)
+        print(table)
+        return 0
     print(f"pdsc tune: {len(jobs)} tuning(s) of {args.trials} trials ({args.sampler}, seed {args.seed}, batch "
           f"{args.batch}, objective {args.objective}); writing to {out}", flush=True)
     t0 = time.perf_counter()
