@@ -7,6 +7,7 @@ The public API, in a flat namespace (see :mod:`pdsc.api`)::
     run = pdsc.run(arm, "zigzag", "PDSC")       # one closed-loop run -> pdsc.Run
     study = pdsc.compare(arm)                   # contours x controllers -> pdsc.Study
     pdsc.check(arm)                             # properties P1-P3 of the dynamics
+    best = pdsc.tune("PDSC", ["zigzag"])        # gains searched with Optuna -> pdsc.gain_search.TuneResult
 
 The modules of the package (``pdsc.robot``, ``pdsc.controllers``, ``pdsc.study``,
 ``pdsc.viz``, ...) are its documented submodules, one per step of the data flow;
@@ -17,6 +18,8 @@ imported on first use.
 from __future__ import annotations
 
 __all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
+# The gain search (pdsc.gain_search), imported on first use like the rest.
+_GAIN_SEARCH = ("tune", "TuneResult", "ExecutionModel", "Objective", "SearchSpace")
 
 
 def __getattr__(name):
@@ -24,6 +27,9 @@ def __getattr__(name):
     if name in __all__:
         from . import api
         return getattr(api, name)
+    if name in _GAIN_SEARCH:
+        from . import gain_search
+        return getattr(gain_search, name)
     if name == "__version__":
         import importlib.metadata
         try:
@@ -34,4 +40,4 @@ def __getattr__(name):
 
 
 def __dir__():
-    return sorted(set(globals()) | set(__all__))
+    return sorted(set(globals()) | set(__all__) | set(_GAIN_SEARCH))
