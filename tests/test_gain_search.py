@@ -176,3 +176,27 @@ def test_two_worker_processes_give_the_trials_of_one():
     one = tune("PDSC", ("zigzag",), workers=1, **kwargs)
     two = tune("PDSC", ("zigzag",), workers=2, **kwargs)
     assert _signature(two) == _signature(one)
+
+
+def test_tune_all_cli_writes_gains_trials_and_table_that_the_study_reads(tmp_path, capsys):
+    import pandas as pd
+    out = tmp_path / "tune"
+    assert main(["tune", "--all", "--contour", "zigzag", "--executions", "continuous", "--trials", "2",
+                 "--batch", "2", "--t-end", "0.2", "--out", str(out), "--no-figures", "-q"]) == 0
+    entries = TunedGains.load(out / "gains.json").entries
+    assert sorted(e["controller"] for e in entries) == sorted(CONTROLLERS)
+    for e in entries:
+        folder = out / "continuous" / f"{e['controller']}_zigzag"
+        trials = pd.read_csv(folder / "trials.csv")
+        assert len(trials) == 2 and trials["start"].iloc[0] and (folder / "optuna.db").is_file()
+        assert pd.read_parquet(folder / "trials.parquet")["value"].tolist() == trials["value"].tolist()
+        assert e["best"]["value"] == trials.loc[trials["feasible"], "value"].min()
+    table = (out / "table.md").read_text()
+    assert all(f"| zigzag | {k} |" in table for k in CONTROLLERS)
+    capsys.readouterr()
+    assert main(["study", "--gains", f"tuned:{out / 'gains.json'}", "--contour", "zigzag", "--controller", "PDSC",
+                 "--t-end", "0.2", "--jobs", "1", "--no-figures", "-q", "--out", str(tmp_path / "study")]) == 0
+    meta = json.loads((tmp_path / "study" / "metadata.json").read_text())
+    pdsc_entry = next(e for e in entries if e["controller"] == "PDSC")
+    assert meta["runs"][0]["gain_derivation"]["source"] == "tuned"
+    assert meta["runs"][0]["gain_derivation"]["gains"] == pdsc_entry["best"]["gains"]
