@@ -61,7 +61,7 @@ def main():
     prepared = {c: prepare(base, c) for c in PAPER_CONTOURS}
     runs = {}
     print(f"{'contour':<12} {'controller':<8} {'engine':<7} {'steps':>7} {'rhs':>8} {'jac':>7} "
-          f"{'loop wall [s]':>13} {'loop cpu [s]':>12}")
+          f"{'loop wall [s]':>13} {'loop cpu [s]':>12} {'run cpu [s]':>11}")
     for c in PAPER_CONTOURS:
         for k in CONTROLLERS:
             for e, config in engines.items():
@@ -69,7 +69,7 @@ def main():
                 s = case.simulation.stats
                 runs[c, k, e] = (case, cpu)
                 print(f"{c:<12} {k:<8} {e:<7} {s['steps']:7d} {s['rhs_evaluations']:8d} "
-                      f"{s['jacobian_evaluations']:7d} {s['wall_time']:13.4f} {cpu:12.4f}")
+                      f"{s['jacobian_evaluations']:7d} {s['wall_time']:13.4f} {s['cpu_time']:12.4f} {cpu:11.4f}")
     ratios = []
     print(f"\n{'contour':<12} {'controller':<8} {'python/native (loop wall)':>26} {'max stat diff':>14}")
     for c in PAPER_CONTOURS:
@@ -78,9 +78,12 @@ def main():
             r = p.simulation.stats["wall_time"] / n.simulation.stats["wall_time"]
             ratios.append(r)
             print(f"{c:<12} {k:<8} {r:26.1f} {100 * deviation(n, p):13.3f}%")
-    native_loop_wall = sum(runs[key][0].simulation.stats["wall_time"] for key in runs if key[2] == "native")
-    print(f"\nnative engine, 16 closed loops: {native_loop_wall:.3f} s wall summed "
-          f"(whole runs incl. metrics: {sum(runs[key][1] for key in runs if key[2] == 'native'):.3f} s CPU)")
+    for e in ("native", "python"):
+        loop = [runs[key][0].simulation.stats for key in runs if key[2] == e]
+        print(f"\n{e} engine, 16 closed loops: {sum(s['cpu_time'] for s in loop):.3f} s CPU, "
+              f"{sum(s['wall_time'] for s in loop):.3f} s wall summed (whole runs incl. metrics: "
+              f"{sum(runs[key][1] for key in runs if key[2] == e):.3f} s CPU)", end="")
+    print()
     print(f"speed-up of the native engine (loop wall): median {statistics.median(ratios):.1f}x, "
           f"smallest {min(ratios):.1f}x")
 
@@ -98,7 +101,11 @@ def main():
                                                                        "jacobian_evaluations", "wall_time")}
         acc = "-"
         if not args.no_tight:
-            acc = f"{100 * max(deviation(x, run(tight, 'zigzag', x.controller, prepared['zigzag'])[0]) for x in cases):.3f}%"
+            try:
+                acc = max(deviation(x, run(tight, "zigzag", x.controller, prepared["zigzag"])[0]) for x in cases)
+                acc = f"{100 * acc:.3f}%"
+            except AssertionError as exc:  # the tighter run did not finish
+                acc = f"tight run failed: {str(exc).split(': ', 1)[1]}"
         print(f"{label:<24} {tot['steps']:8d} {tot['rhs_evaluations']:9d} {tot['jacobian_evaluations']:8d} "
               f"{tot['wall_time']:9.3f} {acc:>9}")
 

@@ -310,7 +310,7 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
     windows = [0.0] + [float(x) for x in b[1:-1] if x < t_end] + [t_end]
     for obs in observers:
         obs.on_start(robot, ee_positions(robot, trajectory.sample(np.linspace(0, t_end, 2000))[0]), controller.name)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     engine, reason = options.engine, None
     if engine == "native":
         try:
@@ -329,7 +329,7 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
         X, TAU, status, message, t_last, x_last, stats = _run_python(
             robot, controller, trajectory, friction, options, observers, x0, t_log, windows)
         n = stats.pop("n_logged")
-    stats.update(wall_time=time.perf_counter() - wall0, t_end=float(t_last), rtol=options.rtol, atol=options.atol,
+    stats.update(wall_time=time.perf_counter() - wall0, cpu_time=time.process_time() - cpu0, t_end=float(t_last), rtol=options.rtol, atol=options.atol,
                  engine=engine)
     if reason:
         stats["engine_reason"] = reason
