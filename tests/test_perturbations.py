@@ -450,7 +450,10 @@ def test_wrapper_passes_on_the_inner_laws_switching(robot):
     bare = make_controller("PDSC", gain_preset("linear"), traj, ref)
     wrapped = PerturbedController(make_controller("PDSC", gain_preset("linear"), traj, ref),
                                   torque_limit=TorqueLimit(1e9))
-    runs = [simulate(robot, c, traj, StribeckFriction(), t_end=1.8) for c in (bare, wrapped)]
+    # The Python engine, whose controller objects carry the mode (the native engine keeps
+    # it in C++; tests/test_native.py compares its runs with these).
+    python = SolverOptions(engine="python")
+    runs = [simulate(robot, c, traj, StribeckFriction(), python, t_end=1.8) for c in (bare, wrapped)]
     assert bare.pieces != [0] * len(ref.segments)
     assert wrapped.inner.pieces == bare.pieces
     np.testing.assert_allclose(runs[1].theta, runs[0].theta, rtol=0, atol=1e-12)

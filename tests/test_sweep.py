@@ -300,6 +300,10 @@ def test_workers_that_cannot_import_pdsc_report_their_error(spec, tmp_path):
     shadow = tmp_path / "shadow" / "pdsc"
     shadow.mkdir(parents=True)
     (shadow / "__init__.py").write_text("raise ImportError('this pdsc is broken')\n")
+    # The editable install's import hook (scikit-build-core's redirect finder) would find
+    # the checkout before PYTHONPATH: put the plain path search first, as without it.
+    (shadow.parent / "sitecustomize.py").write_text(
+        "import importlib.machinery, sys\nsys.meta_path.insert(0, importlib.machinery.PathFinder)\n")
     cluster = distributed.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address=None)
     worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", cluster.scheduler_address,
                                "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
