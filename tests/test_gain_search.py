@@ -153,7 +153,7 @@ def test_the_papers_gains_diverge_on_the_1khz_zigzag_within_milliseconds():
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, raises=GainError,
-                   reason="docs/tune/gains.json has no feasible 1 kHz gains yet: the 24-trial tuning on the Python "
+                   reason="docs/tune/gains.json has no feasible 1 kHz gains yet: the 48-trial tuning on the native "
                           "engine found none (README); strict, so gains that complete make this fail until it is "
                           "turned back into a plain test")
 def test_tuned_gains_complete_the_1khz_zigzag_where_the_papers_diverge():
