@@ -804,12 +804,14 @@ def _run_distributed(todo, stored, scheduler, workers, client, max_in_flight, wo
         try:
             for fut in futures:
                 params = by_future.pop(fut.key)
-                if fut.status == "finished":
+                try:
+                    # Waits where the run had finished on a worker that died before its
+                    # result was fetched: the scheduler computes it again (its status is
+                    # then no longer "finished", yet nothing is lost).
                     record = fut.result()
-                else:
+                except Exception as exc:
                     # The run itself never raises (execute catches); this is the cluster
                     # failing it, e.g. a worker that kept dying (KilledWorker).
-                    exc = fut.exception()
                     record = {"key": params.key, "params": params.to_dict(), "status": "lost",
                               "error": f"{type(exc).__name__}: {exc}", "rows": [], "wall_time": math.nan,
                               "t_simulated": 0.0, "solver": {}, "worker": None, "finished": time.time()}
