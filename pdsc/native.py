@@ -60,7 +60,10 @@ def pack_friction(friction, nv):
         return f
     if type(friction) is not StribeckFriction:
         raise NativeUnsupported(f"friction model {type(friction).__name__} is not compiled")
-    f.f_c, f.f_s, f.f_t, f.b = (_per_joint(getattr(friction, k), nv) for k in ("f_c", "f_s", "f_t", "b"))
+    f.f_c, f.f_s, f.b = (_per_joint(getattr(friction, k), nv) for k in ("f_c", "f_s", "b"))
+    # The compiled law divides |qd| by its f_t: hand it the Stribeck velocity of
+    # either reading of the printed f_t (StribeckFriction.stribeck_form).
+    f.f_t = 1.0 / _per_joint(friction._rate(), nv)
     f.d, f.v_smooth = float(friction.d), float(friction.v_smooth)
     return f
 

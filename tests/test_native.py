@@ -33,7 +33,9 @@ def test_the_extension_loads():
 
 # ------------------------------------------------------------------ pieces at fixed states
 @pytest.mark.parametrize("friction", [StribeckFriction(), StribeckFriction(f_c=(1.0, 2.0, 3.0), f_t=0.3, d=0.7,
-                                                                           v_smooth=0.05, b=(0.5, 1.0, 2.0))])
+                                                                           v_smooth=0.05, b=(0.5, 1.0, 2.0)),
+                                      StribeckFriction(stribeck_form="multiplier"),
+                                      StribeckFriction(f_t=(100.0, 3.0, 0.5), stribeck_form="multiplier")])
 def test_friction_matches_python(friction):
     f = native.pack_friction(friction, 3)
     for v in ([0.0, 0.0, 0.0], [1e-4, -2e-3, 0.5], [-3.0, 40.0, -150.0], [1e-9, -1e-12, 7.0]):
