@@ -3,6 +3,12 @@
 Per contour: joint tracking errors, synchronization errors and the contour
 error over time for every controller, and the desired against the actual
 end-effector path with the error amplified (like the paper's Fig. 14).
+
+The figures have fixed margins (:func:`set_margins`), not matplotlib's tight or
+constrained layout: either costs about one more drawing of the figure per save.
+:func:`study_figures` draws into figures kept from the previous contour
+(:class:`FigureCache`): a figure's axes and ticks cost more to build than its
+lines to draw.
 """
 
 from __future__ import annotations
@@ -16,6 +22,12 @@ COLORS = {"TDC-PD": "tab:blue", "PSC": "tab:orange", "PDC-PD": "tab:green", "PDS
 #: distance of the actual path from the desired contour.
 MAGNIFICATION = 50.0
 
+#: Resolution of the study's PNG figures (dots per inch).
+DPI = 110
+#: PNG options of the study's figures: zlib level 1 encodes in about two thirds of
+#: the default's (6) time, for files about 15 % larger; the pixels are the same.
+PNG_OPTIONS = {"compress_level": 1}
+
 
 def _figure(**kwargs):
     # A bare Figure, not pyplot's: no backend is switched (a Jupyter kernel keeps its
@@ -24,38 +36,118 @@ def _figure(**kwargs):
     return Figure(**kwargs)
 
 
-def error_figure(cases, quantity, title):
+def set_margins(fig, left, right, top, bottom, gap=0.0):
+    """Place the subplots of ``fig`` (one column) with margins and a vertical ``gap`` between them, in inches."""
+    w, h = fig.get_size_inches()
+    rows = max(1, len(fig.axes))
+    axes_height = (h - top - bottom - (rows - 1) * gap) / rows
+    fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h, bottom=bottom / h,
+                        hspace=gap / axes_height)
+    return fig
+
+
+def clear_data(fig):
+    """Remove what was drawn into the axes of ``fig`` (lines, collections, patches, texts, legends)
+    and reset their data and view limits and colour cycles, keeping the axes, their ticks and scales:
+    the figure is then as new for the same drawing code, at a fraction of the cost."""
+    from matplotlib.transforms import Bbox
+    for ax in fig.axes:
+        for artist in [*ax.lines, *ax.collections, *ax.patches, *ax.texts, *ax.images]:
+            artist.remove()
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+        ax.dataLim.set_points(Bbox.null().get_points())
+        ax.ignore_existing_data_limits = True
+        # As new (unit, "not mutated"): with no finite data to scale to, autoscaling would keep the old limits.
+        ax.viewLim.set_points(Bbox.unit().get_points())
+        ax.set_prop_cycle(None)
+    return fig
+
+
+class FigureCache:
+    """Figures drawn into again from one PNG to the next (by :func:`study_figures`).
+
+    ``figure(key, make)`` returns the figure made by ``make()`` for ``key`` the first
+    time, and afterwards the same figure emptied by :func:`clear_data`. The figures
+    never leave the cache: what it hands out is written and drawn over.
+    """
+
+    def __init__(self):
+        self._figures = {}
+
+    def figure(self, key, make):
+        fig = self._figures.get(key)
+        if fig is not None:
+            return clear_data(fig)
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        fig = self._figures[key] = make()
+        FigureCanvasAgg(fig)  # one canvas and renderer for every save, not one per save
+        fig.set_dpi(DPI)
+        return fig
+
+
+#: The figures that :func:`study_figures` (and the study's stability figures) draw into.
+CACHE = FigureCache()
+
+
+def save_png(fig, path):
+    """``fig`` as a PNG at :data:`DPI` with :data:`PNG_OPTIONS` to ``path`` (or a file object); returns ``path``."""
+    fig.savefig(path, dpi=DPI, format="png", pil_kwargs=PNG_OPTIONS)
+    return Path(path) if isinstance(path, (str, Path)) else path
+
+
+def _error_joints(cases, quantity):
+    return list(dict.fromkeys(j for c in cases for j in getattr(c.metrics, quantity).joints))
+
+
+def _error_axes(rows):
+    fig = _figure(figsize=(8, 2.2 * rows + 0.6))
+    fig.subplots(rows, 1, sharex=True, squeeze=False)
+    return set_margins(fig, left=1.06, right=0.15, top=0.47, bottom=0.585, gap=0.2)
+
+
+def error_figure(cases, quantity, title, fig=None):
     """One subplot per joint (or one for the contour error), one line per controller.
 
     Controllers whose errors cover different joints (PSC's synchronization errors
     span all joints, the position-domain ones the slaves) share the subplots by joint.
+    ``fig``: an empty figure of one column with a subplot per joint to draw into
+    (default: a new one).
     """
     series = [getattr(c.metrics, quantity) for c in cases]
-    joints = list(dict.fromkeys(j for s in series for j in s.joints))
-    fig = _figure(figsize=(8, 2.2 * len(joints) + 0.6))
-    axes = fig.subplots(len(joints), 1, sharex=True, squeeze=False)
+    joints = _error_joints(cases, quantity)
+    fig = fig if fig is not None else _error_axes(len(joints))
+    if len(fig.axes) != len(joints):
+        raise ValueError(f"error_figure: {len(joints)} joints to draw, the figure has {len(fig.axes)} subplots")
+    axes = [[ax] for ax in fig.axes]
     for c, s in zip(cases, series):
         for i, j in enumerate(s.joints):
-            axes[joints.index(j), 0].plot(c.metrics.t, s.values[:, i], lw=0.8, color=COLORS.get(c.controller),
+            axes[joints.index(j)][0].plot(c.metrics.t, s.values[:, i], lw=0.8, color=COLORS.get(c.controller),
                                           label=c.controller)
     unit = "m" if quantity == "contour_error" else "rad"
     for i, j in enumerate(joints):
-        axes[i, 0].set_ylabel(f"{'joint ' + str(j) if j else 'distance'} [{unit}]")
-        axes[i, 0].grid(alpha=0.3)
-        axes[i, 0].legend(loc="upper right", fontsize=7, ncol=len(cases))
-    axes[-1, 0].set_xlabel("t [s]")
+        axes[i][0].set_ylabel(f"{'joint ' + str(j) if j else 'distance'} [{unit}]")
+        axes[i][0].grid(alpha=0.3)
+        axes[i][0].legend(loc="upper right", fontsize=7, ncol=len(cases))
+    axes[-1][0].set_xlabel("t [s]")
     fig.suptitle(title)
-    fig.tight_layout()
     return fig
+
+
+def _path_axes():
+    fig = _figure(figsize=(6, 6))
+    fig.subplots()
+    return set_margins(fig, left=0.8, right=0.15, top=0.363, bottom=0.585)
 
 
 def path_figure(cases, contour, amplification=MAGNIFICATION, ax=None):
     """Desired path and each controller's actual path, with the error scaled by ``amplification``.
 
-    Drawn into ``ax`` if given (the figure is then ``ax.figure``), else into a new figure.
+    Drawn into ``ax`` if given (the figure is then ``ax.figure``, laid out by the
+    caller), else into a new figure.
     """
     if ax is None:
-        ax = _figure(figsize=(6, 6)).subplots()
+        ax = _path_axes().axes[0]
     fig = ax.figure
     path = contour.sample_path()
     ax.plot(path[:, 0], path[:, 1], "k-", lw=1.5, label="desired")
@@ -70,7 +162,6 @@ def path_figure(cases, contour, amplification=MAGNIFICATION, ax=None):
     ax.set_title(f"{contour.name}: actual paths, error x{amplification:g}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
     return fig
 
 
@@ -83,15 +174,13 @@ def study_figures(results, config, out_dir):
         cases = [c for c in results if c.contour == name and c.metrics is not None]
         if not cases:
             continue
-        figs = {
-            "tracking": error_figure(cases, "tracking_error", f"{name}: joint tracking errors"),
-            "sync": error_figure(cases, "sync_error", f"{name}: synchronization errors"),
-            "contour_error": error_figure(cases, "contour_error", f"{name}: contour error"),
-            "path": path_figure(cases, cases[0].geometry),
-        }
-        for kind, fig in figs.items():
-            p = out / f"{name}_{kind}.png"
-            fig.savefig(p, dpi=110)
-            written.append(p)
+        for kind, quantity, title in (("tracking", "tracking_error", "joint tracking errors"),
+                                      ("sync", "sync_error", "synchronization errors"),
+                                      ("contour_error", "contour_error", "contour error")):
+            rows = len(_error_joints(cases, quantity))
+            fig = CACHE.figure(("errors", rows), lambda: _error_axes(rows))
+            written.append(save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / f"{name}_{kind}.png"))
+        fig = CACHE.figure("path", _path_axes)
+        written.append(save_png(path_figure(cases, cases[0].geometry, ax=fig.axes[0]), out / f"{name}_path.png"))
     return written
 

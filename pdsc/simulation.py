@@ -25,8 +25,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
-from scipy.integrate import BDF, LSODA, Radau
-from scipy.optimize import brentq
 
 from . import native
 from .errors import SimulationError
@@ -34,7 +32,8 @@ from .friction import StribeckFriction
 from .kinematics import ee_positions
 from .validation import check_choice, check_number, optional, positive
 
-SOLVERS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+#: The scipy solvers of the Python engine (``scipy.integrate``, imported by the engine that uses it).
+SOLVERS = ("Radau", "BDF", "LSODA")
 ENGINES = ("native", "python")
 NATIVE_INTEGRATORS = ("radau5", "rosenbrock4")
 #: Samples per ``on_log`` call of the native engine.
@@ -391,8 +390,12 @@ def _run_python(robot, controller, trajectory, friction, options, observers, x0,
     def check(t, x):
         return _divergence(robot, trajectory, options, t, x)
 
+    # SciPy's integrators (0.6 s to import) load only for the engine that uses them.
+    import scipy.integrate
+    from scipy.optimize import brentq
+
     log_until(0.0, None)
-    Solver = SOLVERS[options.method]
+    Solver = getattr(scipy.integrate, options.method)
     controller.reset()
     if options.zoh_rate is None:
         jac = loop.jacobian if options.analytic_jacobian else None

@@ -18,6 +18,7 @@ import json
 import multiprocessing
 import os
 import platform
+import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
@@ -398,15 +399,14 @@ def contour_figures(config: StudyConfig, cases, figures_dir) -> list:
 
 
 def _stability_figure(case, figures_dir):
-    import matplotlib.pyplot as plt
+    from .plotting import CACHE, save_png
+    from .stability.run import plot_axes
     found = case.stability
     fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
-                                  f"K = {found['K']:.4g} I")
+                                  f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: plot_axes(False)))
     path = Path(figures_dir) / f"{case.contour}_PDSC_stability.png"
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def _figure_worker(args):
@@ -425,14 +425,23 @@ def _cost_estimate(prepared, controller_name):
     return prepared.trajectory.duration * (2.0 if controller_name in POSITION_DOMAIN else 1.0)
 
 
-def worker_pool(jobs: int) -> ProcessPoolExecutor:
-    """``jobs`` spawned worker processes for :func:`run_study` (close it with ``shutdown()`` or ``with``)."""
-    # Spawned, not forked: forked workers inherit the parent's BLAS thread pool and ran
-    # 3-5x slower here; spawned ones start with one thread (and _worker_init pins it).
+def worker_pool(jobs: int, start_method: str | None = None) -> ProcessPoolExecutor:
+    """``jobs`` worker processes for :func:`run_study` (close it with ``shutdown()`` or ``with``).
+
+    ``start_method``: multiprocessing's; default :data:`START_METHOD`.
+    """
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_init)
+    context = multiprocessing.get_context(start_method or START_METHOD)
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
+
+
+#: How :func:`worker_pool` starts its workers. Forked on Linux: a forked worker starts
+#: with what this process has imported (NumPy, Pinocchio, pdsc: about 0.5 s of CPU that a
+#: spawned one spends again). Forked workers once ran 3-5x slower here: they inherited
+#: the parent's BLAS thread pool; _worker_init now pins it to one thread. Spawned
+#: elsewhere (fork is unsafe on macOS).
+START_METHOD = "fork" if sys.platform == "linux" else "spawn"
 
 
 class StudyResults(list):
@@ -513,8 +522,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
 
     Notes
     -----
-    With ``config.jobs > 1`` runs go to spawned worker processes, which re-import
-    the calling script: call this from under ``if __name__ == "__main__":``. Each
+    With ``config.jobs > 1`` runs go to worker processes (:func:`worker_pool`); where
+    they are spawned (not Linux) they re-import the calling script: call this from
+    under ``if __name__ == "__main__":``. Each
     contour is placed and prepared once, in a worker, and its runs sent to the workers
     with its trajectory, reference and gains (the arm without its visual geometry).
     """

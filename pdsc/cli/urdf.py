@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from ..urdfgen import PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
 from ._args import int_in, writable_file
 
 
@@ -23,6 +22,8 @@ def register(subparsers):
 
 
 def run(args) -> int:
+    # urdfgen loads yourdfpy and lxml (1 s): only this command needs them, not every `pdsc` start.
+    from ..urdfgen import PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
     params = PlanarArmParameters.paper(args.n, rule=args.rule)
     if args.out:
         print(write_planar_arm_urdf(params, args.out, args.name))

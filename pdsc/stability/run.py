@@ -136,11 +136,13 @@ class RunStability:
         """JSON text of :meth:`to_dict`; written to ``path`` if given."""
         return _json_text(self.to_dict(arrays), path)
 
-    def plot(self, title=None):
-        """Measured errors beside the bounds (39), V, dV/dq_m and ||rho|| over time."""
-        import matplotlib.pyplot as plt
+    def plot(self, title=None, fig=None):
+        """Measured errors beside the bounds (39), V, dV/dq_m and ||rho|| over time.
 
-        fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 9), constrained_layout=True)
+        ``fig``: an empty figure of :func:`plot_axes` to draw into (default: a new one).
+        """
+        fig = fig if fig is not None else plot_axes()
+        axes = fig.axes
         for ax, norm, pw, uni, name in ((axes[0], self.e_norm, self.bound_e, self.bound_e_uniform, "||e_s|| [rad]"),
                                         (axes[1], self.de_norm, self.bound_de, self.bound_de_uniform,
                                          "||e_s'|| [-]")):
@@ -160,6 +162,21 @@ class RunStability:
         axes[-1].set_xlabel("t [s]")
         fig.suptitle(title or f"Lyapunov analysis along the run (rho from {self.rho_from})", fontsize=10)
         return fig
+
+
+def plot_axes(pyplot=True):
+    """The empty figure of :meth:`RunStability.plot`: four subplots sharing the time axis, fixed margins.
+
+    ``pyplot``: made by pyplot (shown by ``plt.show()``), else a bare Figure.
+    """
+    from ..plotting import _figure, set_margins
+    if pyplot:
+        import matplotlib.pyplot as plt
+        fig = plt.figure(figsize=(8, 9))
+    else:
+        fig = _figure(figsize=(8, 9))
+    fig.subplots(4, 1, sharex=True)
+    return set_margins(fig, left=0.86, right=0.045, top=0.32, bottom=0.48, gap=0.13)
 
     def summary_text(self) -> str:
         d = self.to_dict(arrays=False)

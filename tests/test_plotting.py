@@ -1,0 +1,74 @@
+"""The study's figures drawn into reused figures (pdsc.plotting.FigureCache): pixel for pixel the
+figures drawn afresh, and every margin wide enough for what it holds."""
+
+import io
+
+import numpy as np
+import pytest
+
+from pdsc import plotting
+from pdsc.plotting import FigureCache, error_figure, path_figure, save_png
+from pdsc.stability.run import plot_axes
+from pdsc.study import StudyConfig, run_study
+
+
+@pytest.fixture(scope="module")
+def cases():
+    # Two contours whose errors differ in size and sign, so that the second drawing into a
+    # reused figure must rescale its axes, relabel its ticks and move its legends.
+    config = StudyConfig(contours=("zigzag", "circle"), controllers=("TDC-PD", "PSC", "PDSC"), t_end=0.4)
+    results = run_study(config)
+    return {name: [c for c in results if c.contour == name] for name in config.contours}
+
+
+def pixels(fig):
+    import matplotlib.image as mpimg
+    buf = io.BytesIO()
+    save_png(fig, buf)
+    buf.seek(0)
+    return mpimg.imread(buf, format="png")
+
+
+DRAWINGS = {
+    "tracking": (lambda cs, fig: error_figure(cs, "tracking_error", "t", fig),
+                 lambda cs: plotting._error_axes(len(plotting._error_joints(cs, "tracking_error")))),
+    "contour_error": (lambda cs, fig: error_figure(cs, "contour_error", "c", fig), lambda cs: plotting._error_axes(1)),
+    "path": (lambda cs, fig: path_figure(cs, cs[0].geometry, ax=fig.axes[0]), lambda cs: plotting._path_axes()),
+    "stability": (lambda cs, fig: next(c for c in cs if c.stability).stability["run"].plot("s", fig=fig),
+                  lambda cs: plot_axes(pyplot=False)),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(DRAWINGS))
+def test_a_reused_figure_is_the_fresh_figure(cases, kind):
+    draw, make = DRAWINGS[kind]
+    cache = FigureCache()
+    first = draw(cases["zigzag"], cache.figure(kind, lambda: make(cases["zigzag"])))
+    pixels(first)
+    reused = draw(cases["circle"], cache.figure(kind, lambda: make(cases["circle"])))
+    assert reused is first
+    fresh = draw(cases["circle"], make(cases["circle"]))
+    a, b = pixels(reused), pixels(fresh)
+    assert a.shape == b.shape
+    assert np.array_equal(a, b), f"{np.mean(np.any(a != b, axis=2)):.2%} of the pixels differ"
+    # The comparison can fail: the zigzag's drawing differs from the circle's.
+    assert not np.array_equal(pixels(draw(cases["zigzag"], make(cases["zigzag"]))), b)
+
+
+@pytest.mark.parametrize("kind", sorted(DRAWINGS))
+def test_fixed_margins_hold_every_label(cases, kind):
+    """No tick label, axis label, title or legend reaches beyond the figure: the fixed margins
+    replace tight_layout, which would have made room."""
+    draw, make = DRAWINGS[kind]
+    for cs in cases.values():
+        fig = draw(cs, make(cs))
+        fig.set_dpi(plotting.DPI)
+        renderer = fig.canvas.get_renderer() if hasattr(fig.canvas, "get_renderer") else None
+        if renderer is None:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            renderer = FigureCanvasAgg(fig).get_renderer()
+        box = fig.bbox
+        for ax in fig.axes:
+            tight = ax.get_tightbbox(renderer)
+            assert tight.x0 >= box.x0 - 0.5 and tight.y0 >= box.y0 - 0.5, (kind, tight, box)
+            assert tight.x1 <= box.x1 + 0.5 and tight.y1 <= box.y1 + 0.5, (kind, tight, box)
