@@ -532,6 +532,34 @@ def test_suggest_K_on_critical_samples_equals_the_full_scan(urdf, contour, readi
     assert sug.feasible == full.holds_all
 
 
+@pytest.mark.parametrize("reading", st.READINGS)
+def test_k_objective_is_the_per_k_check_to_the_last_bit(arm, reading):
+    """The batched objective of the K search: the numbers of theorem_margins called once per k
+    (C2, C4, C5, smallest over the samples), bit for bit, with a sample of NaN data left out
+    as theorem_margins leaves it out, and in chunks smaller than the grid."""
+    from pdsc.contours import paper_contour
+    from pdsc.stability.conditions import k_dependent_objective
+    from pdsc.trajectory import JointTrajectory
+
+    tr = JointTrajectory(arm, paper_contour("circle"))
+    t = np.linspace(0.0, tr.duration, 301)
+    th, thd, thdd = tr.sample(t)
+    samples = st.TheoremSamples.from_robot(arm, t, th, thd, thdd[:, 0])
+    qd_m = samples.qd_m.copy()
+    qd_m[7] = np.nan
+    g = st.TheoremGains.from_values([8300.0, 6720.0], [7900.0, 7475.0], [6.7, 8.5], 1.0, 2)
+    ks = np.geomspace(1e-3, 1e7, 23)
+    expected = [min(np.nanmin(st.theorem_margins(t, qd_m, samples.qdd_m, samples.M_ss, samples.C_ss,
+                                                 g.with_K(k * np.eye(2)), reading)[c].margin)
+                    for c in st.K_DEPENDENT) for k in ks]
+    got = k_dependent_objective(t, qd_m, samples.qdd_m, samples.M_ss, samples.C_ss, g, ks, reading, chunk=1000)
+    np.testing.assert_array_equal(got, expected)
+    assert np.ptp(got) > 0
+    nothing = k_dependent_objective(t[:2], [np.nan, np.nan], samples.qdd_m[:2], samples.M_ss[:2],
+                                    samples.C_ss[:2], g, ks, reading)
+    assert np.isnan(nothing).all()
+
+
 # ------------------------------------------------------------------ exits of the report
 def test_report_exits_carry_the_margins():
     t = np.linspace(0.0, 10.0, 101)

@@ -336,6 +336,50 @@ def theorem_margins(t, qd_m, qdd_m, M_ss, C_ss, gains: TheoremGains, reading="de
                            gains, notes)
 
 
+def k_dependent_objective(t, qd_m, qdd_m, M_ss, C_ss, gains: TheoremGains, ks, reading="derived",
+                          chunk=20000) -> np.ndarray:
+    """For each k of ``ks``: the smallest margin of C2, C4 and C5 over the samples with K = k I.
+
+    The numbers of ``min(nanmin(theorem_margins(..., gains.with_K(k I), reading)[c].margin)
+    for c in ("C2", "C4", "C5"))`` (the same operations in the same order, so the same
+    floating-point results), for every k at once: what the search for K
+    (:func:`pdsc.stability.suggest_K`) scans. NaN where no sample is valid. ``chunk``
+    bounds the matrices stacked at once (number of k times samples).
+    """
+    _check_reading(reading)
+    t, qd_m, qdd_m, M_ss, C_ss = _check_samples(t, qd_m, qdd_m, M_ss, C_ss)
+    ks = np.atleast_1d(np.asarray(ks, dtype=float))
+    valid = (np.isfinite(qd_m) & np.isfinite(qdd_m) & np.all(np.isfinite(M_ss), axis=(1, 2))
+             & np.all(np.isfinite(C_ss), axis=(1, 2)))
+    out = np.full(ks.shape, np.nan)
+    if not valid.any():
+        return out
+    n = gains.n
+    Kp_s, Kd_s = _sym(gains.Kps_bar), _sym(gains.Kds_bar)
+    lam_Kp = float(np.linalg.eigvalsh(Kp_s).min())
+    a, ad, M, C = qd_m[valid], qdd_m[valid], M_ss[valid], C_ss[valid]
+    a2 = a[:, None, None] ** 2
+    de_block = Kd_s - a2 * M if reading == "derived" else Kd_s + (ad[:, None, None] - a2) * M
+    de_min = np.linalg.eigvalsh(de_block)[:, 0]
+    CT = np.swapaxes(C, -1, -2)
+    a3, ad3 = a[:, None, None], ad[:, None, None]
+    step = max(1, chunk // len(a))
+    for lo in range(0, len(ks), step):
+        K = ks[lo:lo + step, None, None, None] * np.eye(n)
+        # As in _cross_matrix, term by term from the left.
+        if reading == "derived":
+            A = K + a3 * CT + ad3 * M + _skw(gains.Kps_bar) - _skw(gains.Kds_bar)
+        else:
+            A = K + a3 * CT - ad3 * M
+        A = A.reshape(-1, n, n)
+        eig = np.linalg.eigvalsh(_sym(A))
+        bound = np.linalg.norm(A, ord=2, axis=(1, 2)) if reading == "derived" else eig[:, -1]
+        eig, bound = eig.reshape(-1, len(a), n), bound.reshape(-1, len(a))
+        out[lo:lo + step] = np.minimum(np.minimum(eig[:, :, 0].min(axis=1), (lam_Kp - 0.5 * bound).min(axis=1)),
+                                       (de_min - 0.5 * bound).min(axis=1))
+    return out
+
+
 def _sharp_margin(gains, qd_m, qdd_m, M_ss, C_ss):
     A = _cross_matrix(gains, qd_m, qdd_m, M_ss, C_ss, "derived")
     N = qd_m[:, None, None] ** 2 * M_ss

@@ -9,7 +9,7 @@ import numpy as np
 from ..dynamics import stacked_terms
 from ..errors import GainError, PdscError
 from ._common import _readonly
-from .conditions import StabilityReport, theorem_margins
+from .conditions import StabilityReport, k_dependent_objective, theorem_margins
 from .gains import TheoremGains
 
 
@@ -155,13 +155,12 @@ def _maximise_margin(samples, gains, reading, grid):
     """The grid's best k, refined by a bounded scalar search; with the objective on the grid."""
     from scipy.optimize import minimize_scalar
 
-    n = gains.n
+    def objective(ks):
+        # The K-dependent margins only (C2, C4, C5), for every k at once.
+        return k_dependent_objective(samples.t, samples.qd_m, samples.qdd_m, samples.M_ss, samples.C_ss, gains,
+                                     ks, reading)
 
-    def objective(k):
-        rep = samples.check(gains.with_K(k * np.eye(n)), reading)
-        return min(np.nanmin(rep[c].margin) for c in K_DEPENDENT)
-
-    values = np.array([objective(k) for k in grid])
+    values = objective(grid)
     i = int(np.argmax(values))
     # Each K-dependent margin is concave in k (lambda_min of an affine matrix, minus a
     # norm of one), so their minimum over samples is unimodal: a bracketed scalar search
@@ -169,7 +168,7 @@ def _maximise_margin(samples, gains, reading, grid):
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     k_best, best = grid[i], values[i]
     if b > a:
-        res = minimize_scalar(lambda k: -objective(k), bounds=(a, b), method="bounded",
+        res = minimize_scalar(lambda k: -objective(k)[0], bounds=(a, b), method="bounded",
                               options={"xatol": 1e-10 * b})
         if -res.fun > best:
             k_best, best = float(res.x), float(-res.fun)
