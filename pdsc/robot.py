@@ -140,8 +140,11 @@ class Robot:
     Parameters
     ----------
     model : pinocchio.Model
-    visual_model : pinocchio.GeometryModel or None
-        Not pickled: an arm sent to another process arrives without it (None).
+    visual_model : pinocchio.GeometryModel, callable or None
+        A callable returning it is called on first use of :attr:`visual_model`
+        (:meth:`from_urdf` passes one: loading the meshes took 0.4-0.6 s on the UR5 and
+        the panda, and only the viewer draws them). Not pickled: an arm sent to another
+        process arrives without it (None).
     ee_frame : str, optional
         Name of the end-effector frame; default: the last body frame of the chain.
     master : int or str, optional
@@ -162,7 +165,7 @@ class Robot:
                  package_dirs=()):
         self.model = model
         self.data = model.createData()
-        self.visual_model = visual_model
+        self._visual = visual_model
         self.source = str(source)
         self.name = name or model.name
         self.package_dirs = tuple(str(p) for p in package_dirs)
@@ -172,6 +175,17 @@ class Robot:
         self.master = self._resolve_master(master)
         self.slaves = np.array([i for i in range(model.nv) if i != self.master], dtype=int)
         self.q0 = pin.neutral(model)
+
+    @property
+    def visual_model(self):
+        """The visual geometry (pinocchio.GeometryModel), loaded on first use; None without one."""
+        if callable(self._visual):
+            self._visual = self._visual()
+        return self._visual
+
+    @visual_model.setter
+    def visual_model(self, value):
+        self._visual = value
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -240,17 +254,21 @@ class Robot:
 
     @classmethod
     def _build(cls, text, source, ee_frame, master, package_dirs, locked_joints, name):
-        model = parse_quietly(lambda: pin.buildModelFromXML(text), source, "Pinocchio could not parse the URDF")
-        visual = parse_quietly(lambda: pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL,
-                                                                   package_dirs=package_dirs),
-                               source, "could not load the visual geometry")
+        full = parse_quietly(lambda: pin.buildModelFromXML(text), source, "Pinocchio could not parse the URDF")
+        model, ids = full, []
         if locked_joints:
-            missing = [j for j in locked_joints if not model.existJointName(j)]
+            missing = [j for j in locked_joints if not full.existJointName(j)]
             if missing:
                 raise RobotModelError(f"{source}: joints to lock not found: {', '.join(missing)}")
-            ids = [model.getJointId(j) for j in locked_joints]
-            model, visual = pin.buildReducedModel(model, visual, ids, pin.neutral(model))
+            ids = [full.getJointId(j) for j in locked_joints]
+            model = pin.buildReducedModel(full, ids, pin.neutral(full))
         model.name = name or model.name
+
+        def visual():
+            geometry = parse_quietly(lambda: pin.buildGeomFromUrdfString(full, text, pin.GeometryType.VISUAL,
+                                                                         package_dirs=package_dirs),
+                                     source, "could not load the visual geometry")
+            return pin.buildReducedModel(full, geometry, ids, pin.neutral(full))[1] if ids else geometry
         return cls(model, visual, ee_frame, master, source, name, package_dirs)
 
     # ------------------------------------------------------------------ checks
@@ -352,7 +370,7 @@ class Robot:
         # but no visual geometry: the UR5's meshes pickled to 177 MB in 26 s, for each run
         # sent to a worker, and only the viewer, in the parent, draws them.
         state = self.__dict__.copy()
-        state["visual_model"] = None
+        state["_visual"] = None
         del state["data"]
         return state
 
@@ -362,7 +380,7 @@ class Robot:
 
     def copy(self):
         """An independent copy (own Data) for use in another thread or process."""
-        return Robot(self.model.copy(), self.visual_model, self.ee_frame, self.master, self.source, self.name,
+        return Robot(self.model.copy(), self._visual, self.ee_frame, self.master, self.source, self.name,
                      self.package_dirs)
 
     def __repr__(self):
