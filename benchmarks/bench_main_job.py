@@ -28,6 +28,8 @@ import tempfile
 import time
 from contextlib import contextmanager
 
+import numpy as np
+
 ARMS = ("planar_3r", "ur5", "panda", "planar_10r")
 PARTS = ("set-up", "simulations", "distances", "stability", "figures", "rest")
 
@@ -60,22 +62,24 @@ def wall_times(arms, jobs_list):
 
 
 class Split:
-    """Exclusive wall time per part: time spent in a nested part is taken from the enclosing one."""
+    """Exclusive wall and CPU time per part: time spent in a nested part is taken from the enclosing one."""
 
     def __init__(self):
         self.total = dict.fromkeys(PARTS, 0.0)
+        self.cpu = dict.fromkeys(PARTS, 0.0)
         self.stack = []
 
     @contextmanager
     def part(self, name):
-        t0 = time.perf_counter()
-        self.stack.append(0.0)
+        t0, c0 = time.perf_counter(), time.process_time()
+        self.stack.append(np.zeros(2))
         try:
             yield
         finally:
-            elapsed = time.perf_counter() - t0
+            elapsed = np.array([time.perf_counter() - t0, time.process_time() - c0])
             inner = self.stack.pop()
-            self.total[name] += elapsed - inner
+            self.total[name] += elapsed[0] - inner[0]
+            self.cpu[name] += elapsed[1] - inner[1]
             if self.stack:
                 self.stack[-1] += elapsed
 
@@ -103,14 +107,14 @@ def split_times(arm):
     try:
         with tempfile.TemporaryDirectory() as out:
             argv = ["study", "--jobs", "1", "--quiet", "--out", out] + ([] if arm == "planar_3r" else ["--urdf", arm])
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             with split.part("rest"):
                 status = main(argv)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         for u in undo:
             u()
-    return wall, status, split.total
+    return wall, cpu, status, split.total, split.cpu
 
 
 def main():
@@ -135,12 +139,14 @@ def main():
     split_arms = args.arms if args.split_arms is None else args.split_arms
     if not split_arms:
         return
-    print("\nwhere a serial study (--jobs 1, in this process) spends its time [s]:")
-    print(f"{'arm':<11} {'wall':>6}" + "".join(f" {p:>11}" for p in PARTS))
+    print("\nwhere a serial study (--jobs 1, in this process) spends its time [s], wall and then CPU:")
+    print(f"{'arm':<11} {'':4} {'total':>6}" + "".join(f" {p:>11}" for p in PARTS))
     for arm in split_arms:
-        wall, status, parts = split_times(arm)
-        print(f"{arm:<11} {wall:6.1f}" + "".join(f" {parts[p]:11.2f}" for p in PARTS)
-              + ("" if status == 0 else f"  (exit {status})"), flush=True)
+        wall, cpu, status, parts, cpus = split_times(arm)
+        for label, total, by_part in (("wall", wall, parts), ("CPU", cpu, cpus)):
+            print(f"{arm:<11} {label:4} {total:6.1f}" + "".join(f" {by_part[p]:11.2f}" for p in PARTS)
+                  + ("" if status == 0 else f"  (exit {status})"), flush=True)
+    print(f"(load average {os.getloadavg()[0]:.1f} now)")
 
 
 if __name__ == "__main__":

@@ -365,11 +365,21 @@ def case_stability(config: StudyConfig, case: CaseResult, prepared: PreparedCase
     return {"entry": entry, "run": run, "K": k}
 
 
-def _run_with_stability(config, contour_name, controller_name, prepared, stability, observers=()):
+def _run_with_stability(config, contour_name, controller_name, prepared, stability, observers=(), runs_dir=None):
     case = run_case(config, contour_name, controller_name, observers, prepared)
     if stability and _has_stability(case):
         case.stability = case_stability(config, case, prepared)
+    if runs_dir is not None:
+        save_run(case, runs_dir)
     return case
+
+
+def save_run(case, runs_dir) -> Path:
+    """``runs_dir/<contour>_<controller>.npz``: the 1 kHz log of one run (:meth:`SimulationResult.save_npz`)."""
+    path = Path(runs_dir) / f"{case.contour}_{case.controller}.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    case.simulation.save_npz(path)
+    return path
 
 
 def _worker_init():
@@ -488,7 +498,7 @@ def _prepare_or_skip(config: StudyConfig, contour, robot):
 
 
 def run_study(config: StudyConfig, progress=None, observers_for=None, stability=True, figures_dir=None,
-              robot=None, executor=None) -> "StudyResults":
+              robot=None, executor=None, runs_dir=None) -> "StudyResults":
     """Run every (contour, controller) pair of ``config`` whose contour can be placed.
 
     Parameters
@@ -509,6 +519,10 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         Draw each contour's figures (:func:`contour_figures`) into this folder as
         soon as its runs are done, in a worker when there are workers; then pass
         ``figures=False`` to :func:`write_outputs`.
+    runs_dir : path, optional
+        Write each run's log (:func:`save_run`) into this folder as soon as it is done,
+        in the worker that ran it (compressing the 16 logs took 0.5 s in this process
+        after the runs); then pass ``runs=False`` to :func:`write_outputs`.
     executor : concurrent.futures.ProcessPoolExecutor, optional
         With ``config.jobs > 1``, a pool to run on instead of a new one (several
         studies in a row then share its worker processes, see :func:`worker_pool`).
@@ -561,7 +575,8 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                     elif kind == "prepared":
                         runs = sorted((i for i, (c, _) in enumerate(pairs) if c == key),
                                       key=lambda i: -_cost_estimate(value, pairs[i][1]))
-                        pending.update({pool.submit(_worker, (config, key, pairs[i][1], value, stability)): ("run", i)
+                        pending.update({pool.submit(_worker, (config, key, pairs[i][1], value, stability, (), runs_dir)):
+                                        ("run", i)
                                         for i in runs})
                     elif kind == "run":
                         results[key] = value
@@ -583,7 +598,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     results = StudyResults(skipped=skipped)
     for c, k in pairs:
         obs = observers_for(c, k) if observers_for else ()
-        case = _run_with_stability(config, c, k, prepared[c], stability, obs)
+        case = _run_with_stability(config, c, k, prepared[c], stability, obs, runs_dir)
         results.append(case)
         if progress:
             progress(len(results), len(pairs), case)
@@ -650,13 +665,14 @@ def write_summary(results, path) -> Path:
     return Path(path)
 
 
-def write_outputs(config: StudyConfig, results, out_dir, figures=True) -> Path:
-    """Write summary.csv, metadata.json, runs/*.npz and figures/*.png to ``out_dir``."""
+def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True) -> Path:
+    """Write summary.csv, metadata.json, runs/*.npz (unless ``runs`` is False: written
+    by :func:`run_study`'s ``runs_dir``) and figures/*.png to ``out_dir``."""
     out = Path(out_dir)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
     write_summary(results, out / "summary.csv")
-    for case in results:
-        case.simulation.save_npz(out / "runs" / f"{case.contour}_{case.controller}.npz")
+    for case in results if runs else ():
+        save_run(case, out / "runs")
     meta = {
         "study": "Ouyang & Pano (2014), Sec. 5",
         "versions": versions(),

@@ -238,12 +238,14 @@ def run(args):
     try:
         with progress_bar(n, "pdsc study", enabled=not args.quiet) as bar:
             # Figures are drawn as each contour's runs finish (in the workers, when there are some).
+            # So are the runs' logs, each in the process that ran it.
             results = run_study(config, study_callback(bar), observers_for,
-                                figures_dir=None if args.no_figures else Path(args.out) / "figures")
+                                figures_dir=None if args.no_figures else Path(args.out) / "figures",
+                                runs_dir=Path(args.out) / "runs")
         if results:
             print(format_tables(results))
             print(_describe_setup(results))
-        out = write_outputs(config, results, args.out, figures=False)
+        out = write_outputs(config, results, args.out, figures=False, runs=False)
         if results.skipped:
             print("\n" + results.skipped_table())
         if not results:
