@@ -308,20 +308,27 @@ class Contour:
 
         Exact perpendicular distance for line segments, nearest point for curves.
         """
-        points = np.atleast_2d(np.asarray(points, dtype=float))
-        return np.min([seg.nearest(points)[0] for seg in self.segments], axis=0)
+        return self.nearest_points(points, points_too=False)[0]
 
     def project(self, points):
         """Nearest points (N, 2) of the desired contour to ``points`` (N, 2)."""
+        return self.nearest_points(points)[1]
+
+    def nearest_points(self, points, points_too=True):
+        """:meth:`distance` and :meth:`project` of ``points`` (N, 2) from one search: ``(dist, nearest)``
+        (``nearest`` None with ``points_too=False``)."""
         points = np.atleast_2d(np.asarray(points, dtype=float))
         found = [seg.nearest(points) for seg in self.segments]
+        dist = np.min([d for d, _ in found], axis=0)
+        if not points_too:
+            return dist, None
         best = np.argmin([d for d, _ in found], axis=0)
         out = np.empty_like(points)
         for k, (seg, (_, u)) in enumerate(zip(self.segments, found)):
             sel = best == k
             if sel.any():
                 out[sel] = seg.path(u[sel]).p[:, :2]
-        return out
+        return dist, out
 
     def sample_path(self, n_per_segment=400):
         """Dense points (N, 3) along the geometric path, for plotting and viewers."""

@@ -59,6 +59,9 @@ class RunMetrics:
         e_s(q_m) = q_sd(q_m) - q_s, for the position-domain controllers.
     ee_plane : (N, 2) actual end-effector positions in the contour's plane
     sampling : str
+    ee_nearest : (N, 2) or None
+        The contour's nearest points to ``ee_plane`` (found with the contour error;
+        the path figures draw the error from them).
     """
 
     contour: str
@@ -70,6 +73,7 @@ class RunMetrics:
     slave_error: ErrorSeries | None
     ee_plane: np.ndarray
     sampling: str
+    ee_nearest: np.ndarray | None = None
 
     def series(self):
         return [s for s in (self.contour_error, self.tracking_error, self.sync_error, self.slave_error) if s]
@@ -147,7 +151,8 @@ def compute_metrics(result, trajectory, task, reference=None, sync_over="all", p
     e = theta_d - theta
     nv = robot.nv
     ee = task.placement.to_plane(ee_positions(robot, theta))
-    contour_err = ErrorSeries("contour_error", trajectory.contour.distance(ee)[:, None], (None,))
+    distance, nearest = trajectory.contour.nearest_points(ee)
+    contour_err = ErrorSeries("contour_error", distance[:, None], (None,))
     tracking = ErrorSeries("tracking_error", e, tuple(range(1, nv + 1)))
     slave = None
     if reference is not None:
@@ -160,4 +165,4 @@ def compute_metrics(result, trajectory, task, reference=None, sync_over="all", p
     else:
         base, joints = e, tuple(range(1, nv + 1))
     sync = ErrorSeries("sync_error", base @ synchronization_matrix(base.shape[1]).T, joints)
-    return RunMetrics(result.contour, result.controller, t, contour_err, tracking, sync, slave, ee, sampling)
+    return RunMetrics(result.contour, result.controller, t, contour_err, tracking, sync, slave, ee, sampling, nearest)

@@ -153,7 +153,9 @@ def path_figure(cases, contour, amplification=MAGNIFICATION, ax=None):
     ax.plot(path[:, 0], path[:, 1], "k-", lw=1.5, label="desired")
     for c in cases:
         actual = c.metrics.ee_plane
-        near = contour.project(actual)
+        # The nearest points found with the contour error, where they are of this contour.
+        known = c.metrics.ee_nearest is not None and getattr(c, "geometry", None) == contour
+        near = c.metrics.ee_nearest if known else contour.project(actual)
         amplified = near + amplification * (actual - near)
         ax.plot(amplified[:, 0], amplified[:, 1], lw=0.9, color=COLORS.get(c.controller), label=c.controller)
     ax.set_aspect("equal")

@@ -288,6 +288,19 @@ def test_distance_is_zero_on_the_path_and_project_lands_on_it(name):
     np.testing.assert_allclose(np.linalg.norm(off - proj, axis=1), c.distance(off), rtol=0, atol=1e-14)
 
 
+@pytest.mark.parametrize("name", list(PAPER))
+def test_nearest_points_is_distance_and_project_in_one(name):
+    """One search for both (the metrics keep the nearest points for the path figures): the
+    same numbers as distance() and project() called apart, to the last bit."""
+    c = PAPER[name]()
+    rng = np.random.default_rng(3)
+    off = c.pose(rng.uniform(0, c.duration, 400)).p[:, :2] + rng.normal(0, 0.03, (400, 2))
+    dist, near = c.nearest_points(off)
+    np.testing.assert_array_equal(dist, c.distance(off))
+    np.testing.assert_array_equal(near, c.project(off))
+    assert c.nearest_points(off, points_too=False)[1] is None
+
+
 def test_line_segment_distance_hand_computed():
     seg = LineSegment((0.0, 0.0, 0.0), (3.0, 4.0, 0.0), 1.0)  # length 5, direction (0.6, 0.8)
     e, n = np.array([0.6, 0.8]), np.array([0.8, -0.6])

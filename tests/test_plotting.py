@@ -72,3 +72,11 @@ def test_fixed_margins_hold_every_label(cases, kind):
             tight = ax.get_tightbbox(renderer)
             assert tight.x0 >= box.x0 - 0.5 and tight.y0 >= box.y0 - 0.5, (kind, tight, box)
             assert tight.x1 <= box.x1 + 0.5 and tight.y1 <= box.y1 + 0.5, (kind, tight, box)
+
+
+def test_the_path_figure_draws_from_the_metrics_nearest_points(cases):
+    """The nearest points kept by the metrics are the contour's projection of the measured path,
+    so the path figure need not search them again."""
+    for cs in cases.values():
+        for c in cs:
+            np.testing.assert_array_equal(c.metrics.ee_nearest, c.geometry.project(c.metrics.ee_plane))
