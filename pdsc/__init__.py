@@ -19,7 +19,7 @@ from __future__ import annotations
 
 __all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
 # The gain search (pdsc.gain_search), imported on first use like the rest.
-_GAIN_SEARCH = ("tune", "TuneResult", "ExecutionModel", "Objective", "SearchSpace")
+_GAIN_SEARCH = ("tune", "TuneResult", "ExecutionModel", "Objective", "SearchSpace", "ZohLimits")
 
 
 def __getattr__(name):

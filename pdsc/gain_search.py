@@ -16,8 +16,11 @@ paper's) gains.
 The search space (:class:`SearchSpace`) is log-uniform: each Kp_i, Kd_i from
 ``10**-low_decades`` to ``10**high_decades`` times its starting value (with the
 defaults three decades below the paper's gains to half a decade above), B and
-Ks over fixed absolute ranges. The first trial is the starting gains themselves,
-so a tuning's table always holds the starting point beside the best one.
+Ks over fixed absolute ranges. At a sample rate (``ExecutionModel.rate``) each
+Kp_i, Kd_i is instead searched as a fraction of its zero-order-hold stability
+cap (:mod:`pdsc.zoh_limits`; ``SearchSpace.sampled_box``). The first trial is
+the starting gains themselves, so a tuning's table always holds the starting
+point beside the best one.
 
 **Reading** (constraints). A trial is *feasible* when every run completes
 without divergence (:class:`pdsc.simulation.SolverOptions` limits), no logged
@@ -51,11 +54,10 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
-import re
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,12 +67,13 @@ from .controllers import CONTROLLERS, Gains
 from .errors import PdscError
 from .kinematics import ee_positions
 from .perturbations import BandLimitedNoise, Measurement, Perturbation, Quantizer
+from .search_space import STABILITY_CONTROLLERS, SearchSpace, gains_from_params, params_from_gains
 from .tuned_gains import TunedGains
+from .zoh_limits import ZohLimits
 
 PENALTY = 1000.0
 OBJECTIVES = ("mean", "max", "weighted")
 SAMPLERS = ("tpe", "cmaes")
-STABILITY_CONTROLLERS = ("PDC-PD", "PDSC")
 
 
 # ------------------------------------------------------------------------ settings
@@ -188,84 +191,6 @@ class Objective:
         return asdict(self)
 
 
-@dataclass(frozen=True)
-class SearchSpace:
-    """Log-uniform ranges of the searched gains.
-
-    Parameters
-    ----------
-    low_decades, high_decades : float
-        Kp_i and Kd_i range from ``start * 10**-low_decades`` to ``start * 10**high_decades``.
-    B_range : (float, float)
-        Range of each searched B entry (PSC: every joint; PDSC: the slaves).
-    Ks_range : (float, float)
-        Range of each Ks entry (PSC).
-    v_min_range : (float, float) or None
-        Range of the master-rate floor v_min (rad/s) for PDC-PD and PDSC; None: not searched.
-    """
-
-    low_decades: float = 3.0
-    high_decades: float = 0.5
-    B_range: tuple = (1e-2, 30.0)
-    Ks_range: tuple = (1e-2, 3e3)
-    v_min_range: tuple | None = None
-
-    def __post_init__(self):
-        if not (self.low_decades >= 0 and self.high_decades >= 0 and self.low_decades + self.high_decades > 0):
-            raise PdscError(f"decades below/above the start ({self.low_decades}, {self.high_decades}) must be >= 0 "
-                            "and not both 0")
-        for name in ("B_range", "Ks_range", "v_min_range"):
-            r = getattr(self, name)
-            if r is None:
-                continue
-            r = tuple(float(x) for x in r)
-            if len(r) != 2 or not (0 < r[0] < r[1]):
-                raise PdscError(f"{name} {r} must be (low, high) with 0 < low < high")
-            object.__setattr__(self, name, r)
-
-    def distributions(self, controller: str, start: Gains, slaves) -> dict:
-        """Optuna distributions by parameter name (joints 1-based: ``Kp1``, ``Kd1``, ``B2``, ``Ks1``, ``v_min``)."""
-        from optuna.distributions import FloatDistribution
-        lo, hi = 10.0 ** -self.low_decades, 10.0 ** self.high_decades
-        out = {}
-        for name in ("Kp", "Kd"):
-            for j, v in enumerate(getattr(start, name)):
-                out[f"{name}{j + 1}"] = FloatDistribution(v * lo, v * hi, log=True)
-        coupled = {"PSC": range(start.n), "PDSC": slaves}.get(controller, ())
-        for j in coupled:
-            out[f"B{j + 1}"] = FloatDistribution(*self.B_range, log=True)
-        if controller == "PSC":
-            for j in range(start.n):
-                out[f"Ks{j + 1}"] = FloatDistribution(*self.Ks_range, log=True)
-        if self.v_min_range is not None and controller in STABILITY_CONTROLLERS:
-            out["v_min"] = FloatDistribution(*self.v_min_range, log=True)
-        return out
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def gains_from_params(params: dict, start: Gains) -> Gains:
-    """The trial's gains: searched entries from ``params``, the others as in ``start``."""
-    values = {}
-    for name in ("Kp", "Kd", "Ks", "B"):
-        values[name] = tuple(params.get(f"{name}{j + 1}", v) for j, v in enumerate(getattr(start, name)))
-    return Gains(**values)
-
-
-def params_from_gains(gains: Gains, distributions: dict, v_min=None) -> dict:
-    """``gains`` as trial parameters, each clipped into its range."""
-    out = {}
-    for key, dist in distributions.items():
-        if key == "v_min":
-            value = v_min
-        else:
-            name, joint = re.fullmatch(r"(Kp|Kd|Ks|B)(\d+)", key).groups()
-            value = getattr(gains, name)[int(joint) - 1]
-        out[key] = float(np.clip(value, dist.low, dist.high))
-    return out
-
-
 # ------------------------------------------------------------------------ one trial
 @dataclass(frozen=True)
 class TrialTask:
@@ -319,7 +244,7 @@ def evaluate(task: TrialTask) -> dict:
         ``value``, ``feasible``, ``violation``, ``reasons`` (why infeasible),
         ``runs`` (per contour: ``status``, ``error``, ``t_reached``, ``t_end``,
         ``contour_error_mean``/``_max`` and ``lag_max`` in mm, ``tau_rms``, ``tau_max`` per joint),
-        ``wall_time`` and ``t_simulated``.
+        ``gains`` (the trial's, as a dict), ``wall_time`` and ``t_simulated``.
     """
     from threadpoolctl import threadpool_limits
     # One BLAS thread wherever the trial runs (this process, a spawned one, a Dask
@@ -398,7 +323,8 @@ def _evaluate(task: TrialTask) -> dict:
     else:
         value = PENALTY * (1.0 + violation)
     return {"number": task.number, "value": float(value), "feasible": feasible, "violation": float(violation),
-            "reasons": reasons, "runs": runs, "stability_K": stability_k, "wall_time": time.perf_counter() - t0,
+            "reasons": reasons, "runs": runs, "stability_K": stability_k, "gains": task.gains.to_dict(),
+            "wall_time": time.perf_counter() - t0,
             "t_simulated": float(sum(r.get("t_reached", 0.0) for r in runs.values()))}
 
 
@@ -474,7 +400,7 @@ def _store(study, trial_number, record, constrained):
     import optuna
     trial_id = study._storage.get_trial_id_from_study_id_trial_number(study._study_id, trial_number)
     trial = optuna.trial.Trial(study, trial_id)
-    for key in ("feasible", "violation", "reasons", "runs", "wall_time", "t_simulated", "stability_K"):
+    for key in ("feasible", "violation", "reasons", "runs", "gains", "wall_time", "t_simulated", "stability_K"):
         trial.set_user_attr(key, record[key])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -484,13 +410,14 @@ def _store(study, trial_number, record, constrained):
 
 
 def _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
-              startup_trials, start, start_v_min) -> dict:
+              startup_trials, start, start_v_min, zoh) -> dict:
     """The settings that make a tuning what it is; a resume must match them."""
     return json.loads(json.dumps({
         "controller": controller, "contours": list(contours), "execution": execution.to_dict(),
         "objective": objective.to_dict(), "space": space.to_dict(), "sampler": sampler, "seed": int(seed),
         "batch_size": int(batch_size), "startup_trials": int(startup_trials), "start": start.to_dict(),
-        "start_v_min": start_v_min, "readings": config.readings()}, default=str))
+        "start_v_min": start_v_min, "zoh_limits": zoh.to_dict() if zoh else None,
+        "readings": config.readings()}, default=str))
 
 
 def _first_difference(a, b, path=""):
@@ -572,10 +499,14 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     start = start or first.gains
     start.check_size(first.robot.nv)
     start_v_min = config.floor.v_min
-    dists = space.distributions(controller, start, first.robot.slaves)
+    zoh = None
+    if execution.rate is not None and space.sampled_box == "zoh":
+        zoh = ZohLimits.along(execution.rate, controller, first.robot,
+                              [_prepared(config, c).trajectory for c in contours], start_v_min)
+    dists = space.distributions(controller, start, first.robot.slaves, zoh)
     startup_trials = startup_trials or 10
     settings = _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
-                         startup_trials, start, start_v_min)
+                         startup_trials, start, start_v_min, zoh)
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = None
@@ -595,13 +526,13 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
             raise PdscError(f"cannot resume {name!r} in {out}: its settings differ ({diff})")
     else:
         study.set_user_attr("settings", settings)
-        study.enqueue_trial(params_from_gains(start, dists, start_v_min), user_attrs={"start": True})
+        study.enqueue_trial(params_from_gains(start, dists, start_v_min, zoh), user_attrs={"start": True})
 
     from optuna.trial import TrialState
     total = int(n_trials)
 
     def task_of(trial_number, params):
-        gains = gains_from_params(params, start)
+        gains = gains_from_params(params, start, zoh)
         return TrialTask(trial_number, controller, contours, config, gains, params.get("v_min"), execution,
                          objective)
 
@@ -622,6 +553,8 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
                 study.sampler = _sampler(settings, _batch_seed(seed, first_number))
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                    # The starting gains of a sampled box lie outside it, by design (SearchSpace).
+                    warnings.filterwarnings("ignore", "Fixed parameter .* is out of range")
                     asked = [study.ask(dists) for _ in range(min(int(batch_size), remaining))]
                 pending = [(t.number, t.params) for t in asked]
             for record in runner.run([task_of(n, p) for n, p in pending]):
@@ -674,7 +607,8 @@ class TuneResult:
         feasible = [t for t in done if t.user_attrs.get("feasible")]
         best = min(feasible, key=lambda t: (t.value, t.number)) if feasible else None
         v0 = settings["start_v_min"]
-        return cls(study, settings, start, gains_from_params(best.params, start) if best else None, v0,
+        zoh = ZohLimits.from_dict(settings["zoh_limits"]) if settings.get("zoh_limits") else None
+        return cls(study, settings, start, gains_from_params(best.params, start, zoh) if best else None, v0,
                    best.params.get("v_min", v0) if best else None,
                    start_trial.value if start_trial else float("nan"), best.value if best else float("nan"),
                    start_trial, best, wall_time)
@@ -698,6 +632,11 @@ class TuneResult:
                    "start": bool(t.user_attrs.get("start", False)), "wall_time": t.user_attrs.get("wall_time"),
                    "t_simulated": t.user_attrs.get("t_simulated")}
             row.update(t.params)
+            # The gains the trial ran with, where the parameters are fractions of caps (sampled box).
+            for name, values in (t.user_attrs.get("gains") or {}).items():
+                for j, v in enumerate(values):
+                    if f"{name}{j + 1}_rel" in t.params:
+                        row[f"{name}{j + 1}"] = v
             for contour, run in (t.user_attrs.get("runs") or {}).items():
                 for key in ("status", "t_reached", "contour_error_mean", "contour_error_max", "lag_max", "tau_rms"):
                     row[f"{contour}_{key}"] = run.get(key)

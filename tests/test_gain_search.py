@@ -14,6 +14,7 @@ from pdsc.cli import main
 from pdsc.controllers import CONTROLLERS, Gains, gain_preset
 from pdsc.errors import GainError, PdscError
 from pdsc.gain_search import ExecutionModel, Objective, SearchSpace, tune
+from pdsc.kinematics import ee_positions
 from pdsc.simulation import SolverOptions
 from pdsc.study import StudyConfig, run_case
 from pdsc.tuned_gains import TunedGains
@@ -49,9 +50,13 @@ def test_tuning_lowers_the_objective_below_the_start_and_reports_the_runs_it_mad
     assert case0.metrics.contour_error.mean[0] * 1e3 == pytest.approx(result.start_value, rel=1e-9)
 
 
-def _prepared():
+def _prepared_for(config, contour="zigzag"):
     from pdsc.gain_search import _prepared as cached
-    return cached(SHORT, "zigzag")
+    return cached(config, contour)
+
+
+def _prepared():
+    return _prepared_for(SHORT)
 
 
 def test_an_interrupted_tuning_resumes_without_repeating_a_finished_trial_and_ends_as_an_uninterrupted_one(tmp_path):
@@ -152,22 +157,26 @@ def test_the_papers_gains_diverge_on_the_1khz_zigzag_within_milliseconds():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=GainError,
-                   reason="docs/tune/gains.json has no feasible 1 kHz gains yet: the 48-trial tuning on the native "
-                          "engine found none (README); strict, so gains that complete make this fail until it is "
-                          "turned back into a plain test")
 def test_tuned_gains_complete_the_1khz_zigzag_where_the_papers_diverge():
-    """docs/tune/gains.json comes from `pdsc tune --all ... --out docs/tune` (README); the runs are re-made here."""
+    """docs/tune/gains.json comes from `pdsc tune --all ... --out docs/tune` (README); the runs are re-made here,
+    with the gains and v_min the file holds, and must finish the whole zigzag with the error the tuning stored."""
     tuned = TunedGains.load(TUNED_FILE)
     zoh = StudyConfig(solver=SolverOptions(zoh_rate=1000.0))
     for controller in CONTROLLERS:
-        _, _, entry = tuned.lookup(controller, "linear", "1000Hz")
+        gains, v_min, entry = tuned.lookup(controller, "linear", "1000Hz")
+        assert entry["start"]["runs"]["zigzag"]["status"] == "diverged"  # the paper's gains, trial 0
         case = run_case(replace(zoh, tuned=tuned), "zigzag", controller)
-        assert case.error is None, case.error
-        assert case.gain_info["source"] == "tuned"
+        assert case.error is None, (controller, case.error)
+        assert case.gain_info["source"] == "tuned" and case.gain_info["gains"] == gains.to_dict()
         assert case.simulation.t[-1] == pytest.approx(4.0)
         assert case.metrics.contour_error.mean[0] * 1e3 == pytest.approx(
             entry["best"]["runs"]["zigzag"]["contour_error_mean"], rel=5e-3)
+        # It kept pace, within the tuning's lag limit (10 mm), at every logged sample.
+        prepared, sim = _prepared_for(zoh), case.simulation
+        plane = prepared.trajectory.task.placement.to_plane
+        lag = np.linalg.norm(plane(ee_positions(prepared.robot, sim.theta))
+                             - plane(ee_positions(prepared.robot, sim.theta_d)), axis=1)
+        assert lag.max() <= entry["objective"]["max_lag"] == 0.01
 
 
 @pytest.mark.slow

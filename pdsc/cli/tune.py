@@ -57,9 +57,15 @@ def register(sub):
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler (as pdsc sweep)")
     p.add_argument("--resume", action="store_true", help="continue the tuning(s) stored in --out")
     p.add_argument("--low-decades", type=nonnegative_float, default=3.0,
-                   help="Kp, Kd searched down to 10**-D times the starting gains (default 3)")
+                   help="Kp, Kd searched down to 10**-D times the starting gains (default 3; in continuous time, "
+                        "or at a rate with --sampled-box start)")
     p.add_argument("--high-decades", type=nonnegative_float, default=0.5,
                    help="... and up to 10**D times them (default 0.5)")
+    p.add_argument("--sampled-box", choices=["zoh", "start"], default="zoh",
+                   help="at a sample rate, search Kp, Kd as fractions of each joint's zero-order-hold stability cap "
+                        "(zoh, default; pdsc.zoh_limits) or around the starting gains as in continuous time (start)")
+    p.add_argument("--zoh-decades", type=positive_float, nargs=2, default=(3.0, 2.0), metavar=("KP", "KD"),
+                   help="with --sampled-box zoh: Kp and Kd searched down to 10**-D times their caps (default 3 2)")
     p.add_argument("--tune-v-min", type=positive_float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                    help="also search v_min (rad/s) of PDC-PD and PDSC in [LOW, HIGH]")
     p.add_argument("--v-min", type=positive_float, default=None, help="v_min of the runs (rad/s; default the study's)")
@@ -84,7 +90,8 @@ def _settings(args):
     objective = Objective(args.objective, args.torque_weight,
                           None if args.torque_limit is None else tuple(args.torque_limit), args.max_lag, stability)
     space = SearchSpace(args.low_decades, args.high_decades,
-                        v_min_range=tuple(args.tune_v_min) if args.tune_v_min else None)
+                        v_min_range=tuple(args.tune_v_min) if args.tune_v_min else None,
+                        sampled_box=args.sampled_box, zoh_decades=tuple(args.zoh_decades))
     config = StudyConfig(t_end=args.t_end)
     if args.v_min is not None:
         config = replace(config, floor=replace(config.floor, v_min=args.v_min))
