@@ -1,61 +1,154 @@
 """Sweep throughput (runs per minute): serially in-process, and on 1 and 2 local Dask workers.
 
-Run: ``.venv/bin/python benchmarks/bench_sweep.py [--t-end 1.0] [--payloads 0 0.5 1 2] [--engine native]``.
-The sweep is the four controllers x the payload levels on the zigzag, cut at
-``--t-end`` (default 1 s simulated per run), each configuration into a fresh
-results folder. Printed per configuration: the cluster's start-up time (not
-counted in the throughput), the sweep's wall time (the driver's, store writes
-and the table included; every worker's first run also builds the trajectory),
-runs per minute, and the speed-up over one worker. All measured in this one
-invocation.
+Run: ``.venv/bin/python benchmarks/bench_sweep.py [--t-end 1.0] [--levels 100] [--engine native]``.
+The sweep is the four controllers x ``--levels`` payload masses from 0 to 2 kg on
+the zigzag, cut at ``--t-end`` (default 1 s simulated per run), each
+configuration into a fresh results folder, all in this one invocation:
+
+- serially in this process;
+- on a Dask ``LocalCluster`` of 1 and of 2 worker processes (one thread each),
+  runs chunked into tasks as ``pdsc sweep`` does;
+- on 2 workers with one run per task (``chunk_size=1``): what the chunking buys.
+
+Printed per configuration: the cluster's start-up (not counted in the
+throughput), the sweep's wall time (the driver's: store writes, the table and
+summary included; every worker's first run also prepares the arm, the contour,
+its trajectory and reference), runs per minute, and the CPU time the sweep took
+(driver with its in-process scheduler, plus the workers), per run. The load
+average is printed beside: on a machine that other work keeps busy, the wall
+time of 2 workers says little, and the CPU per run says what 2 free cores give.
+
+Last, where one run's CPU time goes (serially, the arm and trajectory already
+prepared), stage by stage of :func:`pdsc.sweep.execute`.
 """
 
 import argparse
+import collections
+import os
 import tempfile
 import time
 
-from pdsc.sweep import SweepSpec, run_sweep
+import numpy as np
+import psutil
+
+import pdsc.native
+import pdsc.sweep as sweep
+from pdsc.sweep import ResultStore, SweepSpec, run_sweep
+
+
+def cpu_seconds(pids):
+    total = 0.0
+    for pid in pids:
+        try:
+            t = psutil.Process(pid).cpu_times()
+        except psutil.NoSuchProcess:
+            continue
+        total += t.user + t.system
+    return total
+
+
+def run_configuration(spec, out, workers=None, chunk_size=None):
+    """(start-up, wall, CPU seconds, outcome) of one configuration; workers None: serially."""
+    from dask.distributed import Client, LocalCluster
+    me = os.getpid()
+    if workers is None:
+        c0, t0 = cpu_seconds([me]), time.perf_counter()
+        outcome = run_sweep(spec, out, serial=True, figures=False)
+        return 0.0, time.perf_counter() - t0, cpu_seconds([me]) - c0, outcome
+    t0 = time.perf_counter()
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None)
+    client = Client(cluster)
+    client.wait_for_workers(workers)
+    startup = time.perf_counter() - t0
+    # Workers and their nannies, and this process (the client, the scheduler and the store).
+    pids = [me] + [p.pid for p in psutil.Process(me).children(recursive=True)]
+    try:
+        c0, t0 = cpu_seconds(pids), time.perf_counter()
+        outcome = run_sweep(spec, out, client=client, figures=False, chunk_size=chunk_size)
+        return startup, time.perf_counter() - t0, cpu_seconds(pids) - c0, outcome
+    finally:
+        client.close()
+        cluster.close()
+
+
+def breakdown(spec, repeat):
+    """CPU milliseconds per run of each stage of execute (serially, after a first pass that prepares)."""
+    stages = collections.defaultdict(float)
+    patched = [(pdsc.native, "run", "closed loop (compiled, pdsc._native.simulate)"),
+               (pdsc.native, "pack", "packing the run for C++"), (sweep, "simulate", "simulate"),
+               (sweep, "compute_metrics", "metrics"), (sweep, "make_controller", "controller")]
+    originals = [(mod, name, getattr(mod, name)) for mod, name, _ in patched]
+
+    def timed(fn, label):
+        def wrapper(*args, **kwargs):
+            t0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                stages[label] += time.thread_time() - t0
+        return wrapper
+
+    for params in spec.runs:
+        sweep.execute(params)
+    try:
+        for mod, name, label in patched:
+            setattr(mod, name, timed(getattr(mod, name), label))
+        t0 = time.thread_time()
+        for _ in range(repeat):
+            records = [sweep.execute(params) for params in spec.runs]
+        total = time.thread_time() - t0
+    finally:
+        for mod, name, fn in originals:
+            setattr(mod, name, fn)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.thread_time()
+        ResultStore(tmp).write_many(records)
+        store = time.thread_time() - t0
+    n = repeat * len(spec.runs)
+    inner = stages.pop("simulate")
+    closed_loop, packing = stages["closed loop (compiled, pdsc._native.simulate)"], stages["packing the run for C++"]
+    stages["simulate, besides the two above (log, desired motion)"] = inner - closed_loop - packing
+    stages["the rest (parameters, perturbation, plant, record)"] = total - inner - stages["metrics"] \
+        - stages["controller"]
+    rows = [(label, 1e3 * v / n) for label, v in stages.items()]
+    rows.append(("total per run", 1e3 * total / n))
+    rows.append(("storing a run (driver: its JSON file and log line)", 1e3 * store / len(records)))
+    return rows
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--t-end", type=float, default=1.0, help="simulated seconds per run (default 1)")
-    ap.add_argument("--payloads", type=float, nargs="+", default=[0.0, 0.5, 1.0, 2.0])
+    ap.add_argument("--levels", type=int, default=100, help="payload levels from 0 to 2 kg (default 100)")
     ap.add_argument("--engine", default="native", choices=["native", "python"])
+    ap.add_argument("--repeat", type=int, default=2, help="passes over the sweep for the per-run breakdown")
     args = ap.parse_args()
-    from dask.distributed import Client, LocalCluster
-
     spec = SweepSpec.from_dict({"name": "bench", "base": {"contour": "zigzag", "t_end": args.t_end,
-                                                               "engine": args.engine},
+                                                          "engine": args.engine},
                                 "grid": {"controller": ["TDC-PD", "PSC", "PDC-PD", "PDSC"],
-                                         "payload_mass": args.payloads}})
+                                         "payload_mass": [float(m) for m in np.linspace(0.0, 2.0, args.levels)]}})
     n = len(spec.runs)
-    rows = []
+    configurations = [("serial (in-process)", None, None), ("Dask, 1 worker", 1, None),
+                      ("Dask, 2 workers", 2, None), ("Dask, 2 workers, 1 run per task", 2, 1)]
+    rows, results = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        out = run_sweep(spec, f"{tmp}/serial", serial=True, figures=False)
-        rows.append(("serial (in-process)", 0.0, time.perf_counter() - t0, out))
-        for workers in (1, 2):
-            t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None)
-            client = Client(cluster)
-            startup = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            out = run_sweep(spec, f"{tmp}/dask{workers}", client=client, figures=False)
-            rows.append((f"Dask LocalCluster, {workers} worker(s)", startup, time.perf_counter() - t0, out))
-            client.close()
-            cluster.close()
-    print(f"{n} runs (4 controllers x {len(args.payloads)} payloads, zigzag, {args.t_end:g} s simulated each, "
-          f"{args.engine} engine)\n")
-    print(f"{'configuration':<32} {'start-up [s]':>12} {'sweep [s]':>10} {'runs/min':>9} {'speed-up vs 1':>14}"
-          f" {'sum of run wall times [s]':>26}")
-    one = next(r[2] for r in rows if "1 worker" in r[0])
-    for label, startup, wall, out in rows:
-        failed = f"  ({out.n_failed} not ok)" if out.n_failed else ""
-        run_sum = out.frame.drop_duplicates("key")["wall_time"].sum()
-        print(f"{label:<32} {startup:12.2f} {wall:10.2f} {60 * n / wall:9.1f} {one / wall:14.2f} {run_sum:26.2f}"
-              f"{failed}")
+        for i, (label, workers, chunk) in enumerate(configurations):
+            startup, wall, cpu, outcome = run_configuration(spec, f"{tmp}/{i}", workers, chunk)
+            rows.append((label, startup, wall, cpu, os.getloadavg()[0], outcome))
+            results.append(outcome.frame.drop(columns=["wall_time", "worker"]).reset_index(drop=True))
+    same = all(r.equals(results[0]) for r in results[1:])
+    print(f"{n} runs (4 controllers x {args.levels} payloads from 0 to 2 kg, zigzag, {args.t_end:g} s simulated "
+          f"each, {args.engine} engine); every configuration's table identical to the serial one: {same}\n")
+    print(f"{'configuration':<34} {'start-up [s]':>12} {'sweep [s]':>10} {'runs/min':>9} {'CPU [s]':>8}"
+          f" {'CPU/run [ms]':>13} {'load avg':>9}")
+    for label, startup, wall, cpu, load, outcome in rows:
+        failed = f"  ({outcome.n_failed} not ok)" if outcome.n_failed else ""
+        print(f"{label:<34} {startup:12.2f} {wall:10.2f} {60 * n / wall:9.0f} {cpu:8.2f} {1e3 * cpu / n:13.2f}"
+              f" {load:9.2f}{failed}")
+    print(f"\nOne run's CPU time, serially, by stage (ms, mean over {args.repeat} x {n} runs):")
+    for label, ms in breakdown(spec, args.repeat):
+        print(f"  {label:<70} {ms:7.3f}")
 
 
 if __name__ == "__main__":

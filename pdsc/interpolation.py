@@ -66,14 +66,24 @@ class QuinticHermite:
 
     def __call__(self, x, nu=0):
         """Vectorised evaluation of the ``nu``-th derivative (0, 1 or 2) at ``x`` (M,) -> (M, d)."""
+        if nu not in (0, 1, 2):
+            raise ValueError("nu must be 0, 1 or 2")
+        return _horner(*self._pieces(x), nu)
+
+    def derivatives(self, x):
+        """Value, first and second derivative at ``x`` (M,), each (M, d): one piece look-up for all three."""
+        s, c = self._pieces(x)
+        return _horner(s, c, 0), _horner(s, c, 1), _horner(s, c, 2)
+
+    def _pieces(self, x):
         x = np.atleast_1d(np.asarray(x, dtype=float))
         i = np.clip(np.searchsorted(self.breaks, x, side="right") - 1, 0, len(self.breaks) - 1)
-        s = (x - self.breaks[i])[:, None]
-        c = self.coef[i]
-        if nu == 0:
-            return c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5]))))
-        if nu == 1:
-            return c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5])))
-        if nu == 2:
-            return 2 * c[:, 2] + s * (6 * c[:, 3] + s * (12 * c[:, 4] + s * 20 * c[:, 5]))
-        raise ValueError("nu must be 0, 1 or 2")
+        return (x - self.breaks[i])[:, None], self.coef[i]
+
+
+def _horner(s, c, nu):
+    if nu == 0:
+        return c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5]))))
+    if nu == 1:
+        return c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5])))
+    return 2 * c[:, 2] + s * (6 * c[:, 3] + s * (12 * c[:, 4] + s * 20 * c[:, 5]))

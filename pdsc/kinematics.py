@@ -20,12 +20,18 @@ Jacobian for any arm (:func:`ik_dls`), warm-started along a path.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import ContourError, RobotModelError
+
+try:
+    from . import _native
+except ImportError:  # pragma: no cover - a broken install; the Python loop below still works
+    _native = None
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -165,12 +171,25 @@ def ee_placement(robot, theta) -> pin.SE3:
 
 
 def ee_positions(robot, thetas):
-    """World positions (N, 3) of the end effector along joint angles (N, nv)."""
+    """World positions (N, 3) of the end effector along joint angles (N, nv).
+
+    Computed by the compiled module in one call (``src/native/kinematics.cpp``, the
+    same Pinocchio algorithms), else by a Python loop over the samples.
+    """
+    thetas = np.asarray(thetas, dtype=float)
+    if _native is not None and thetas.ndim == 2 and thetas.shape[1] == robot.nv:
+        return _frame_positions(robot.model.saveToString(), robot.ee_frame_id)(thetas)
     out = np.empty((len(thetas), 3))
     for i, th in enumerate(thetas):
         pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(th))
         out[i] = robot.data.oMf[robot.ee_frame_id].translation
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _frame_positions(model_text, frame_id):
+    # Keyed by the serialized model: a model changed in place gets a new one.
+    return _native.FramePositions(model_text, frame_id)
 
 
 def ee_jacobian(robot, theta, frame=LWA):

@@ -82,9 +82,10 @@ class RunMetrics:
         """Rows (contour, controller, quantity, joint, mean, sd, max); joint '' for the contour error."""
         out = []
         for s in self.series():
+            mean, sd, mx = s.mean, s.sd, s.max
             for i, j in enumerate(s.joints):
                 out.append((self.contour, self.controller, s.quantity, "" if j is None else j,
-                            float(s.mean[i]), float(s.sd[i]), float(s.max[i])))
+                            float(mean[i]), float(sd[i]), float(mx[i])))
         return out
 
     def to_frame(self):

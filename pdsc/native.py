@@ -24,6 +24,8 @@ Python engine and records ``engine: python`` and the reason in the result's
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from .controllers import (PositionDomainSynchronizationControl, PositionSynchronizationControl, TimeDomainPD)
@@ -43,6 +45,18 @@ class NativeUnsupported(Exception):
 
 def available() -> bool:
     return _native is not None
+
+
+# The packed desired motion and lookup of each trajectory and reference: the runs of a
+# sweep share them, and pdsc never changes either after building it.
+_PACKED = weakref.WeakKeyDictionary()
+
+
+def _packed(obj, build):
+    packed = _PACKED.get(obj)
+    if packed is None:
+        packed = _PACKED[obj] = build(obj)
+    return packed
 
 
 def _piecewise(qh):
@@ -110,7 +124,7 @@ def pack_law(controller):
         law.Kps_bar, law.Kds_bar = controller.Kps_bar, controller.Kds_bar
         law.Kp_m, law.Kd_m = float(controller.Kp_m), float(controller.Kd_m)
         law.v_min, law.floor_smooth = float(controller.floor.v_min), int(controller.floor.form == "smooth")
-        return law, pack_reference(controller.reference)
+        return law, _packed(controller.reference, pack_reference)
     raise NativeUnsupported(f"controller {controller.name!r} ({kind.__name__}) is written in Python")
 
 
@@ -176,7 +190,7 @@ def pack(robot, controller, trajectory, friction, options, x0, t_log, windows):
         spec.reference = reference
     spec.model = robot.model.saveToString()
     spec.friction = pack_friction(friction, nv)
-    spec.trajectory = pack_trajectory(trajectory)
+    spec.trajectory = _packed(trajectory, pack_trajectory)
     spec.x0, spec.t_log, spec.windows = np.asarray(x0, dtype=float), np.asarray(t_log, dtype=float), list(windows)
     spec.rtol, spec.atol = float(options.rtol), float(options.atol)
     spec.max_velocity, spec.max_error = float(options.max_velocity), float(options.max_error)

@@ -607,11 +607,16 @@ class Perturbation:
     def is_nominal(self) -> bool:
         return not self.acts_on_controller and self.model_error.is_nominal
 
-    def apply(self, robot, controller, friction):
-        """(plant robot, controller as the plant sees it, plant friction); unchanged parts are returned as given."""
+    def apply(self, robot, controller, friction, plant=None):
+        """(plant robot, controller as the plant sees it, plant friction); unchanged parts are returned as given.
+
+        ``plant``: ``self.model_error.plant(robot)`` if already built (a sweep's worker keeps
+        the plants its runs share).
+        """
         if self.acts_on_controller:
             controller = PerturbedController(controller, self.measurement, self.torque_limit, self.disturbances)
-        return self.model_error.plant(robot), controller, self.model_error.plant_friction(friction)
+        plant = self.model_error.plant(robot) if plant is None else plant
+        return plant, controller, self.model_error.plant_friction(friction)
 
     def describe(self) -> dict:
         return {"measurement": self.measurement.describe(),

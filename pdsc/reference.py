@@ -238,7 +238,7 @@ class PositionDomainReference:
             for j, sp in enumerate(seg.pieces):
                 pj = k == j
                 if pj.any():
-                    vv[pj], dv[pj], ddv[pj] = sp(x[pj]), sp(x[pj], 1), sp(x[pj], 2)
+                    vv[pj], dv[pj], ddv[pj] = sp.derivatives(x[pj])
             v[sel] = vv
             d[sel] = dv * s1[:, None]
             dd[sel] = ddv * (s1 * s1)[:, None] + dv * s2[:, None]

@@ -10,9 +10,12 @@ Nothing is lost: the driver writes every finished run to the results store
 (:class:`ResultStore`, one small JSON file per run, named by a hash of the
 run's parameters) as soon as it arrives, so an interrupted sweep (Ctrl-C, a
 killed worker or driver, a crashed run) resumes without redoing finished runs.
-A run that diverges or raises is stored with its status and error; it does not
-stop the sweep. When a worker dies, Dask reruns its unfinished tasks elsewhere;
-a run whose workers keep dying is stored as ``"lost"`` and rerun on resume.
+On Dask the runs go out in chunks, many runs per task (:func:`execute_chunk`),
+and arrive, and are stored, when their chunk is done. A run that diverges or
+raises is stored with its status and error; it does not stop the sweep. When a
+worker dies, Dask reruns its unfinished tasks elsewhere; a run whose workers
+keep dying is stored as ``"lost"`` and rerun on resume. Each worker keeps what
+its runs share (arm, placement, trajectory, reference, plants) between runs.
 
 The results are one tidy table (``results.csv``, and ``results.parquet`` when
 pyarrow is installed): one row per run and error quantity/joint, as in
@@ -43,20 +46,19 @@ parameters.
 
 from __future__ import annotations
 
+import collections
 import functools
 import hashlib
 import importlib.util
 import itertools
 import json
-import math
 import os
 import platform
 import socket
 import threading
 import time
 import traceback
-import uuid
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -167,9 +169,10 @@ class RunParams:
         return cls(**{k: _coerce(known[k], v, where) for k, v in values.items()})
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        # Every value is a scalar, a string, None or a tuple of numbers: asdict's deep copy is not needed.
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
-    @property
+    @functools.cached_property
     def key(self) -> str:
         """A hash of every parameter: the run's name in the results store."""
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
@@ -370,13 +373,27 @@ def _mapping(value, where):
 _local = threading.local()
 
 
+def _cached(kind, key, build, keep=32):
+    """What ``build()`` returns, kept per worker thread under ``key`` (what determines it).
+
+    The runs of a sweep share their arm, contour placement, trajectory and reference
+    (which cost as much as a short run) and, per model error, their plant. The
+    ``keep`` last used of each ``kind`` are kept.
+    """
+    cache = _local.__dict__.setdefault(kind, collections.OrderedDict())
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = cache[key] = build()
+    if len(cache) > keep:
+        cache.popitem(last=False)
+    return value
+
+
 def _prepared(urdf, contour, elbow):
-    """Robot, contour, trajectory and reference, cached per worker thread (they cost as much as a short run)."""
-    cache = _local.__dict__.setdefault("prepared", {})
-    key = (urdf, contour, elbow)
-    if key not in cache:
-        cache[key] = prepare(StudyConfig(urdf=urdf, ik=replace(IKOptions(), elbow=elbow)), contour)
-    return cache[key]
+    """Robot, contour, trajectory and reference of a run (cached per worker thread)."""
+    return _cached("prepared", (urdf, contour, elbow),
+                   lambda: prepare(StudyConfig(urdf=urdf, ik=replace(IKOptions(), elbow=elbow)), contour))
 
 
 @functools.lru_cache(maxsize=1)
@@ -414,7 +431,10 @@ def execute(params: RunParams) -> dict:
         controller = make_controller(params.controller, params.gains(prepared.gains), trajectory, reference,
                                      MasterRateFloor(params.v_min, params.floor_form), params.psc_coupling)
         perturbation = params.perturbation()
-        plant, perturbed, friction = perturbation.apply(robot, controller, StribeckFriction())
+        model_error = perturbation.model_error
+        plant = _cached("plant", (params.urdf, params.contour, params.elbow, model_error),
+                        lambda: model_error.plant(robot), keep=256)
+        plant, perturbed, friction = perturbation.apply(robot, controller, StribeckFriction(), plant)
         description = {"controller": controller.describe(), "perturbation": perturbation.describe(),
                        "plant_friction": friction.describe()}
         try:
@@ -436,6 +456,24 @@ def execute(params: RunParams) -> dict:
             "description": description, "worker": worker_info()["worker"], "finished": time.time()}
 
 
+_blas_pinned = False
+
+
+def execute_chunk(chunk) -> list:
+    """Run a chunk of sweep runs one after another (one Dask task): their records, in order.
+
+    Many runs per task amortise the scheduler's cost of a task, which is of the
+    order of a 1 s run on the native engine. The worker's BLAS runs one thread: its
+    processes share the machine's cores already.
+    """
+    global _blas_pinned
+    if not _blas_pinned:
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(limits=1)
+        _blas_pinned = True
+    return [execute(params) for params in chunk]
+
+
 # ------------------------------------------------------------------------ the store
 FINAL_STATUSES = ("ok", "diverged", "stalled", "error")
 
@@ -445,8 +483,8 @@ class ResultStore:
 
     Layout of ``root``: ``runs/<key>.json`` (written atomically: a temporary file
     renamed into place), ``executions.jsonl`` (one line appended per stored
-    record: the audit of what ran, and how often), ``sweep.json`` (the spec and
-    its groups).
+    record, after its file: the audit of what ran, and how often), ``sweep.json``
+    (the spec and its groups).
     """
 
     def __init__(self, root):
@@ -472,13 +510,20 @@ class ResultStore:
         return {k for k in self.keys() if (self.load(k) or {}).get("status") in FINAL_STATUSES}
 
     def write(self, record: dict):
+        self.write_many([record])
+
+    def write_many(self, records):
+        """Store finished runs: each run's file, then their lines of the execution log, synced once."""
         self.runs_dir.mkdir(parents=True, exist_ok=True)
-        tmp = self.runs_dir / f".{record['key']}.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(record, default=_json_default))
-        os.replace(tmp, self.path(record["key"]))
+        lines = []
+        for record in records:
+            tmp = self.runs_dir / f".{record['key']}.{os.getpid()}.tmp"
+            tmp.write_text(json.dumps(record, default=_json_default))
+            os.replace(tmp, self.path(record["key"]))
+            lines.append(json.dumps({"key": record["key"], "status": record["status"], "worker": record.get("worker"),
+                                     "wall_time": record.get("wall_time"), "finished": record.get("finished")}))
         with open(self.root / "executions.jsonl", "a") as f:
-            f.write(json.dumps({"key": record["key"], "status": record["status"], "worker": record.get("worker"),
-                                "wall_time": record.get("wall_time"), "finished": record.get("finished")}) + "\n")
+            f.write("".join(line + "\n" for line in lines))
             f.flush()
             os.fsync(f.fileno())
 
@@ -661,25 +706,9 @@ class SweepOutcome:
         return summary_markdown(self.spec, self.frame)
 
 
-def _connect(scheduler, workers):
-    """A dask.distributed Client (and the LocalCluster it owns, if any)."""
-    try:
-        from dask.distributed import Client, LocalCluster
-    except ImportError:
-        raise PdscError("parallel sweeps need dask.distributed: pip install 'dask[distributed]' "
-                        "(or run serially with --serial)") from None
-    if scheduler:
-        try:
-            return Client(scheduler, timeout="20s"), None
-        except (OSError, TimeoutError) as exc:
-            raise PdscError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None)
-    return Client(cluster), cluster
-
-
 def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None, serial=False, resume=False,
-              progress=None, figures=True, max_in_flight=None, worker_timeout=60.0) -> SweepOutcome:
+              progress=None, figures=True, max_in_flight=None, worker_timeout=60.0,
+              chunk_size=None) -> SweepOutcome:
     """Run every run of ``spec`` not yet in the store at ``out``, then write the table and summaries.
 
     Parameters
@@ -701,12 +730,17 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     progress : callable, optional
         ``progress(done, total, record, elapsed)`` after each stored run.
     max_in_flight : int, optional
-        Runs submitted ahead of the results (default 4 per worker thread), so a
-        long sweep does not flood the scheduler.
+        Runs submitted ahead of the results (default 4 chunks per worker thread), so
+        a long sweep does not flood the scheduler.
     worker_timeout : float
         Seconds to wait for a first worker, and for it to run a first task; the
         error then says which of the two did not happen (or the workers' own
         error when they cannot import pdsc).
+    chunk_size : int, optional
+        Runs per Dask task, stored together when the task returns (default: at most
+        :data:`pdsc.sweep_dask.MAX_CHUNK`, and small enough for
+        :data:`~pdsc.sweep_dask.CHUNKS_PER_THREAD` tasks per worker thread, so that
+        the last tasks do not leave workers idle).
 
     Raises
     ------
@@ -715,6 +749,8 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     """
     t0 = time.perf_counter()
     worker_timeout = check_number("worker_timeout", worker_timeout, low=0.0, low_open=True)
+    if chunk_size is not None:
+        chunk_size = check_number("chunk_size", chunk_size, low=1, integer=True)
     store = ResultStore(out)
     existing = store.keys()
     if existing and not resume:
@@ -726,19 +762,23 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     store.write_spec(spec)
     n_stored = 0
 
-    def stored(record):
+    def stored(records):
         nonlocal n_stored
-        store.write(record)
-        n_stored += 1
-        if progress:
-            progress(n_skipped + n_stored, len(spec.runs), record, time.perf_counter() - t0)
+        store.write_many(records)
+        for record in records:
+            n_stored += 1
+            if progress:
+                progress(n_skipped + n_stored, len(spec.runs), record, time.perf_counter() - t0)
 
     try:
         if serial:
             for params in todo:
-                stored(execute(params))
+                stored([execute(params)])
         elif todo:
-            _run_distributed(todo, stored, scheduler, workers, client, max_in_flight, worker_timeout)
+            from .sweep_dask import run_distributed
+            run_distributed(todo, stored, execute_chunk, worker_info, scheduler=scheduler, workers=workers,
+                            client=client, max_in_flight=max_in_flight, worker_timeout=worker_timeout,
+                            chunk_size=chunk_size)
     finally:
         frame = results_frame(spec, store)
         write_table(frame, store.root)
@@ -748,83 +788,3 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     n_failed = int(frame.drop_duplicates("key")["status"].ne("ok").sum())
     return SweepOutcome(spec, store.root, frame, len(spec.runs), n_skipped, n_stored, n_failed,
                         time.perf_counter() - t0)
-
-
-def _check_workers(client, where, timeout):
-    """Say what was observed when the cluster cannot run pdsc: no worker, or workers that cannot import it.
-
-    ``exec`` of an import is sent rather than a pdsc function, which a worker without
-    pdsc could not even unpickle; each worker's own error is reported.
-    """
-    try:
-        client.wait_for_workers(1, timeout=timeout)
-    except TimeoutError:
-        hint = f" (start some with `dask worker {where}`)" if "://" in where else ""
-        raise PdscError(f"no Dask worker connected to the scheduler at {where} within {timeout:g} s{hint}") from None
-    answers = client.run(exec, "import pdsc.sweep", on_error="return")
-    failed = {w: r for w, r in answers.items() if isinstance(r, BaseException)}
-    if failed:
-        worker, exc = next(iter(failed.items()))
-        raise PdscError(f"{len(failed)} of the {len(answers)} Dask worker(s) connected to {where} cannot import "
-                        f"pdsc; {worker} says {type(exc).__name__}: {exc} (install pdsc in the workers' "
-                        "environment)")
-    try:
-        client.submit(worker_info, pure=False).result(timeout=timeout)
-    except TimeoutError:
-        raise PdscError(f"the Dask workers at {where} import pdsc but ran no task within {timeout:g} s") from None
-    except Exception as exc:
-        raise PdscError(f"the Dask workers at {where} import pdsc but cannot run its tasks: "
-                        f"{type(exc).__name__}: {exc}") from None
-
-
-def _run_distributed(todo, stored, scheduler, workers, client, max_in_flight, worker_timeout=60.0):
-    from dask.distributed import as_completed
-    owned = client is None
-    if owned:
-        client, cluster = _connect(scheduler, workers)
-    try:
-        _check_workers(client, scheduler or "the local cluster", worker_timeout)
-        threads = sum(client.nthreads().values()) or 1
-        window = max_in_flight or 4 * threads
-        pending = iter(todo)
-        by_future = {}
-        # A fresh suffix per call: a resumed sweep must not collide with the
-        # cancelled keys of an interrupted one still known to the scheduler.
-        token = uuid.uuid4().hex[:8]
-
-        def submit_next():
-            params = next(pending, None)
-            if params is not None:
-                fut = client.submit(execute, params, key=f"pdsc-run-{params.key}-{token}")
-                by_future[fut.key] = params
-                return fut
-            return None
-
-        futures = as_completed([f for f in (submit_next() for _ in range(window)) if f is not None], loop=client.loop)
-        try:
-            for fut in futures:
-                params = by_future.pop(fut.key)
-                try:
-                    # Waits where the run had finished on a worker that died before its
-                    # result was fetched: the scheduler computes it again (its status is
-                    # then no longer "finished", yet nothing is lost).
-                    record = fut.result()
-                except Exception as exc:
-                    # The run itself never raises (execute catches); this is the cluster
-                    # failing it, e.g. a worker that kept dying (KilledWorker).
-                    record = {"key": params.key, "params": params.to_dict(), "status": "lost",
-                              "error": f"{type(exc).__name__}: {exc}", "rows": [], "wall_time": math.nan,
-                              "t_simulated": 0.0, "solver": {}, "worker": None, "finished": time.time()}
-                fut.release()
-                stored(record)
-                nxt = submit_next()
-                if nxt is not None:
-                    futures.add(nxt)
-        except BaseException:
-            client.cancel(list(futures.futures))
-            raise
-    finally:
-        if owned:
-            client.close()
-            if cluster is not None:
-                cluster.close()

@@ -62,6 +62,10 @@ class IKOptions:
                            check_number("IK min_singular_value", self.min_singular_value, low=0.0))
 
 
+#: Time grids whose desired motion a trajectory remembers (JointTrajectory.sample).
+_SAMPLED_GRIDS = 4
+
+
 class JointTrajectory:
     """Desired joint angles of ``robot`` along ``contour`` for ``task``.
 
@@ -93,6 +97,12 @@ class JointTrajectory:
         self.splines = [QuinticHermite(u, th, d1, d2) for u, th, d1, d2 in self.nodes]
         self._bounds = contour.boundaries.tolist()
         self._durations = [s.duration for s in contour.segments]
+        self._sampled = {}
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_sampled"] = {}  # a cache, rebuilt where it is used
+        return state
 
     # ------------------------------------------------------------------ construction
     def _solve_nodes(self):
@@ -215,8 +225,21 @@ class JointTrajectory:
         return th, d1 * ud, d2 * ud * ud + d1 * udd
 
     def sample(self, t):
-        """Desired (theta, theta_dot, theta_ddot), each (N, nv), at times ``t`` (N,)."""
+        """Desired (theta, theta_dot, theta_ddot), each (N, nv), at times ``t`` (N,).
+
+        The last few time grids asked for are remembered: the runs of a sweep log,
+        and measure their errors, at the same times.
+        """
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        key = t.tobytes()
+        found = self._sampled.get(key)
+        if found is None:
+            found = self._sample(t)
+            # Rebound, not edited in place: a thread iterating the old dict is not disturbed.
+            self._sampled = {**dict(list(self._sampled.items())[1 - _SAMPLED_GRIDS:]), key: found}
+        return tuple(a.copy() for a in found)
+
+    def _sample(self, t):
         k, u, ud, udd = self.contour.locate(t)
         th = np.empty((len(t), self.robot.nv))
         thd = np.empty_like(th)
@@ -224,7 +247,7 @@ class JointTrajectory:
         for i, sp in enumerate(self.splines):
             sel = k == i
             if sel.any():
-                v, d1, d2 = sp(u[sel]), sp(u[sel], 1), sp(u[sel], 2)
+                v, d1, d2 = sp.derivatives(u[sel])
                 th[sel] = v
                 thd[sel] = d1 * ud[sel, None]
                 thdd[sel] = d2 * ud[sel, None] ** 2 + d1 * udd[sel, None]

@@ -12,7 +12,8 @@ from scipy.optimize import brentq
 
 from pdsc.contours import Contour, TrochoidSegment, paper_contour, quintic
 from pdsc.errors import ContourError, RobotModelError
-from pdsc.kinematics import Placement, Planar3R, Task, ee_placement, ik_dls, ik_planar_3r
+from pdsc import _native
+from pdsc.kinematics import Placement, Planar3R, Task, ee_placement, ee_positions, ik_dls, ik_planar_3r
 from pdsc.robot import load_robot
 from pdsc.trajectory import IKOptions, JointTrajectory
 
@@ -296,3 +297,30 @@ def test_bad_kinematics_input_is_named():
         JointTrajectory(arm(), paper_contour("circle"), options=IKOptions(method="newton"))
     with pytest.raises(RobotModelError, match="ur5_robot.urdf: closed-form IK needs a 3-joint arm"):
         JointTrajectory(arm("ur5"), paper_contour("circle"), Task("position"), IKOptions(method="closed_form"))
+
+
+# ------------------------------------------------------------------ end-effector positions along a run
+@pytest.mark.parametrize("name", ["planar_3r", "ur5", "panda", "double_pendulum_continuous"])
+def test_end_effector_positions_match_pinocchios_python_loop(name):
+    # The compiled batch (src/native/kinematics.cpp) against Pinocchio's own Python
+    # bindings, sample by sample, over angles beyond +-pi (continuous joints: nq = 2 each).
+    robot = arm(name).copy()
+    thetas = np.random.default_rng(3).uniform(-4.0, 4.0, (200, robot.nv))
+    want = np.empty((len(thetas), 3))
+    for i, th in enumerate(thetas):
+        pin.framesForwardKinematics(robot.model, robot.data, pin.integrate(robot.model, pin.neutral(robot.model), th))
+        want[i] = robot.data.oMf[robot.ee_frame_id].translation
+    np.testing.assert_allclose(ee_positions(robot, thetas), want, rtol=0, atol=1e-14)
+    assert ee_positions(robot, thetas[:0]).shape == (0, 3)
+    # A model changed in place is not answered from the compiled copy of the old one.
+    robot.model.jointPlacements[1].translation += np.array([0.1, 0.2, 0.3])
+    np.testing.assert_allclose(ee_positions(robot, thetas[:5]), want[:5] + [0.1, 0.2, 0.3], atol=1e-12)
+
+
+def test_end_effector_positions_refuse_a_wrong_frame_or_width():
+    robot = arm()
+    with pytest.raises(ValueError, match="frame index out of range"):
+        _native.FramePositions(robot.model.saveToString(), robot.model.nframes)
+    fk = _native.FramePositions(robot.model.saveToString(), robot.ee_frame_id)
+    with pytest.raises(ValueError, match="wrong number of columns"):
+        fk(np.zeros((4, robot.nv + 1)))

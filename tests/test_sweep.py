@@ -161,6 +161,20 @@ def test_failing_runs_are_recorded_and_do_not_stop_the_sweep(tmp_path):
     assert "2 run(s) did not finish ok" in out.summary()
 
 
+def test_a_run_sharing_a_plant_with_an_earlier_one_has_the_study_runners_metrics():
+    # The second run finds the payload plant the first one built in this worker.
+    from pdsc.perturbations import ModelError, Perturbation
+    execute(RunParams(contour="zigzag", controller="PSC", t_end=0.3, payload_mass=1.5))
+    record = execute(RunParams(contour="zigzag", controller="PDSC", t_end=0.3, payload_mass=1.5))
+    case = run_case(StudyConfig(t_end=0.3), "zigzag", "PDSC",
+                    perturbation=Perturbation(model_error=ModelError(payload_mass=1.5)))
+    assert record["status"] == "ok"
+    assert record["rows"] == [[q, None if j == "" else j, mean, sd, mx]
+                              for _, _, q, j, mean, sd, mx in case.metrics.rows()]
+    nominal = execute(RunParams(contour="zigzag", controller="PDSC", t_end=0.3))
+    assert nominal["rows"] != record["rows"]
+
+
 # ------------------------------------------------------------------ store and resume
 def test_table_files_and_store(serial, spec):
     frame = serial.frame
@@ -228,6 +242,33 @@ def test_killed_worker_and_interrupted_driver_resume_without_loss_or_repeats(cli
     assert sorted(runs) == sorted(r.key for r in spec.runs)  # nothing lost, nothing twice
     assert killed["pid"] not in client.run(os.getpid).values()
     pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+
+
+def test_chunked_runs_survive_a_killed_worker_and_an_interrupt_without_loss_or_repeats(client, spec, serial,
+                                                                                       tmp_path):
+    # Three runs per task: a killed worker's chunk is rerun whole elsewhere, and
+    # runs are stored when their chunk returns.
+    killed = {}
+
+    def progress(done, total, record, elapsed):
+        if done == 3:
+            pid = next(iter(client.run(os.getpid).values()))
+            os.kill(pid, signal.SIGKILL)
+            killed["pid"] = pid
+        if done == 6:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path, client=client, progress=progress, figures=False, chunk_size=3)
+    store = ResultStore(tmp_path)
+    assert len(final_executions(store)) == 6  # two whole chunks
+    out = run_sweep(spec, tmp_path, client=client, resume=True, figures=False, chunk_size=3)
+    assert (out.n_skipped, out.n_executed) == (6, 2)
+    assert sorted(final_executions(store)) == sorted(r.key for r in spec.runs)
+    assert killed["pid"] not in client.run(os.getpid).values()
+    pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+    with pytest.raises(PdscError, match="chunk_size must be an integer >= 1"):
+        run_sweep(spec, tmp_path, client=client, resume=True, figures=False, chunk_size=0)
 
 
 # ------------------------------------------------------------------ command line

@@ -149,6 +149,25 @@ def test_quintic_hermite_matches_scipy_bpoly():
     # Interpolation: nodal values and derivatives are reproduced.
     for nu, want in enumerate((y, dy, ddy)):
         np.testing.assert_allclose(qh(x, nu), want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
+    # All three at once: the same numbers, to the bit.
+    for nu, got in enumerate(qh.derivatives(xs)):
+        np.testing.assert_array_equal(got, qh(xs, nu))
+
+
+def test_sampled_desired_motion_is_remembered_per_time_grid_and_handed_out_as_copies(zigzag):
+    traj, _ = zigzag
+    grids = [np.linspace(0.0, traj.duration, n) for n in (101, 102, 103, 104, 105)]
+    fresh = [traj._sample(t) for t in grids]
+    for _ in range(2):
+        for t, want in zip(grids, fresh):
+            got = traj.sample(t)
+            for a, b in zip(got, want):
+                np.testing.assert_array_equal(a, b)
+            got[0][:] = np.nan  # the caller's copy: the next call is not changed
+    assert len(traj._sampled) == 4
+    # The same times in another array object (and a scalar) hit or miss alike.
+    np.testing.assert_array_equal(traj.sample(grids[-1].copy())[1], fresh[-1][1])
+    np.testing.assert_allclose(traj.sample(0.7)[0][0], traj.at(0.7)[0], rtol=1e-14)
 
 
 def test_quintic_hermite_bad_input():

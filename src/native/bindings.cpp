@@ -4,6 +4,7 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include "kinematics.hpp"
 #include "simulation.hpp"
 
 namespace nb = nanobind;
@@ -159,6 +160,13 @@ NB_MODULE(_native, m) {
     out["events"] = r.events;
     return out;
   }, "spec"_a, "Run the closed loop; the log and why it stopped (pdsc.native words the message).");
+
+  nb::class_<FramePositions>(m, "FramePositions")
+      .def(nb::init<const std::string&, std::size_t>(), "model"_a, "frame"_a)
+      .def_prop_ro("nv", &FramePositions::nv)
+      .def("__call__", [](FramePositions& k, const Eigen::Ref<const RowMatrixXd>& thetas) {
+        return k(thetas);
+      }, "thetas"_a, "World positions (N, 3) of the frame along joint angles (N, nv).");
 
   nb::class_<Probe>(m, "Probe")
       .def(nb::init<const RunSpec&>(), nb::keep_alive<1, 2>())
