@@ -9,7 +9,7 @@ from scipy.linalg import expm
 
 from pdsc.controllers import Gains, gain_preset
 from pdsc.errors import PdscError
-from pdsc.gain_search import ExecutionModel, SearchSpace, TrialTask, Objective, evaluate, tune
+from pdsc.gain_search import ExecutionModel, Objective, SearchSpace, TrialTask, evaluate, tune
 from pdsc.search_space import gains_from_params, params_from_gains
 from pdsc.study import StudyConfig
 from pdsc.zoh_limits import ZohLimits, effective_inertias
@@ -39,7 +39,7 @@ def test_the_caps_are_the_stability_limits_of_a_held_pd_loop(m):
 
 
 def test_effective_inertias_match_the_articulated_body_algorithm():
-    """1 / (M^-1)_jj from pdsc's mass matrix (CRBA) against Pinocchio's ABA: the joint's acceleration per unit torque."""
+    """1 / (M^-1)_jj from pdsc's mass matrix (CRBA) against Pinocchio's ABA: a joint's acceleration per unit torque."""
     from pdsc.gain_search import _prepared
     p = _prepared(StudyConfig(), "zigzag")
     model, data = p.robot.model, p.robot.model.createData()
@@ -141,3 +141,18 @@ def test_tune_cli_passes_the_sampled_box_and_its_decades(tmp_path):
         assert meta["settings"]["space"]["sampled_box"] == box and meta["settings"]["space"]["zoh_decades"] == [2, 1]
         assert (meta["settings"]["zoh_limits"] is None) == (box == "start")
         assert names in (folder / "trials.csv").read_text().splitlines()[0].split(",")
+
+
+def test_a_sampled_tuning_resumed_with_a_larger_budget_is_the_uninterrupted_one(tmp_path):
+    """The caps are part of the stored settings: a resume rebuilds the same gains from the same fractions."""
+    kwargs = dict(config=StudyConfig(t_end=0.3), execution=ExecutionModel(1000.0), batch_size=2, seed=4,
+                  space=SearchSpace(v_min_range=(0.02, 1.0)))
+    whole = tune("PDSC", ("zigzag",), n_trials=6, **kwargs)
+    tune("PDSC", ("zigzag",), n_trials=2, out=tmp_path, **kwargs)
+    resumed = tune("PDSC", ("zigzag",), n_trials=6, out=tmp_path, resume=True, **kwargs)
+
+    def signature(r):
+        return [(t.number, t.params, t.value, t.user_attrs["gains"])
+                for t in sorted(r.study.trials, key=lambda t: t.number)]
+    assert signature(resumed) == signature(whole)
+    assert resumed.best_gains == whole.best_gains and resumed.settings["zoh_limits"] == whole.settings["zoh_limits"]
