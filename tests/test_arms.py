@@ -54,10 +54,14 @@ def test_the_position_domain_runs_start_consistently(early_runs):
     """At t = 0 the lookup at the measured master angle gives the slaves' actual start, e_s = e_s' = 0."""
     checked = 0
     for arm, runs in early_runs.items():
+        prepared_by_contour = {}
         for case in runs:
             if case.controller not in POSITION_DOMAIN:
                 continue
-            prepared = prepare(replace(EARLY, urdf=arm), case.geometry, placement=case.placement)
+            if case.contour not in prepared_by_contour:
+                prepared_by_contour[case.contour] = prepare(replace(EARLY, urdf=arm), case.geometry,
+                                                            placement=case.placement)
+            prepared = prepared_by_contour[case.contour]
             ctrl = make_controller(case.controller, case.gains, prepared.trajectory, prepared.reference)
             theta0, vel0, _ = prepared.trajectory.at(0.0)
             np.testing.assert_array_equal(case.simulation.theta[0], theta0)

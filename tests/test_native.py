@@ -154,11 +154,14 @@ def test_a_run_agrees_between_engines(robot, diamond, name, kw):
 @pytest.mark.parametrize("pname, perturbation", list(perturbations())[1:], ids=[p[0] for p in perturbations()][1:])
 def test_perturbed_runs_agree_between_engines(robot, zigzag, pname, perturbation):
     traj, ref = zigzag
+    # Each quantum crossing is a discontinuity that the step control resolves: the Python
+    # engine needs about a minute for a quantised second, so that case runs 0.3 s.
+    t_end = 0.3 if pname == "quantised" else 1.0
     runs = []
     for o in (NATIVE, PY):
         plant, ctrl, fr = perturbation.apply(robot, make_controller("PDSC", gain_preset("linear"), traj, ref),
                                              StribeckFriction())
-        runs.append(simulate(plant, ctrl, traj, fr, options=o, t_end=1.0))
+        runs.append(simulate(plant, ctrl, traj, fr, options=o, t_end=t_end))
     assert runs[0].stats["engine"] == "native"
     assert_runs_agree(*runs)
 
