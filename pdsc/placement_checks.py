@@ -95,14 +95,17 @@ def servo_margin(robot, theta, d1) -> np.ndarray:
     theta, d1 = np.atleast_2d(theta), np.atleast_2d(d1)
     m, s = robot.master, robot.slaves
     out = np.full(len(theta), np.inf)
-    for i, (th, d) in enumerate(zip(theta, d1)):
-        if abs(d[m]) < 1e-12:
-            continue
-        M = pin.crba(robot.model, robot.data, robot.configuration(th))
-        M = np.triu(M) + np.triu(M, 1).T  # Pinocchio < 4 fills only the upper triangle
-        W = np.linalg.inv(M)
-        P = W[np.ix_(s, s)] - np.outer(d[s] / d[m], W[m, s])
-        out[i] = np.linalg.eigvals(P * np.diag(M)[s]).real.min()
+    rows = np.flatnonzero(np.abs(d1[:, m]) >= 1e-12)
+    if rows.size == 0:
+        return out
+    # Pinocchio < 4 fills only the upper triangle of crba's M.
+    M = np.array([np.triu(M) + np.triu(M, 1).T
+                  for M in (pin.crba(robot.model, robot.data, robot.configuration(theta[i])) for i in rows)])
+    # Stacked: LAPACK runs on each matrix as it would one at a time, one call for all rows.
+    W = np.linalg.inv(M)
+    d = d1[rows]
+    P = W[:, s[:, None], s] - (d[:, s] / d[:, [m]])[:, :, None] * W[:, m, s][:, None, :]
+    out[rows] = np.linalg.eigvals(P * np.diagonal(M, axis1=1, axis2=2)[:, s][:, None, :]).real.min(axis=1)
     return out
 
 

@@ -108,6 +108,24 @@ def test_the_servo_margin_decides_the_stability_of_a_fast_velocity_servo():
     assert {(False, False), (True, True), (True, False)} <= seen
 
 
+def test_the_servo_margin_of_many_rows_is_each_row_alone():
+    """Stacked over rows (one LAPACK call for all) it is the docstring's formula row by row;
+    a row whose master does not move is +inf."""
+    robot = load_robot("ur5")
+    rng = np.random.default_rng(4)
+    theta = np.array([robot.random_angles(rng) for _ in range(40)])
+    d1 = rng.normal(size=theta.shape)
+    d1[[3, 17], robot.master] = 0.0
+    rows = servo_margin(robot, theta, d1)
+    m, sl = robot.master, robot.slaves
+    for i in np.flatnonzero(d1[:, m] != 0):
+        M = mass_matrix(robot, theta[i])
+        W = np.linalg.inv(M)
+        P = W[np.ix_(sl, sl)] - np.outer(d1[i, sl] / d1[i, m], W[m, sl])
+        assert rows[i] == pytest.approx(np.linalg.eigvals(P @ np.diag(np.diag(M)[sl])).real.min(), rel=1e-9)
+    assert np.isinf(rows[[3, 17]]).all() and np.isfinite(np.delete(rows, [3, 17])).all()
+
+
 @pytest.mark.slow
 def test_ur10s_epitrochoid_is_placed_where_the_slaves_leave_the_master_its_inertia():
     robot, contour = load_robot("ur10"), paper_contour("epitrochoid")
