@@ -335,7 +335,7 @@ class _Runner:
     def __init__(self, workers=1, scheduler=None):
         self.pool = self.client = self.cluster = None
         if scheduler:
-            from .sweep import _connect
+            from .sweep_dask import _connect
             self.client, self.cluster = _connect(scheduler, None)
         elif workers > 1:
             # Spawned with one BLAS thread each, as in pdsc.study.run_study.

@@ -209,3 +209,14 @@ def test_tune_all_cli_writes_gains_trials_and_table_that_the_study_reads(tmp_pat
     pdsc_entry = next(e for e in entries if e["controller"] == "PDSC")
     assert meta["runs"][0]["gain_derivation"]["source"] == "tuned"
     assert meta["runs"][0]["gain_derivation"]["gains"] == pdsc_entry["best"]["gains"]
+
+
+@pytest.mark.slow
+def test_a_dask_cluster_gives_the_trials_of_this_process():
+    from dask.distributed import LocalCluster
+    kwargs = dict(config=StudyConfig(t_end=0.2), n_trials=4, batch_size=2, seed=1)
+    here = tune("TDC-PD", ("zigzag",), **kwargs)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        there = tune("TDC-PD", ("zigzag",), scheduler=cluster.scheduler_address, **kwargs)
+    assert _signature(there) == _signature(here)
