@@ -14,7 +14,8 @@ speed-up of the largest J over the smallest.
 Split (on ``--split-arms``, default every arm; none with an empty list): the same study in
 this process with one worker, its wall time divided, exclusively (a part called inside another counts in the inner one),
 into set-up (loading, placement, trajectories, gains), simulations, contour distances
-(``Contour.distance`` / ``project``, in the metrics and the path figures), the stability
+(``Contour.nearest_points``, behind ``distance`` and ``project``: in the metrics, whose
+nearest points the path figures draw), the stability
 section and figures, and the rest (metrics' other parts, writing files). All measured in this
 one invocation.
 """
@@ -101,7 +102,7 @@ def split_times(arm):
     split = Split()
     undo = [split.wrap(pdsc.study, "prepare", "set-up"), split.wrap(pdsc.study, "load_robot", "set-up"),
             split.wrap(pdsc.study, "simulate", "simulations"),
-            split.wrap(Contour, "distance", "distances"), split.wrap(Contour, "project", "distances"),
+            split.wrap(Contour, "nearest_points", "distances"),
             split.wrap(pdsc.study, "case_stability", "stability"),
             split.wrap(pdsc.study, "contour_figures", "figures")]
     try:
