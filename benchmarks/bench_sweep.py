@@ -7,7 +7,7 @@ configuration into a fresh results folder, all in this one invocation:
 
 - serially in this process;
 - on a Dask ``LocalCluster`` of 1 and of 2 worker processes (one thread each),
-  runs chunked into tasks as ``pdsc sweep`` does;
+  started as ``pdsc sweep --workers N`` starts it, runs chunked into tasks as it does;
 - on 2 workers with one run per task (``chunk_size=1``): what the chunking buys.
 
 Printed per configuration: the cluster's start-up (not counted in the
@@ -34,6 +34,7 @@ import psutil
 import pdsc.native
 import pdsc.sweep as sweep
 from pdsc.sweep import ResultStore, SweepSpec, run_sweep
+from pdsc.sweep_dask import local_cluster
 
 
 def cpu_seconds(pids):
@@ -49,15 +50,14 @@ def cpu_seconds(pids):
 
 def run_configuration(spec, out, workers=None, chunk_size=None):
     """(start-up, wall, CPU seconds, outcome) of one configuration; workers None: serially."""
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client
     me = os.getpid()
     if workers is None:
         c0, t0 = cpu_seconds([me]), time.perf_counter()
         outcome = run_sweep(spec, out, serial=True, figures=False)
         return 0.0, time.perf_counter() - t0, cpu_seconds([me]) - c0, outcome
     t0 = time.perf_counter()
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None)
+    cluster = local_cluster(workers)  # as `pdsc sweep --workers N` starts it
     client = Client(cluster)
     client.wait_for_workers(workers)
     startup = time.perf_counter() - t0

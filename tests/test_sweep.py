@@ -255,15 +255,18 @@ def test_chunked_runs_survive_a_killed_worker_and_an_interrupt_without_loss_or_r
             pid = next(iter(client.run(os.getpid).values()))
             os.kill(pid, signal.SIGKILL)
             killed["pid"] = pid
-        if done == 6:
+        if done == 4:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
         run_sweep(spec, tmp_path, client=client, progress=progress, figures=False, chunk_size=3)
     store = ResultStore(tmp_path)
-    assert len(final_executions(store)) == 6  # two whole chunks
+    # Interrupted at the 4th run's report: the first chunk and all of the next one to
+    # arrive (3 runs, or the last chunk's 2) are stored, nothing else.
+    first = len(final_executions(store))
+    assert first in (5, 6)
     out = run_sweep(spec, tmp_path, client=client, resume=True, figures=False, chunk_size=3)
-    assert (out.n_skipped, out.n_executed) == (6, 2)
+    assert (out.n_skipped, out.n_executed) == (first, 8 - first)
     assert sorted(final_executions(store)) == sorted(r.key for r in spec.runs)
     assert killed["pid"] not in client.run(os.getpid).values()
     pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
