@@ -556,18 +556,20 @@ RESULT_COLUMNS = ["key", "status", "error", "wall_time", "t_simulated", "worker"
                   "max"]
 
 
-def results_frame(spec: SweepSpec, store: ResultStore):
+def results_frame(spec: SweepSpec, store: ResultStore, stored=None):
     """The tidy table of every stored run of ``spec``, in spec order.
 
     One row per run and error quantity/joint (a run without metrics has one row
     with empty quantity); parameter columns first. A per-joint parameter given as
-    a list is a JSON string in its column.
+    a list is a JSON string in its column. ``stored``: records just written to
+    ``store``, by key, taken as they are instead of read back.
     """
     import pandas as pd
     names = RunParams.names()
     rows = []
+    stored = stored or {}
     for params in spec.runs:
-        rec = store.load(params.key)
+        rec = stored.get(params.key) or store.load(params.key)
         if rec is None:
             continue
         pvals = [json.dumps(list(v)) if isinstance(v, (list, tuple)) else v for v in
@@ -760,11 +762,12 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     todo = [p for p in spec.runs if p.key not in done]
     n_skipped = len(spec.runs) - len(todo)
     store.write_spec(spec)
-    n_stored = 0
+    n_stored, just_stored = 0, {}
 
     def stored(records):
         nonlocal n_stored
         store.write_many(records)
+        just_stored.update((record["key"], record) for record in records)
         for record in records:
             n_stored += 1
             if progress:
@@ -780,7 +783,7 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
                             client=client, max_in_flight=max_in_flight, worker_timeout=worker_timeout,
                             chunk_size=chunk_size)
     finally:
-        frame = results_frame(spec, store)
+        frame = results_frame(spec, store, just_stored)
         write_table(frame, store.root)
         (store.root / "summary.md").write_text(summary_markdown(spec, frame))
     if figures:

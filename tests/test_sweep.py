@@ -23,7 +23,7 @@ import pytest
 from pdsc.cli import main
 from pdsc.errors import PdscError
 from pdsc.study import StudyConfig, run_case
-from pdsc.sweep import ResultStore, RunParams, SweepSpec, execute, run_sweep
+from pdsc.sweep import ResultStore, RunParams, SweepSpec, execute, results_frame, run_sweep
 
 CONTROLLERS = ["TDC-PD", "PSC", "PDC-PD", "PDSC"]
 SPEC = {"name": "payload", "base": {"contour": "zigzag", "t_end": 0.3},
@@ -155,6 +155,7 @@ def test_failing_runs_are_recorded_and_do_not_stop_the_sweep(tmp_path):
     assert "ValueError: operands could not be broadcast" in runs.loc[key["raises"], "error"]
     assert "PDSC on zigzag: joint" in runs.loc[key["diverges"], "error"]
     assert out.n_failed == 2 and out.n_executed == 3
+    pd.testing.assert_frame_equal(results_frame(spec, ResultStore(tmp_path)), out.frame)
     failed_row = out.frame[out.frame["status"] == "error"]
     assert len(failed_row) == 1 and failed_row["quantity"].isna().all()
     assert "failed" not in out.summary().split("## noise")[0]  # the error run has no metrics, so no table row
@@ -189,6 +190,8 @@ def test_table_files_and_store(serial, spec):
     if (serial.out / "results.parquet").exists():
         pd.testing.assert_frame_equal(pd.read_parquet(serial.out / "results.parquet"), frame)
     store = ResultStore(serial.out)
+    # The table made from the records in hand is the one read back from the store.
+    pd.testing.assert_frame_equal(results_frame(spec, store), frame)
     assert store.keys() == {r.key for r in spec.runs}
     assert sorted(final_executions(store)) == sorted(r.key for r in spec.runs)
     assert json.loads((serial.out / "sweep.json").read_text())["runs"] == 8
