@@ -134,6 +134,9 @@ class Controller:
     def reset(self):
         """Return to the initial discrete mode (called at the start of every run)."""
 
+    def start(self, t):
+        """A solver run starts at ``t``: fix the modes the schedule decides, for the whole run."""
+
     def switching_surface(self, t, theta):
         """g(t, theta), whose crossing from g < 0 to g >= 0 calls :meth:`switch`; None if there is none."""
         return None
@@ -249,7 +252,9 @@ class MasterRateFloor:
     negative whenever the master moves in its negative direction (or backwards
     under gravity at a start), and the loop diverges within a millisecond.
     ``form="smooth"`` uses ``hypot(max(sigma qd_m, 0), v_min)`` instead (C1,
-    exact only asymptotically).
+    exact only asymptotically). During the lookup's hand-over at a reversal
+    (``reversal_blend`` of :class:`pdsc.reference.PositionDomainReference`) sigma
+    passes from one direction to the other, and w = v_min about its middle.
     """
 
     v_min: float = 0.05
@@ -313,27 +318,41 @@ class PositionDomainSynchronizationControl(Controller):
 
     def reset(self):
         # Active piece of each master segment (see pdsc.reference): segments are met in
-        # time order, and each starts on its first piece.
+        # time order, and each starts on its first piece. The active segment is the
+        # schedule's at t until a solver run fixes it (start).
         self.pieces = [0] * len(self.reference.segments)
+        self.segment = None
 
-    def _piece(self, t):
-        return self.pieces[self.reference.segment_at(t)]
+    def start(self, t):
+        # The segment scheduled at the run's start, held to the run's end: a run ends at a
+        # segment's end, which is still that segment's (pdsc.reference).
+        self.segment = self.reference.segment_at(t)
+
+    def _segment(self, t):
+        return self.reference.segment_at(t) if self.segment is None else self.segment
 
     def switching_surface(self, t, theta):
-        x_j, sigma = self.reference.junction(t, self._piece(t))
+        k = self._segment(t)
+        x_j, sigma = self.reference.junction(t, self.pieces[k], k)
         return None if x_j is None else sigma * (theta[self.m] - x_j)
 
     def switch(self, t):
-        self.pieces[self.reference.segment_at(t)] += 1
+        self.pieces[self._segment(t)] += 1
 
     def slave_errors(self, t, theta, theta_dot):
-        """Position-domain slave errors (e_s, e_s') and the lookup, at one state."""
-        seg, q_sd, dq_sd, ddq_sd = self.reference.lookup(t, theta[self.m], self._piece(t))
-        w, dw = self.floor.rate(seg.direction, theta_dot[self.m])
+        """Position-domain slave errors (e_s, e_s') and the lookup, at one state.
+
+        During a hand-over between segments (:meth:`PositionDomainReference.evaluate`)
+        the reference depends on t too, and e_s' is the relative derivative of the
+        desired motion along the run, ``(r' qd_m + r_t - qd_s) / w``.
+        """
+        sigma, q_sd, dq_sd, ddq_sd, r_t, r_tq = self.reference.evaluate(t, theta[self.m], self.pieces,
+                                                                         self._segment(t))
+        w, dw = self.floor.rate(sigma, theta_dot[self.m])
         qd_s = theta_dot[self.s]
         qd_m = theta_dot[self.m]
-        ed_s = dq_sd * qd_m - qd_s
-        return q_sd - theta[self.s], ed_s / w, (dq_sd, ddq_sd, w, dw, qd_m, ed_s)
+        ed_s = dq_sd * qd_m + r_t - qd_s
+        return q_sd - theta[self.s], ed_s / w, (dq_sd, ddq_sd, r_tq, w, dw, qd_m, ed_s)
 
     def torque(self, t, theta, theta_dot, z):
         q_md, v_md, _ = self.trajectory.at(t)
@@ -346,13 +365,13 @@ class PositionDomainSynchronizationControl(Controller):
     def partials(self, t, theta, theta_dot, z):
         nv = len(theta)
         m, s = self.m, self.s
-        _, _, (dq_sd, ddq_sd, w, dw, qd_m, ed_s) = self.slave_errors(t, theta, theta_dot)
+        _, _, (dq_sd, ddq_sd, r_tq, w, dw, qd_m, ed_s) = self.slave_errors(t, theta, theta_dot)
         A = np.zeros((nv, nv))
         D = np.zeros((nv, nv))
         A[m, m] = -self.Kp_m
         D[m, m] = -self.Kd_m
         A[np.ix_(s, s)] = -self.Kps_bar
-        A[s, m] = self.Kps_bar @ dq_sd + self.Kds_bar @ ddq_sd * (qd_m / w)
+        A[s, m] = self.Kps_bar @ dq_sd + self.Kds_bar @ (ddq_sd * qd_m + r_tq) / w
         D[np.ix_(s, s)] = -self.Kds_bar / w
         D[s, m] = self.Kds_bar @ (dq_sd / w - ed_s * dw / w**2)
         return A, D, np.zeros((nv, 0))
@@ -360,7 +379,8 @@ class PositionDomainSynchronizationControl(Controller):
     def describe(self):
         return {"controller": self.name, "law": "tau_s = Kps (I + B T) e_s + Kds (I + B T) e_s' (Eq. 12); "
                 "master: time-domain PD", "master_rate_floor": {"v_min": self.floor.v_min, "form": self.floor.form},
-                "lookup_margin": self.reference.margin, "gains": self.gains.to_dict()}
+                "lookup_margin": self.reference.margin,
+                "reversal_blend": self.reference.reversal_blend, "gains": self.gains.to_dict()}
 
 
 def position_domain_pd(gains: Gains, trajectory, reference, floor: MasterRateFloor = MasterRateFloor()):

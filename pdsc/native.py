@@ -101,6 +101,7 @@ def pack_reference(reference):
         segs.append(ms)
     ref.segments = segs
     ref.margin = float(reference.margin)
+    ref.blend = float(reference.reversal_blend)
     return ref
 
 

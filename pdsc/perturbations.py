@@ -493,6 +493,9 @@ class PerturbedController(Controller):
     def reset(self):
         self.inner.reset()
 
+    def start(self, t):
+        self.inner.start(t)
+
     def switching_surface(self, t, theta):
         # The inner law's discrete mode follows what it measures, like its torque.
         return self.inner.switching_surface(t, self._angles(t, np.asarray(theta, dtype=float))[0])

@@ -18,7 +18,38 @@ way form one position-domain segment (``merge_segments=True``; not merging them
 roughly doubles the errors, see ``psc-law.md``). With ``merge_segments=False``
 every contour segment is a position-domain segment of its own. The active segment is decided by time (the segment schedule);
 the measured master position is saturated smoothly to the segment's range
-before the lookup.
+before the lookup. A simulation fixes the segment for each solver run, the one
+scheduled at the run's start (``segment`` of :meth:`PositionDomainReference.evaluate`): a
+run ends at a segment's end, and its closing instant must still be evaluated in
+that segment, not in the next one (whose table differs there where the master
+has not reached the turning point: a right-hand side discontinuous at the very
+point the solver must land on, where its step underflowed).
+
+**Reading** (``reversal_blend``): at a master reversal the schedule hands the
+lookup over from one segment to the next, but the measured master may not have
+reached the turning point yet: friction and gravity hold it short, by 0.6 mrad
+(Kp_m e_m ~ f_s) on SO-100's diamond at t = 3 s and by 0.8 and 1.2 mrad at the
+paper's zigzag's turns at t = 1 and 3 s. There the two segments' tables differ,
+q_sd by about (q_sd,new' - q_sd,old') times the shortfall (2.7 mrad on that
+diamond), and q_sd' changes sign. With the default, ``reversal_blend=0``, the
+lookup switches at the instant: the solver restarts there, and e_s jumps by that
+difference (the reading of the study so far and of the independent reproduction,
+``tests/test_independent_reproduction.py``). With ``reversal_blend > 0`` the
+hand-over is blended over that many seconds after the segment's start, with the
+quintic law of Eq. (41), beta(t) from 0 to 1 with zero first and second
+derivatives at both ends:
+
+    r = (1 - beta) r_old(q_m) + beta r_new(q_m),   sigma = (1 - beta) sigma_old + beta sigma_new,
+
+so r, r', r'' and the law are C2 in time across the switch and at the switch
+equal to the old segment's: e_s does not jump when a segment starts. r depends
+on t during the blend, and the relative derivative of the desired slave motion
+along the run gains r_t / w, r_t = beta' (r_new - r_old)
+(:meth:`PositionDomainReference.evaluate`). Where the master has passed the
+turning point, both tables hold the same end values and the blend changes
+nothing. On the paper's study a blend of 0.02 s lowers PDC-PD's mean contour
+error on the zigzag from 0.265 to 0.153 mm and on the diamond raises it from
+0.131 to 0.138 mm; PDSC's moves by less than 1 % (``pdsc study --reversal-blend 0.02``).
 
 Within a merged segment each contour segment stays its own *piece*: at the
 junction (a corner of the contour) q_sd is continuous but q_sd' jumps, a
@@ -35,8 +66,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .contours import quintic
 from .errors import SegmentError
 from .interpolation import QuinticHermite
+from .validation import check_number
 
 
 @dataclass(frozen=True)
@@ -100,16 +133,26 @@ class PositionDomainReference:
     merge_segments : bool
         Merge consecutive contour segments with the same master direction into one
         position-domain segment (the default; see the module docstring).
+    reversal_blend : float
+        Duration (s) of the hand-over from one segment to the next at a master
+        reversal (**Reading**, see the module docstring); 0 (the default)
+        switches at the instant. It must be shorter than every segment after the first.
     """
 
-    def __init__(self, trajectory, margin=2e-5, min_master_rate=1e-6, merge_segments=True):
+    def __init__(self, trajectory, margin=2e-5, min_master_rate=1e-6, merge_segments=True, reversal_blend=0.0):
         self.trajectory = trajectory
         self.robot = trajectory.robot
         self.margin = float(margin)
         self.min_master_rate = float(min_master_rate)
         self.merge_segments = bool(merge_segments)
+        self.reversal_blend = check_number("reversal_blend", reversal_blend, low=0.0)
         self.segments = self._build()
         self._starts = [s.t_start for s in self.segments]
+        for k, s in enumerate(self.segments[1:], start=2):
+            if self.reversal_blend >= s.t_end - s.t_start:
+                raise SegmentError(
+                    f"reversal_blend = {self.reversal_blend:g} s is not shorter than master segment {k} "
+                    f"(t = {s.t_start:.3f} .. {s.t_end:.3f} s); choose a shorter blend")
 
     def _build(self):
         robot, contour = self.robot, self.trajectory.contour
@@ -182,14 +225,15 @@ class PositionDomainReference:
         return x, d1, d2
 
     def lookup(self, t: float, q_m: float, piece=None):
-        """Desired slave values at the measured master angle ``q_m`` at time ``t``.
+        """Desired slave values at the measured master angle ``q_m`` on the segment active at ``t``.
 
         The lookup is the function ``r(q_m) = q_sd(sat(q_m))``: inside the segment's
         range it is the table itself, beyond it the slaves are held (within the band
         ``margin``) at the segment's end values. It returns r and its derivatives
         with respect to the measured q_m, chain rule through the saturation
         included (``psc-law.md``), so that a law built on them, and its Jacobian,
-        are one function beyond the range as inside it.
+        are one function beyond the range as inside it. The hand-over at a
+        reversal is :meth:`evaluate`'s.
 
         Parameters
         ----------
@@ -204,22 +248,71 @@ class PositionDomainReference:
             r, dr/dq_m and d2r/dq_m2 at the measured master angle.
         """
         seg = self.segments[self.segment_at(t)]
+        return (seg,) + self._table(seg, q_m, piece)
+
+    def _table(self, seg, q_m, piece):
         x, s1, s2 = self.saturate(seg, q_m)
         x, s1, s2 = float(x), float(s1), float(s2)
         k = int(seg.piece_at(x)) if piece is None else piece
         v, d, dd = seg.pieces[k].eval3(x)
-        return seg, v, d * s1, dd * (s1 * s1) + d * s2
+        return v, d * s1, dd * (s1 * s1) + d * s2
 
-    def junction(self, t: float, piece: int):
-        """Master angle at which the active segment's ``piece`` ends (None for its last) and the direction."""
-        seg = self.segments[self.segment_at(t)]
+    def blend_weight(self, t, k):
+        """The hand-over weight beta of segment ``k`` at time(s) ``t`` and d(beta)/dt (module docstring).
+
+        beta = 1 after the blend, on the first segment and with ``reversal_blend=0``.
+        """
+        tau = self.reversal_blend
+        if k == 0 or tau == 0:
+            return np.ones_like(np.asarray(t, dtype=float)), np.zeros_like(np.asarray(t, dtype=float))
+        b, db, _ = quintic(np.clip((np.asarray(t, dtype=float) - self.segments[k].t_start) / tau, 0.0, 1.0))
+        return b, db / tau
+
+    def evaluate(self, t: float, q_m: float, pieces=None, segment=None):
+        """The reference the position-domain laws use at ``t``: :meth:`lookup` with the hand-over at a reversal.
+
+        Parameters
+        ----------
+        pieces : sequence of int, optional
+            The active piece of every segment (the simulation's mode); default: by ``q_m``.
+        segment : int, optional
+            The active segment (the simulation's mode for a solver run, see the module
+            docstring); default: the one scheduled at ``t``.
+
+        Returns
+        -------
+        sigma : float
+            The direction, blended from the old segment's to the new one's.
+        q_sd, dq_sd, ddq_sd : (n,) arrays
+            r, dr/dq_m, d2r/dq_m2.
+        r_t, r_tq : (n,) arrays
+            dr/dt and d2r/(dt dq_m), non-zero only during a hand-over.
+        """
+        k = self.segment_at(t) if segment is None else segment
+        seg = self.segments[k]
+        v, d, dd = self._table(seg, q_m, None if pieces is None else pieces[k])
+        beta, dbeta = (float(x) for x in self.blend_weight(t, k))
+        if beta == 1.0:
+            zero = np.zeros_like(v)
+            return float(seg.direction), v, d, dd, zero, zero
+        old = self.segments[k - 1]
+        va, da, dda = self._table(old, q_m, None if pieces is None else pieces[k - 1])
+        sigma = old.direction + beta * (seg.direction - old.direction)
+        return (sigma, va + beta * (v - va), da + beta * (d - da), dda + beta * (dd - dda),
+                dbeta * (v - va), dbeta * (d - da))
+
+    def junction(self, t: float, piece: int, segment=None):
+        """Master angle at which the active segment's ``piece`` ends (None for its last) and the direction.
+
+        ``segment`` as in :meth:`evaluate`."""
+        seg = self.segments[self.segment_at(t) if segment is None else segment]
         return (seg.junctions[piece] if piece < len(seg.junctions) else None), seg.direction
 
     def sample(self, t, q_m):
-        """Vectorised :meth:`lookup` over samples: r, r', r'' each (N, n) and directions (N,).
+        """Vectorised :meth:`evaluate` over samples: r, r', r'' each (N, n) and directions (N,).
 
         The piece of a merged segment is the one whose range holds the sample's
-        (saturated) master angle.
+        (saturated) master angle; the direction is the scheduled segment's.
         """
         t = np.atleast_1d(t)
         q_m = np.atleast_1d(q_m)
@@ -232,18 +325,28 @@ class PositionDomainReference:
             sel = idx == i
             if not sel.any():
                 continue
-            x, s1, s2 = self.saturate(seg, q_m[sel])
-            k = seg.piece_at(x)
-            vv, dv, ddv = (np.empty((len(x), n)) for _ in range(3))
-            for j, sp in enumerate(seg.pieces):
-                pj = k == j
-                if pj.any():
-                    vv[pj], dv[pj], ddv[pj] = sp.derivatives(x[pj])
-            v[sel] = vv
-            d[sel] = dv * s1[:, None]
-            dd[sel] = ddv * (s1 * s1)[:, None] + dv * s2[:, None]
+            v[sel], d[sel], dd[sel] = self._tables(seg, q_m[sel])
             sigma[sel] = seg.direction
+            beta = self.blend_weight(t[sel], i)[0]
+            mix = beta < 1.0
+            if mix.any():
+                rows = np.flatnonzero(sel)[mix]
+                b = beta[mix][:, None]
+                for out, old in zip((v, d, dd), self._tables(self.segments[i - 1], q_m[rows])):
+                    out[rows] = old + b * (out[rows] - old)
         return v, d, dd, sigma
+
+    def _tables(self, seg, q_m):
+        """:meth:`_table` over an array of master angles, pieces by position."""
+        n = self.robot.n_slaves
+        x, s1, s2 = self.saturate(seg, q_m)
+        k = seg.piece_at(x)
+        vv, dv, ddv = (np.empty((len(x), n)) for _ in range(3))
+        for j, sp in enumerate(seg.pieces):
+            pj = k == j
+            if pj.any():
+                vv[pj], dv[pj], ddv[pj] = sp.derivatives(x[pj])
+        return vv, dv * s1[:, None], ddv * (s1 * s1)[:, None] + dv * s2[:, None]
 
     def describe(self) -> str:
         """Where the master's motion is split, one line per segment (for docs and reports)."""

@@ -232,7 +232,9 @@ class ClosedLoop:
 
 
 def _settle_mode(controller, t, theta):
-    """Advance the controller's mode past every surface already crossed; the remaining g."""
+    """Start a solver run at ``t``: fix the controller's scheduled mode, advance it past every surface
+    already crossed; the remaining g."""
+    controller.start(t)
     g = controller.switching_surface(t, theta)
     while g is not None and g >= 0:
         controller.switch(t)
@@ -304,7 +306,8 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
     t_log = np.arange(0.0, t_end + 0.5 / options.log_rate, 1.0 / options.log_rate)
     t_log = t_log[t_log <= t_end + 1e-12]
     # The references are C2 in time within a contour segment but not across (a master
-    # reversal switches the lookup): both engines restart the solver at each boundary.
+    # reversal switches the lookup): both engines restart the solver at each boundary,
+    # and each solver run keeps the lookup's segment of its start (pdsc.reference).
     b = trajectory.contour.boundaries
     windows = [0.0] + [float(x) for x in b[1:-1] if x < t_end] + [t_end]
     for obs in observers:
@@ -394,9 +397,9 @@ def _run_python(robot, controller, trajectory, friction, options, observers, x0,
     import scipy.integrate
     from scipy.optimize import brentq
 
+    controller.reset()
     log_until(0.0, None)
     Solver = getattr(scipy.integrate, options.method)
-    controller.reset()
     if options.zoh_rate is None:
         jac = loop.jacobian if options.analytic_jacobian else None
         t, x = 0.0, x0

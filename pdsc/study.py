@@ -69,6 +69,9 @@ class StudyConfig:
     merge_segments : bool
         Merge consecutive contour segments with the same master direction into one
         position-domain segment (:class:`pdsc.reference.PositionDomainReference`).
+    reversal_blend : float
+        Duration (s) of the lookup's hand-over between segments at a master
+        reversal (**Reading**, :mod:`pdsc.reference`); 0 (default) switches at the instant.
     gravity : bool
         Diagnostic: False runs the plant without gravity (the model's gravity set to
         zero). The controllers are model-free, so only the plant changes; the gains,
@@ -124,6 +127,7 @@ class StudyConfig:
     lookup_margin: float = 2e-5
     pd_sampling: str = "master"
     merge_segments: bool = True
+    reversal_blend: float = 0.0
     gravity: bool = True
     t_end: float | None = None
     task: Task = field(default_factory=Task)
@@ -148,6 +152,7 @@ class StudyConfig:
         check_choice("psc_coupling", self.psc_coupling, PSC_COUPLINGS)
         check_choice("pd_sampling", self.pd_sampling, ("master", "time"))
         object.__setattr__(self, "lookup_margin", positive("lookup_margin", self.lookup_margin))
+        object.__setattr__(self, "reversal_blend", check_number("reversal_blend", self.reversal_blend, low=0.0))
         object.__setattr__(self, "t_end", optional(positive, "t_end", self.t_end))
         object.__setattr__(self, "jobs", check_number("jobs", self.jobs, low=1, integer=True))
         if self.placement not in ("auto", "given"):
@@ -224,6 +229,7 @@ class StudyConfig:
             "lookup_margin_rad": self.lookup_margin,
             "pd_sampling": self.pd_sampling,
             "merge_segments": self.merge_segments,
+            "reversal_blend_s": self.reversal_blend,
             "gravity": "as in the model" if self.gravity else "off (diagnostic)",
             "solver": self.solver.to_dict(),
             "task": {"kind": self.task.kind, "placement": asdict(self.task.placement)},
@@ -297,7 +303,7 @@ def prepare(config: StudyConfig, contour_name, robot=None, placement: PlacementR
         ik = replace(config.ik, theta0=placed.theta0, elbow=placed.elbow or config.ik.elbow)
         trajectory = JointTrajectory(robot, placed.contour, placed.task, ik)
     reference = PositionDomainReference(trajectory, margin=config.lookup_margin,
-                                        merge_segments=config.merge_segments)
+                                        merge_segments=config.merge_segments, reversal_blend=config.reversal_blend)
     gains, info = config.case_gains(robot, placed.contour, trajectory)
     if not config.gravity:
         # Only the plant loses gravity: placement, trajectory and gains above are the default's.

@@ -74,6 +74,34 @@ def test_the_position_domain_runs_start_consistently(early_runs):
     assert checked >= 2 * 30
 
 
+# About 5 s of CPU beyond the placement of early_runs (most of it the Python engine's PDSC run).
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_so100s_diamond_runs_to_its_end_with_every_controller_on_both_engines(early_runs):
+    """SO-100's master reaches the diamond's turn at t = 3 s 0.6 mrad short (friction); PDSC stalled
+    there, its solver run evaluating its closing instant in the next segment (pdsc.reference)."""
+    case = next(c for c in early_runs["so100"] if c.contour == "diamond")
+    config = replace(EARLY, urdf="so100", t_end=None)
+    prepared = prepare(config, case.geometry, placement=case.placement)
+    ref = prepared.reference
+    assert [s.direction for s in ref.segments] == [-1, 1, -1] and ref.segments[1].t_start == 3.0
+    means = {}
+    for engine, controllers in (("native", CONTROLLERS), ("python", POSITION_DOMAIN)):
+        run_config = replace(config, solver=replace(config.solver, engine=engine))
+        for name in controllers:
+            run = run_case(run_config, case.geometry, name, prepared=prepared)
+            assert run.error is None, run.error
+            assert run.simulation.t[-1] == pytest.approx(6.0) and run.simulation.stats["engine"] == engine
+            means[engine, name] = run.metrics.contour_error.mean[0]
+        if engine == "native":
+            # the master did reach the turn short of it (what made the segments' tables differ there)
+            sim = run.simulation
+            lag = ref.segments[0].direction * (ref.segments[0].q_min - sim.theta[sim.t == 3.0, prepared.robot.master][0])
+            assert 1e-4 < lag < 2e-3
+    for name in POSITION_DOMAIN:
+        assert means["native", name] == pytest.approx(means["python", name], rel=5e-3)
+
+
 # ------------------------------------------------------------------ why UR10's epitrochoid diverged
 def test_the_servo_margin_decides_the_stability_of_a_fast_velocity_servo():
     """tau_s = -k diag(M_ss) (qd_s - r qd_m), tau_m = -d qd_m: unstable iff servo_margin < 0, and if M_mm + M_ms r < 0."""

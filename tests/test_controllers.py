@@ -9,10 +9,13 @@ position-domain lookup q_sd(q_m)).
 import numpy as np
 import pytest
 
+from pdsc.contours import paper_contour
 from pdsc.controllers import (CONTROLLERS, GAIN_PRESETS, Gains, MasterRateFloor, PositionDomainSynchronizationControl,
                               PositionSynchronizationControl, TimeDomainPD, gain_preset, make_controller,
                               position_domain_pd, synchronization_matrix)
 from pdsc.errors import GainError
+from pdsc.reference import PositionDomainReference
+from pdsc.trajectory import JointTrajectory
 
 T3 = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
 T2 = np.array([[1.0, -1.0], [-1.0, 1.0]])
@@ -372,10 +375,11 @@ def beyond_range_states(traj, ref, rng):
                 yield t, theta, theta_dot
 
 
-def held_slave_law(gains, ref, t, theta, theta_dot, B, v_min=0.05):
+def held_slave_law(gains, ref, t, theta, theta_dot, B, v_min=0.05, segment=None):
     """Eq. (12) with the lookup of psc-law.md written out: beyond the range, the slave reference is
-    q_sd(sat(q_m)) and its desired velocity q_sd'(sat(q_m)) sat'(q_m) qd_m, sat a tanh band of width margin."""
-    seg = ref.segments[ref.segment_at(t)]
+    q_sd(sat(q_m)) and its desired velocity q_sd'(sat(q_m)) sat'(q_m) qd_m, sat a tanh band of width margin;
+    on the scheduled segment at t, or on ``segment``."""
+    seg = ref.segments[ref.segment_at(t) if segment is None else segment]
     q, w_band = theta[0], ref.margin
     bound = seg.q_max if q > seg.q_max else seg.q_min if q < seg.q_min else None
     if bound is None:
@@ -426,3 +430,29 @@ def test_describe_names_the_readings(zigzag):
     assert d["master_rate_floor"] == {"v_min": 0.07, "form": "max"} and d["gains"]["B"] == list(g.B)
     assert make_controller("PDC-PD", g, traj, ref).describe()["gains"]["B"] == [0.0, 0.0, 0.0]
     assert make_controller("PSC", g, traj).describe()["coupling"] == "proportional"
+
+
+def test_a_solver_run_holds_its_segment_to_its_end(robot):
+    """The diamond's master reverses at t = 3 s, the end of a solver run. Reached 0.6 mrad short of the
+    turning point, the two segments' tables differ there; the run that ends at 3 s evaluates its end in
+    its own segment (before, in the next one: the law jumped at the instant the solver had to land on)."""
+    traj = JointTrajectory(robot, paper_contour("diamond"))
+    ref = PositionDomainReference(traj)
+    g = gain_preset("linear")
+    ctrl = make_controller("PDSC", g, traj, ref)
+    theta = traj.at(3.0)[0]
+    theta[0] = ref.segments[0].q_min + 6e-4
+    theta_dot = np.array([-4e-4, 1e-3, -2e-3])
+    ctrl.reset()
+    ctrl.start(1.6)   # a run started after the junction at t = 1.5 s, on the last piece of segment 1
+    ctrl.switch(1.6)
+    tau_end = ctrl.torque(3.0, theta, theta_dot, np.zeros(0))[1:]
+    np.testing.assert_allclose(tau_end, held_slave_law(g, ref, 3.0, theta, theta_dot, g.B, segment=0), rtol=1e-12)
+    assert ctrl.switching_surface(3.0, theta) is None  # no junction left in that segment
+    ctrl.start(3.0)   # the next run: the next segment
+    tau_start = ctrl.torque(3.0, theta, theta_dot, np.zeros(0))[1:]
+    np.testing.assert_allclose(tau_start, held_slave_law(g, ref, 3.0, theta, theta_dot, g.B, segment=1), rtol=1e-12)
+    assert np.abs(tau_start - tau_end).max() > 100.0
+    # Outside a run (after reset) the schedule decides: t = 3 s is the next segment's.
+    ctrl.reset()
+    np.testing.assert_allclose(ctrl.torque(3.0, theta, theta_dot, np.zeros(0))[1:], tau_start, rtol=1e-14)

@@ -123,6 +123,36 @@ def test_rhs_jacobian_and_torque_match_python(robot, zigzag, diamond, name, kw, 
             np.testing.assert_allclose(J, Jp, rtol=1e-9, atol=1e-7 * np.abs(Jp).max())
 
 
+@pytest.mark.parametrize("name", ["PDSC", "PDC-PD"])
+def test_the_hand_over_at_a_reversal_matches_python(robot, diamond, name):
+    """Inside the lookup's hand-over between the diamond's segments (t = 3 s), master short of the turn."""
+    traj, _ = diamond
+    ref = PositionDomainReference(traj, reversal_blend=0.02)
+    ctrl = make_controller(name, gain_preset("linear"), traj, ref)
+    loop = ClosedLoop(robot, ctrl, StribeckFriction())
+    spec = native.pack(robot, ctrl, traj, StribeckFriction(), NATIVE, np.zeros(2 * robot.nv), np.zeros(1),
+                       [0.0, traj.duration])
+    probe = native._native.Probe(spec)
+    ctrl.reset()
+    ctrl.switch(1.0)  # the first segment's junction passed, as in a run
+    probe.set_pieces(1.0, 1)
+    rng = np.random.default_rng(3)
+    t_k, tau = ref.segments[1].t_start, ref.reversal_blend
+    for u in (0.0, 1e-3, 0.25, 0.5, 0.8, 1.0):
+        t = t_k + u * tau
+        th = traj.at(t)[0] + rng.normal(0, 2e-3, robot.nv)
+        th[0] = ref.segments[0].q_min + 6e-4
+        x = np.concatenate([th, rng.normal(0, 0.02, robot.nv)])
+        np.testing.assert_allclose(probe.torque(t, x), ctrl.torque(t, *loop.split(x)), rtol=1e-10, atol=1e-8)
+        np.testing.assert_allclose(probe.rhs(t, x), loop.rhs(t, x), rtol=1e-9, atol=1e-7)
+        J, Jp = probe.jacobian(t, x), loop.jacobian(t, x)
+        np.testing.assert_allclose(J, Jp, rtol=1e-9, atol=1e-7 * np.abs(Jp).max())
+        # ... and the Python Jacobian is the derivative of its right-hand side (the r_t terms included).
+        h = 1e-7
+        fd = np.column_stack([(loop.rhs(t, x + h * e) - loop.rhs(t, x - h * e)) / (2 * h) for e in np.eye(len(x))])
+        np.testing.assert_allclose(Jp, fd, rtol=1e-5, atol=1e-5 * np.abs(Jp).max())
+
+
 # ------------------------------------------------------------------ whole runs
 def assert_runs_agree(a, b, rel=5e-3):
     """The two engines' logs: same samples; errors within ``rel`` of their largest value.
@@ -158,7 +188,10 @@ def test_perturbed_runs_agree_between_engines(robot, zigzag, pname, perturbation
     # engine needs about a minute for a quantised second, so that case runs 0.3 s.
     t_end = 0.3 if pname == "quantised" else 1.0
     runs = []
-    for o in (NATIVE, PY):
+    # At the default tolerances the solvers' own error in the disturbed run reaches the torque
+    # threshold (RMS 0.028-0.030 N m on joint 2 against 0.028, shifting with any change of the
+    # steps); at a tenth of them it is 0.002, so a difference of the engines stands out.
+    for o in (NATIVE.tightened(10), PY.tightened(10)):
         plant, ctrl, fr = perturbation.apply(robot, make_controller("PDSC", gain_preset("linear"), traj, ref),
                                              StribeckFriction())
         runs.append(simulate(plant, ctrl, traj, fr, options=o, t_end=t_end))

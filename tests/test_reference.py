@@ -284,3 +284,74 @@ def test_saturated_lookup_is_c2_at_the_bounds(name):
             # the saturation's second derivative vanishes at the bound; its third, -2 / margin^2, enters
             # at O(eps / margin^2)
             np.testing.assert_allclose(dd_out, dd_in, atol=1e-2 * scale)
+
+
+# ------------------------------------------------------------------ the hand-over at a master reversal
+def test_the_hand_over_at_a_reversal_reached_short_of_the_turning_point():
+    """The diamond's master turns at t = 3 s; measured 0.6 mrad short of the turning point, the two
+    segments' tables differ there, and the lookup passes from the old to the new with the quintic law."""
+    ref = PositionDomainReference(reference("diamond").trajectory, reversal_blend=0.02)
+    assert reference("diamond").reversal_blend == 0.0  # the default: at the instant
+    tau = ref.reversal_blend
+    old, new = ref.segments
+    t_k = new.t_start
+    assert (t_k, old.direction, new.direction) == (3.0, -1, 1) and tau > 0
+    turn = old.q_min
+    assert new.q_min == pytest.approx(turn, abs=1e-12)
+    p_old, p_new = old.pieces[-1], new.pieces[0]
+    # Both tables pass through the turning point; short of it they part, to first order by the slopes' difference.
+    np.testing.assert_allclose(p_old(np.array([turn]))[0], p_new(np.array([turn]))[0], atol=1e-12)
+    q = turn + 6e-4
+    r_old, r_new = (np.array([p(np.array([q]), k)[0] for k in range(3)]) for p in (p_old, p_new))
+    jump = r_new[0] - r_old[0]
+    np.testing.assert_allclose(jump, (p_new(np.array([turn]), 1)[0] - p_old(np.array([turn]), 1)[0]) * 6e-4,
+                               rtol=0.05, atol=1e-6)
+    assert np.abs(jump).max() > 1e-4
+    pieces = [len(old.pieces) - 1, 0]
+
+    def at(t):
+        return ref.evaluate(t, q, pieces)
+
+    # Up to and at the switch: the old segment's table, no time derivative.
+    for t in (t_k - 1e-9, t_k):
+        sigma, v, d, dd, rt, rtq = at(t)
+        assert sigma == -1.0
+        for got, want in zip((v, d, dd), r_old):
+            np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+        assert np.all(rt == 0) and np.all(rtq == 0)
+    # Half-way: beta = 1/2, beta' = 30/16 / tau (Eq. 41 at tau/T = 1/2); the direction passes through 0.
+    sigma, v, d, dd, rt, rtq = at(t_k + 0.5 * tau)
+    assert sigma == pytest.approx(0.0, abs=1e-12)
+    for got, a, b in zip((v, d, dd), r_old, r_new):
+        np.testing.assert_allclose(got, 0.5 * (a + b), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(rt, 1.875 / tau * jump, rtol=1e-12)
+    np.testing.assert_allclose(rtq, 1.875 / tau * (r_new[1] - r_old[1]), rtol=1e-12)
+    # C2 in time at the switch: beta = u^3 (10 - 15 u + 6 u^2), u = (t - t_k) / tau, leaves 0 as u^3.
+    v = at(t_k + 1e-2 * tau)[1]
+    np.testing.assert_allclose(v - r_old[0], 1e-6 * (10 - 0.15 + 6e-4) * jump, rtol=1e-6)
+    # r_t is dr/dt (central differences), r_tq its q_m-derivative.
+    t = t_k + 0.3 * tau
+    h = 1e-6 * tau
+    np.testing.assert_allclose(at(t)[4], (at(t + h)[1] - at(t - h)[1]) / (2 * h), rtol=1e-6)
+    np.testing.assert_allclose(at(t)[5], (at(t + h)[2] - at(t - h)[2]) / (2 * h), rtol=1e-5)
+    # After the blend: the new segment's own table.
+    for t in (t_k + tau, t_k + 2 * tau):
+        sigma, v, d, dd, rt, rtq = at(t)
+        assert sigma == 1.0 and np.all(rt == 0) and np.all(rtq == 0)
+        for got, want in zip((v, d, dd), r_new):
+            np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+    # The vectorised sample (pieces by position) is the same function.
+    ts = t_k + tau * np.array([-0.5, 0.0, 1e-4, 0.3, 0.5, 0.9, 1.0, 3.0])
+    got = ref.sample(ts, np.full(len(ts), q))
+    for i, t in enumerate(ts):
+        for g, want in zip(got[:3], at(t)[1:4]):
+            np.testing.assert_allclose(g[i], want, rtol=1e-13, atol=1e-13)
+    # reversal_blend = 0: the switch at the instant (the table jumps by `jump` at t_k).
+    hard = PositionDomainReference(ref.trajectory, reversal_blend=0.0)
+    np.testing.assert_allclose(hard.evaluate(t_k - 1e-9, q, pieces)[1], r_old[0], atol=1e-14)
+    np.testing.assert_allclose(hard.evaluate(t_k, q, pieces)[1], r_new[0], atol=1e-14)
+
+
+def test_a_hand_over_longer_than_a_segment_is_refused():
+    with pytest.raises(SegmentError, match=r"reversal_blend = 1\.5 s .* master segment 2 \(t = 1\.000 \.\. 2\.000 s\)"):
+        PositionDomainReference(reference("zigzag").trajectory, reversal_blend=1.5)

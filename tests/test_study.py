@@ -274,9 +274,11 @@ def test_reading_flags_reach_the_config():
     from pdsc.cli.study import config_from_args
     from pdsc.friction import NoFriction
     args = build_parser().parse_args(["study", "--lookup-margin", "1e-3", "--no-merge-segments", "--no-gravity",
-                                      "--friction-smoothing", "1e-2", "--stribeck-form", "multiplier"])
+                                      "--friction-smoothing", "1e-2", "--stribeck-form", "multiplier",
+                                      "--reversal-blend", "0.02"])
     c = config_from_args(args)
-    assert (c.lookup_margin, c.merge_segments, c.gravity) == (1e-3, False, False)
+    assert (c.lookup_margin, c.merge_segments, c.gravity, c.reversal_blend) == (1e-3, False, False, 0.02)
+    assert prepare(c, "diamond").reference.reversal_blend == 0.02
     assert (c.friction.v_smooth, c.friction.stribeck_form) == (1e-2, "multiplier")
     assert isinstance(config_from_args(build_parser().parse_args(["study", "--no-friction"])).friction, NoFriction)
     d = config_from_args(build_parser().parse_args(["study"]))

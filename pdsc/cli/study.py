@@ -74,6 +74,8 @@ def add_run_arguments(p, contours):
                    help="width of the smooth saturation of the master lookup beyond a segment's range (rad)")
     p.add_argument("--no-merge-segments", dest="merge_segments", action="store_false",
                    help="one position-domain segment per contour segment (default: merge same-direction ones)")
+    p.add_argument("--reversal-blend", type=nonnegative_float, default=StudyConfig.reversal_blend,
+                   help="duration (s) of the lookup's hand-over between segments at a master reversal; 0: at the instant")
     p.add_argument("--friction-smoothing", type=positive_float, default=StribeckFriction.v_smooth,
                    help="v_smooth of the friction's tanh(qd / v_smooth) sign (rad/s)")
     p.add_argument("--stribeck-form", default=StribeckFriction.stribeck_form, choices=["velocity", "multiplier"],
@@ -179,7 +181,8 @@ def config_from_args(args):
                                                  zoh_rate=args.rate, engine=args.engine),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
         ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end,
-        lookup_margin=args.lookup_margin, merge_segments=args.merge_segments, gravity=not args.no_gravity,
+        lookup_margin=args.lookup_margin, merge_segments=args.merge_segments,
+        reversal_blend=args.reversal_blend, gravity=not args.no_gravity,
         friction=(NoFriction() if args.no_friction else
                   StribeckFriction(v_smooth=args.friction_smoothing, stribeck_form=args.stribeck_form)),
         jobs=getattr(args, "jobs", 1),

@@ -47,6 +47,7 @@ NB_MODULE(_native, m) {
       .def(nb::init<>())
       .def_rw("segments", &Reference::segments)
       .def_rw("margin", &Reference::margin)
+      .def_rw("blend", &Reference::blend)
       .def("lookup", [](const Reference& r, double t, double q_m, int piece) {
         const Eigen::Index n = r.segments.at(0).pieces.at(0).dim();
         Eigen::VectorXd v(n), d(n), dd(n);

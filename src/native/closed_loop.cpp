@@ -107,6 +107,7 @@ bool ClosedLoop::switching_surface(double t, const Eigen::VectorXd& x, double& g
 void ClosedLoop::do_switch(double t) { impl_->ctrl.do_switch(t); }
 
 bool ClosedLoop::settle(double t, const Eigen::VectorXd& x, double& g) {
+  impl_->ctrl.start(t);
   while (switching_surface(t, x, g) && g >= 0) do_switch(t);
   return switching_surface(t, x, g);
 }

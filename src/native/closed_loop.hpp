@@ -26,7 +26,8 @@ class ClosedLoop final : public OdeSystem {
   // The controller's switching surface g (false if it has none) and its mode.
   bool switching_surface(double t, const Eigen::VectorXd& x, double& g);
   void do_switch(double t);
-  // Advance the mode past every surface already crossed; false if none is left.
+  // A solver run starts at t: fix the scheduled segment for it, advance the mode past every
+  // surface already crossed; false if none is left.
   bool settle(double t, const Eigen::VectorXd& x, double& g);
 
   Eigen::Index nv() const;

@@ -42,12 +42,20 @@ class Law {
   Law(const LawSpec& spec, const Trajectory& traj, const Reference* ref, Index nv)
       : s_(spec), traj_(traj), ref_(ref), nv_(nv), qd_(nv), vd_(nv), ad_(nv) {
     const Index ns = static_cast<Index>(spec.slaves.size());
-    for (VectorXd* v : {&r_, &dr_, &ddr_, &es_, &eds_, &tmp_, &a_sm_, &d_sm_}) v->resize(ns);
+    for (VectorXd* v : {&r_, &dr_, &ddr_, &ra_, &dra_, &ddra_, &rt_, &rtq_, &es_, &eds_, &tmp_, &a_sm_, &d_sm_})
+      v->resize(ns);
     if (ref_) pieces_.assign(ref_->segments.size(), 0);
   }
 
   Index n_internal() const { return s_.n_internal(); }
-  void reset() { std::fill(pieces_.begin(), pieces_.end(), 0); }
+  void reset() {
+    std::fill(pieces_.begin(), pieces_.end(), 0);
+    segment_ = -1;
+  }
+  // A solver run starts at t: the segment scheduled then is held to the run's end (pdsc/reference.py).
+  void start(double t) {
+    if (ref_) segment_ = static_cast<long>(ref_->segment_at(t));
+  }
 
   // tau (nv) and, if A is given, dtau/dtheta, dtau/dtheta_dot, dtau/dz.
   template <class Th, class Thd, class Z, class Tau>
@@ -63,13 +71,13 @@ class Law {
     const int m = s_.master;
     const Index ns = static_cast<Index>(s_.slaves.size());
     tau[m] = s_.Kp_m * (qd_[m] - th[m]) + s_.Kd_m * (vd_[m] - thd[m]);
-    const MasterSegment& seg = ref_->lookup(t, th[m], piece(t), r_, dr_, ddr_);
+    const double sigma = evaluate(t, th[m]);
     double w, dw;
-    rate(seg.direction, thd[m], w, dw);
+    rate(sigma, thd[m], w, dw);
     const double qd_m = thd[m];
     for (Index i = 0; i < ns; ++i) {
       const int j = s_.slaves[i];
-      eds_[i] = dr_[i] * qd_m - thd[j];
+      eds_[i] = dr_[i] * qd_m + rt_[i] - thd[j];
       es_[i] = r_[i] - th[j];
     }
     tmp_ = s_.Kps_bar * es_ + s_.Kds_bar * (eds_ / w);
@@ -79,7 +87,8 @@ class Law {
     (*A)(m, m) = -s_.Kp_m;
     (*D)(m, m) = -s_.Kd_m;
     a_sm_.noalias() = s_.Kps_bar * dr_;
-    a_sm_.noalias() += s_.Kds_bar * ddr_ * (qd_m / w);
+    tmp_ = (ddr_ * qd_m + rtq_) / w;
+    a_sm_.noalias() += s_.Kds_bar * tmp_;
     tmp_ = dr_ / w - eds_ * (dw / (w * w));
     d_sm_.noalias() = s_.Kds_bar * tmp_;
     for (Index i = 0; i < ns; ++i) {
@@ -106,21 +115,44 @@ class Law {
   template <class Th>
   bool switching_surface(double t, const Th& th, double& g) const {
     if (s_.kind != LawKind::PositionDomain) return false;
-    const MasterSegment& seg = ref_->segments[ref_->segment_at(t)];
-    const int p = pieces_[ref_->segment_at(t)];
+    const std::size_t k = segment(t);
+    const MasterSegment& seg = ref_->segments[k];
+    const int p = pieces_[k];
     if (p >= static_cast<int>(seg.junctions.size())) return false;
     g = seg.direction * (th[s_.master] - seg.junctions[p]);
     return true;
   }
 
-  void do_switch(double t) { pieces_[ref_->segment_at(t)] += 1; }
+  void do_switch(double t) { pieces_[segment(t)] += 1; }
   const std::vector<int>& pieces() const { return pieces_; }
 
  private:
-  int piece(double t) const { return pieces_[ref_->segment_at(t)]; }
+  // The active segment: the run's (start), else the schedule's at t.
+  std::size_t segment(double t) const {
+    return segment_ < 0 ? ref_->segment_at(t) : static_cast<std::size_t>(segment_);
+  }
+
+  // PositionDomainReference.evaluate: r, r', r'' into r_, dr_, ddr_, r_t and r_tq into rt_, rtq_
+  // (zero but during a hand-over); returns the blended direction sigma.
+  double evaluate(double t, double q_m) {
+    const std::size_t k = segment(t);
+    const MasterSegment& seg = ref_->segments[k];
+    ref_->table(seg, q_m, pieces_[k], r_, dr_, ddr_);
+    double beta, dbeta;
+    ref_->blend_weight(t, k, beta, dbeta);
+    if (beta == 1.0) { rt_.setZero(); rtq_.setZero(); return seg.direction; }
+    const MasterSegment& old = ref_->segments[k - 1];
+    ref_->table(old, q_m, pieces_[k - 1], ra_, dra_, ddra_);
+    rt_ = dbeta * (r_ - ra_);
+    rtq_ = dbeta * (dr_ - dra_);
+    r_ = ra_ + beta * (r_ - ra_);
+    dr_ = dra_ + beta * (dr_ - dra_);
+    ddr_ = ddra_ + beta * (ddr_ - ddra_);
+    return old.direction + beta * (seg.direction - old.direction);
+  }
 
   // MasterRateFloor.rate: the divisor w > 0 and dw/dqd_m.
-  void rate(int sigma, double qd_m, double& w, double& dw) const {
+  void rate(double sigma, double qd_m, double& w, double& dw) const {
     const double v = sigma * qd_m;
     if (!s_.floor_smooth) {
       if (v > s_.v_min) { w = v; dw = sigma; } else { w = s_.v_min; dw = 0.0; }
@@ -135,8 +167,9 @@ class Law {
   const Trajectory& traj_;
   const Reference* ref_;
   Index nv_;
-  VectorXd qd_, vd_, ad_, r_, dr_, ddr_, es_, eds_, tmp_, a_sm_, d_sm_;
+  VectorXd qd_, vd_, ad_, r_, dr_, ddr_, ra_, dra_, ddra_, rt_, rtq_, es_, eds_, tmp_, a_sm_, d_sm_;
   std::vector<int> pieces_;
+  long segment_ = -1;
 };
 
 }  // namespace pdsc

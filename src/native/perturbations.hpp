@@ -76,6 +76,7 @@ class Controller {
 
   Index n_internal() const { return n_in_ + (p_.filtered ? nv_ : 0); }
   void reset() { law_.reset(); }
+  void start(double t) { law_.start(t); }
   void do_switch(double t) { law_.do_switch(t); }
 
   template <class Th>
