@@ -425,16 +425,6 @@ def _stability_figure(case, figures_dir):
     return save_png(fig, path)
 
 
-def _figure_worker(args):
-    config, cases, figures_dir = args
-    return contour_figures(config, cases, figures_dir)
-
-
-def _for_figures(case):
-    # What the figures read, without the 1 kHz log and the placement, to pickle little.
-    return replace(case, simulation=None, placement=None)
-
-
 def _cost_estimate(prepared, controller_name):
     # Longest first, so that no worker is left alone with a long run at the end: the
     # position-domain runs take about twice the steps per simulated second.
@@ -523,8 +513,8 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         :func:`write_outputs`).
     figures_dir : path, optional
         Draw each contour's figures (:func:`contour_figures`) into this folder as
-        soon as its runs are done, in a worker when there are workers; then pass
-        ``figures=False`` to :func:`write_outputs`.
+        soon as its runs are done (in this process, while the workers run on); then
+        pass ``figures=False`` to :func:`write_outputs`.
     runs_dir : path, optional
         Write each run's log (:func:`save_run`) into this folder as soon as it is done,
         in the worker that ran it (compressing the 16 logs took 0.5 s in this process
@@ -591,8 +581,10 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                             progress(done, len(live), value)
                         cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
                         if figures_dir is not None and all(cases):
-                            figures = [_for_figures(c) for c in cases if c.metrics is not None]
-                            pending[pool.submit(_figure_worker, (config, figures, figures_dir))] = ("figures", key)
+                            # Drawn here while the workers run on: one process's figures are
+                            # reused from contour to contour (FigureCache), and the workers
+                            # need not import matplotlib and build their own.
+                            contour_figures(config, [c for c in cases if c.metrics is not None], figures_dir)
         return StudyResults([results[i] for i in live], skipped)
     prepared = {}
     for c in config.contours:
