@@ -554,7 +554,6 @@ class ModelError:
 
     def plant(self, robot):
         """A new :class:`pdsc.robot.Robot` with the changed inertias (same kinematics and frames)."""
-        from .robot import Robot
         if self.is_nominal:
             return robot
         model = robot.model.copy()
@@ -568,8 +567,7 @@ class ModelError:
             frame = model.frames[robot.ee_frame_id]
             payload = frame.placement.act(pin.Inertia.FromSphere(self.payload_mass, self.payload_radius))
             model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + payload
-        return Robot(model, robot.visual_model, robot.ee_frame, robot.master, f"{robot.source} with model error",
-                     robot.name, robot.package_dirs)
+        return robot.with_model(model, f"{robot.source} with model error")
 
     def plant_friction(self, friction):
         """The plant's friction: a new StribeckFriction with scaled f_c, f_s and b."""

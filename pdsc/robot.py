@@ -380,8 +380,16 @@ class Robot:
 
     def copy(self):
         """An independent copy (own Data) for use in another thread or process."""
-        return Robot(self.model.copy(), self._visual, self.ee_frame, self.master, self.source, self.name,
-                     self.package_dirs)
+        return self.with_model(self.model.copy())
+
+    def with_model(self, model, source=None):
+        """This arm with another dynamic model of the same chain (a model-error plant, a copy).
+
+        The visual geometry is shared and stays unloaded until used: a sweep worker that
+        builds payload plants never reads the meshes.
+        """
+        return Robot(model, self._visual, self.ee_frame, self.master, self.source if source is None else source,
+                     self.name, self.package_dirs)
 
     def __repr__(self):
         return (f"Robot({self.name!r}, nv={self.nv}, master={self.joint_names[self.master]!r}, "

@@ -269,3 +269,24 @@ def test_copy_is_independent():
     assert twin.data is not robot.data and twin.master == robot.master and twin.ee_frame == robot.ee_frame
     theta = np.array([0.1, 0.2, 0.3])
     np.testing.assert_array_equal(dynamics.mass_matrix(twin, theta), dynamics.mass_matrix(robot, theta))
+
+
+def test_a_model_error_plant_shares_the_visual_geometry_unloaded():
+    """A payload plant (built per run in sweep workers) must not load the meshes that only the viewer draws."""
+    from pdsc.perturbations import ModelError
+
+    robot = load_robot("ur5")
+    loads = []
+    loader = robot._visual
+    assert callable(loader)  # still unloaded after load_robot
+
+    def counting_loader():
+        loads.append(1)
+        return loader()
+
+    robot.visual_model = counting_loader
+    plant = ModelError(payload_mass=0.5).plant(robot)
+    assert plant.source.endswith("with model error") and plant.model.inertias[6].mass > robot.model.inertias[6].mass
+    assert not loads
+    assert plant.visual_model.ngeoms > 0 and loads == [1]
+    assert robot.copy().visual_model.ngeoms == plant.visual_model.ngeoms
