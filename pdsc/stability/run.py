@@ -163,6 +163,20 @@ class RunStability:
         fig.suptitle(title or f"Lyapunov analysis along the run (rho from {self.rho_from})", fontsize=10)
         return fig
 
+    def summary_text(self) -> str:
+        d = self.to_dict(arrays=False)
+
+        def f(v):
+            return "inf" if v is None else f"{v:.4g}"
+
+        lines = [self.report.summary_text(),
+                 f"rho from {self.rho_from}; {d['samples_evaluated']} of {d['samples_total']} samples evaluated "
+                 f"(|qd_m| >= {self.qd_m_min:g} rad/s)",
+                 f"max ||rho|| = {f(d['max_rho_norm'])} N m",
+                 f"||e_s||:  measured max {f(d['max_e_norm'])} rad, Eq. (39) uniform bound {f(d['bound_e_uniform'])}",
+                 f"||e_s'||: measured max {f(d['max_de_norm'])}, Eq. (39) uniform bound {f(d['bound_de_uniform'])}"]
+        return "\n".join(lines)
+
 
 def plot_axes(pyplot=True):
     """The empty figure of :meth:`RunStability.plot`: four subplots sharing the time axis, fixed margins.
@@ -177,20 +191,6 @@ def plot_axes(pyplot=True):
         fig = _figure(figsize=(8, 9))
     fig.subplots(4, 1, sharex=True)
     return set_margins(fig, left=0.86, right=0.045, top=0.32, bottom=0.48, gap=0.13)
-
-    def summary_text(self) -> str:
-        d = self.to_dict(arrays=False)
-
-        def f(v):
-            return "inf" if v is None else f"{v:.4g}"
-
-        lines = [self.report.summary_text(),
-                 f"rho from {self.rho_from}; {d['samples_evaluated']} of {d['samples_total']} samples evaluated "
-                 f"(|qd_m| >= {self.qd_m_min:g} rad/s)",
-                 f"max ||rho|| = {f(d['max_rho_norm'])} N m",
-                 f"||e_s||:  measured max {f(d['max_e_norm'])} rad, Eq. (39) uniform bound {f(d['bound_e_uniform'])}",
-                 f"||e_s'||: measured max {f(d['max_de_norm'])}, Eq. (39) uniform bound {f(d['bound_de_uniform'])}"]
-        return "\n".join(lines)
 
 
 def analyse_run(robot, t, theta, theta_dot, theta_ddot, q_sd, dq_sd, ddq_sd, Kps, Kds, B, K, *,
