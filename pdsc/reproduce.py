@@ -64,7 +64,7 @@ class Reading:
 
 
 def alternative_readings(base: StudyConfig = StudyConfig(), v_mins=(0.01, 0.02, 0.1, 0.2),
-                         margins=(1e-4, 1e-3), smoothings=(1e-4, 1e-2)) -> tuple:
+                         margins=(1e-4, 1e-3), smoothings=(1e-4, 1e-2), blends=(0.02,)) -> tuple:
     """The documented alternatives to ``base``, one field changed each.
 
     The elbow branch is switched with the paper's own placement (``placement="given"``):
@@ -87,6 +87,9 @@ def alternative_readings(base: StudyConfig = StudyConfig(), v_mins=(0.01, 0.02, 
                     "reading", replace(base, floor=replace(floor, v_min=v))) for v in v_mins if v != floor.v_min]
     out += [Reading(f"margin={m:g}", "lookup band beyond a segment's range", f"{m:g} rad (default {base.lookup_margin:g})",
                     "reading", replace(base, lookup_margin=m)) for m in margins if m != base.lookup_margin]
+    out += [Reading(f"blend={b:g}", "lookup's switch at a master reversal",
+                    f"blended over {b:g} s (default {base.reversal_blend:g} s: at the instant)", "reading",
+                    replace(base, reversal_blend=b)) for b in blends if b != base.reversal_blend]
     if not isinstance(f, NoFriction):
         out += [Reading(f"v_smooth={v:g}", "friction sign smoothing", f"tanh(qd / {v:g}) (default {f.v_smooth:g})",
                         "reading", replace(base, friction=replace(f, v_smooth=v)))
