@@ -74,7 +74,7 @@ def test_the_position_domain_runs_start_consistently(early_runs):
     assert checked >= 2 * 30
 
 
-# About 5 s of CPU beyond the placement of early_runs (most of it the Python engine's PDSC run).
+# About 11 s (measured: --durations) beyond the placements of early_runs, most of it the Python engine's runs.
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 def test_so100s_diamond_runs_to_its_end_with_every_controller_on_both_engines(early_runs):
