@@ -585,7 +585,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                             # reused from contour to contour (FigureCache), and the workers
                             # need not import matplotlib and build their own.
                             contour_figures(config, [c for c in cases if c.metrics is not None], figures_dir)
-        return StudyResults([results[i] for i in live], skipped)
+        # In the contours' order, as serially, not in the order the placements finished.
+        names = [c if isinstance(c, str) else c.name for c in config.contours]
+        return StudyResults([results[i] for i in live], {n: skipped[n] for n in names if n in skipped})
     prepared = {}
     for c in config.contours:
         value = _prepare_or_skip(config, c, robot)

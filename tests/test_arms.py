@@ -2,6 +2,8 @@
 
 import json
 import re
+import threading
+from concurrent.futures import Future
 from dataclasses import replace
 
 import numpy as np
@@ -263,3 +265,31 @@ def test_study_help_documents_the_exit_codes(capsys):
     for code in ("0  every contour placed", "1  a run diverged", "2  an error", "3  some contours were skipped"):
         assert code in text
     assert "--strict" in text
+
+
+
+class _LastSubmittedFinishesFirst:
+    """An executor that computes each task at once and completes its futures in reverse order."""
+
+    def __init__(self):
+        self.timers = []
+
+    def submit(self, fn, *args):
+        future = Future()
+        try:
+            setter, value = future.set_result, fn(*args)
+        except Exception as exc:  # handed to the study through the future, as a pool does
+            setter, value = future.set_exception, exc
+        timer = threading.Timer(1.0 - 0.2 * len(self.timers), setter, (value,))
+        self.timers.append(timer)
+        timer.start()
+        return future
+
+
+def test_a_parallel_study_reports_its_skipped_contours_in_the_contours_order():
+    """Placements finish in any order in the workers; the report (and `pdsc arms`) keeps the config's."""
+    config = replace(EARLY, urdf="double_pendulum", contours=("epitrochoid", "circle", "zigzag"), jobs=2)
+    executor = _LastSubmittedFinishesFirst()
+    results = run_study(config, stability=False, executor=executor)
+    assert len(executor.timers) == len(config.contours)  # the placements went through the executor
+    assert not results and list(results.skipped) == list(config.contours)
