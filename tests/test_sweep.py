@@ -223,17 +223,21 @@ def test_local_dask_cluster_gives_the_serial_table(client, spec, serial, tmp_pat
     assert len(workers) == 2 and not workers & set(serial.frame["worker"])
 
 
-def test_killed_worker_and_interrupted_driver_resume_without_loss_or_repeats(client, spec, serial, tmp_path):
-    killed = {}
-
+def _kill_a_worker_then_interrupt(client, kill_at, interrupt_at, killed):
+    """A progress callback: SIGKILL a worker at the ``kill_at``-th report, Ctrl-C at ``interrupt_at``."""
     def progress(done, total, record, elapsed):
-        if done == 2:
+        if done == kill_at:
             pid = next(iter(client.run(os.getpid).values()))
             os.kill(pid, signal.SIGKILL)
             killed["pid"] = pid
-        if done == 5:
+        if done == interrupt_at:
             raise KeyboardInterrupt
+    return progress
 
+
+def test_killed_worker_and_interrupted_driver_resume_without_loss_or_repeats(client, spec, serial, tmp_path):
+    killed = {}
+    progress = _kill_a_worker_then_interrupt(client, 2, 5, killed)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(spec, tmp_path, client=client, progress=progress, figures=False, max_in_flight=8)
     store = ResultStore(tmp_path)
@@ -252,15 +256,7 @@ def test_chunked_runs_survive_a_killed_worker_and_an_interrupt_without_loss_or_r
     # Three runs per task: a killed worker's chunk is rerun whole elsewhere, and
     # runs are stored when their chunk returns.
     killed = {}
-
-    def progress(done, total, record, elapsed):
-        if done == 3:
-            pid = next(iter(client.run(os.getpid).values()))
-            os.kill(pid, signal.SIGKILL)
-            killed["pid"] = pid
-        if done == 4:
-            raise KeyboardInterrupt
-
+    progress = _kill_a_worker_then_interrupt(client, 3, 4, killed)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(spec, tmp_path, client=client, progress=progress, figures=False, chunk_size=3)
     store = ResultStore(tmp_path)
