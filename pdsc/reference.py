@@ -125,8 +125,10 @@ class PositionDomainReference:
         therefore be narrow against the contour errors being measured (0.1 mm):
         w = 1e-3 rad sends the end effector about 2 mm past the contour's end, the
         default w = 2e-5 rad about 0.05 mm, and it stays narrow against the master's
-        overshoot at a segment end (about 0.85 mrad under gravity on the zigzag),
-        so the slaves are held over practically the whole overshoot.
+        overshoot where it passes a segment's end (on the paper's zigzag under PDSC,
+        0.48 mrad at 2 s and 0.85 mrad at the contour's end; at 1 s and 3 s it stops
+        0.81 and 1.18 mrad short instead, see ``reversal_blend``), so the slaves are
+        held over practically the whole overshoot.
     min_master_rate : float
         Smallest |dq_m/du| (rad per unit path parameter) accepted inside a segment;
         below it the master is taken to stall or reverse there.
