@@ -29,6 +29,19 @@ struct ClosedLoop::Impl {
         F(nv), dF(nv), A(nv, nv), D(nv, nv), Z(nv, nz), zq(nz, nv), zv(nz, nv), zz(nz, nz), Minv(nv, nv),
         zrate(nz) {}
 
+  // The plant's input at (t, x), shared by rhs and jacobian: tau (held, or the law's,
+  // with its partials A, D, Z when asked), q from th, friction F, and u = tau - F.
+  template <class Th, class Thd, class Zs>
+  void plant_input(double t, const Th& th, const Thd& thd, const Zs& z, const Eigen::VectorXd* held,
+                   bool partials) {
+    if (held) tau = *held;
+    else if (partials) ctrl.torque(t, th, thd, z, tau, &A, &D, &Z);
+    else ctrl.torque(t, th, thd, z, tau);
+    pinocchio::integrate(model, q0, th, q);
+    spec.friction.torque(thd, F);
+    u = tau - F;
+  }
+
   const RunSpec& spec;
   pinocchio::Model model;
   pinocchio::Data data;
@@ -51,11 +64,7 @@ void ClosedLoop::rhs(double t, const Eigen::VectorXd& x, Eigen::VectorXd& dx) {
   Impl& m = *impl_;
   const Eigen::Index nv = m.nv, nz = m.nz;
   const auto th = x.head(nv), thd = x.segment(nv, nv), z = x.tail(nz);
-  if (held_) m.tau = *held_;
-  else m.ctrl.torque(t, th, thd, z, m.tau);
-  pinocchio::integrate(m.model, m.q0, th, m.q);
-  m.spec.friction.torque(thd, m.F);
-  m.u = m.tau - m.F;
+  m.plant_input(t, th, thd, z, held_, false);
   pinocchio::aba(m.model, m.data, m.q, thd, m.u);
   dx.resize(m.nx);
   dx.head(nv) = thd;
@@ -68,12 +77,8 @@ void ClosedLoop::jacobian(double t, const Eigen::VectorXd& x, Eigen::MatrixXd& J
   Impl& m = *impl_;
   const Eigen::Index nv = m.nv, nz = m.nz;
   const auto th = x.head(nv), thd = x.segment(nv, nv), z = x.tail(nz);
-  if (held_) m.tau = *held_;
-  else m.ctrl.torque(t, th, thd, z, m.tau, &m.A, &m.D, &m.Z);
-  pinocchio::integrate(m.model, m.q0, th, m.q);
-  m.spec.friction.torque(thd, m.F);
+  m.plant_input(t, th, thd, z, held_, true);
   m.spec.friction.derivative(thd, m.dF);
-  m.u = m.tau - m.F;
   pinocchio::computeABADerivatives(m.model, m.data, m.q, thd, m.u);
   m.Minv = m.data.Minv.triangularView<Eigen::Upper>();
   m.Minv.triangularView<Eigen::StrictlyLower>() = m.Minv.transpose();
