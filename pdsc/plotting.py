@@ -96,6 +96,22 @@ def save_png(fig, path):
     return Path(path) if isinstance(path, (str, Path)) else path
 
 
+def warm_up(n_joints, cache=None):
+    """Build and draw once, empty, the figures that :func:`study_figures` and the study's
+    stability figures draw into for an arm of ``n_joints`` joints (into ``cache``, default
+    :data:`CACHE`).
+
+    The first figure a process draws costs several later ones (matplotlib's import, the
+    fonts, the text and tick machinery): a parallel study calls this while its workers
+    place the contours, so that the first contour's figures cost what the others do.
+    """
+    from .stability.run import plot_axes
+    cache = CACHE if cache is None else cache
+    for key, make in ((("errors", n_joints), lambda: _error_axes(n_joints)), (("errors", 1), lambda: _error_axes(1)),
+                      ("path", _path_axes), ("stability", lambda: plot_axes(False))):
+        cache.figure(key, make).canvas.draw()
+
+
 def _error_joints(cases, quantity):
     return list(dict.fromkeys(j for c in cases for j in getattr(c.metrics, quantity).joints))
 

@@ -150,7 +150,9 @@ class SimulationResult:
         return pd.DataFrame(cols)
 
     def save_npz(self, path):
-        np.savez_compressed(path, t=self.t, theta=self.theta, theta_dot=self.theta_dot, tau=self.tau, z=self.z,
+        # Uncompressed: the doubles of a log deflate by about 13 % at zlib's cost of 25x
+        # the time to write them (0.05 s against 0.002 s for a 4,000-sample 3-joint run).
+        np.savez(path, t=self.t, theta=self.theta, theta_dot=self.theta_dot, tau=self.tau, z=self.z,
                             theta_d=self.theta_d, theta_dot_d=self.theta_dot_d, controller=self.controller,
                             contour=self.contour, status=self.status, message=self.message)
 

@@ -555,6 +555,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
             # seconds on a spatial arm); each contour's runs go out, longest first, as soon as it
             # is ready, and its figures as soon as its runs are done.
             pending = {pool.submit(_prepare_worker, (config, c, robot)): ("prepared", c) for c in config.contours}
+            if figures_dir is not None:
+                from .plotting import warm_up
+                warm_up(robot.nv)
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:

@@ -55,6 +55,22 @@ def test_a_reused_figure_is_the_fresh_figure(cases, kind):
     assert not np.array_equal(pixels(draw(cases["zigzag"], make(cases["zigzag"]))), b)
 
 
+#: The key under which pdsc.plotting.warm_up builds each figure, for the 3-joint arm.
+WARM_KEYS = {"tracking": ("errors", 3), "contour_error": ("errors", 1), "path": "path", "stability": "stability"}
+
+
+@pytest.mark.parametrize("kind", sorted(DRAWINGS))
+def test_a_warmed_up_figure_is_the_fresh_figure(cases, kind):
+    """What warm_up builds and draws empty is then drawn into as a fresh figure would be."""
+    draw, make = DRAWINGS[kind]
+    cache = FigureCache()
+    plotting.warm_up(3, cache)
+    warmed = cache.figure(WARM_KEYS[kind], lambda: pytest.fail("warm_up did not build this figure"))
+    a = pixels(draw(cases["circle"], warmed))
+    b = pixels(draw(cases["circle"], make(cases["circle"])))
+    assert np.array_equal(a, b), f"{np.mean(np.any(a != b, axis=2)):.2%} of the pixels differ"
+
+
 @pytest.mark.parametrize("kind", sorted(DRAWINGS))
 def test_fixed_margins_hold_every_label(cases, kind):
     """No tick label, axis label, title or legend reaches beyond the figure: the fixed margins

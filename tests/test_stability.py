@@ -522,10 +522,16 @@ def test_suggest_K_on_critical_samples_equals_the_full_scan(urdf, contour, readi
                                     robot.n_slaves)
     k_ref, margin_ref = _reference_suggest_K(samples, g, reading)
     sug = samples.suggest_K(g, reading)
-    np.testing.assert_allclose(sug.k, k_ref, rtol=1e-9)
-    np.testing.assert_allclose(sug.margin, margin_ref, rtol=1e-9, atol=1e-9)
+    # SciPy's bounded search stops within sqrt(eps) |k| + xatol / 3 of its optimum (its
+    # documented tolerance), so k agrees to that; the margin must be at least the reference's:
+    # the maximum sits at a kink of the objective (slope about 1), where a k off by that
+    # much costs the reference about 1e-5 N m/rad.
+    assert abs(sug.k - k_ref) <= np.sqrt(np.finfo(float).eps) * abs(k_ref) + 1e-10 * abs(k_ref)
+    assert sug.margin >= margin_ref - 1e-9 * abs(margin_ref)
+    np.testing.assert_allclose(sug.margin, margin_ref, rtol=1e-8)
     assert f"{sug.k:.4g}" == f"{k_ref:.4g}"
-    full = samples.check(g.with_K(k_ref * np.eye(robot.n_slaves)), reading)
+    # The report handed out is that of a check on every sample at the suggested K.
+    full = samples.check(g.with_K(sug.k * np.eye(robot.n_slaves)), reading)
     for c in full.conditions:
         np.testing.assert_allclose(sug.report[c.key].worst, c.worst, rtol=1e-9, atol=1e-9)
         assert sug.report[c.key].holds == c.holds

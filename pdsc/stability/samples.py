@@ -151,9 +151,17 @@ class KSuggestion:
 K_DEPENDENT = ("C2", "C4", "C5")
 
 
-def _maximise_margin(samples, gains, reading, grid):
-    """The grid's best k, refined by a bounded scalar search; with the objective on the grid."""
-    from scipy.optimize import minimize_scalar
+def _maximise_margin(samples, gains, reading, grid, points=33, xtol=1e-10):
+    """The grid's best k, refined within one grid step either side of it; with the objective on the grid.
+
+    Each K-dependent margin is concave in k (lambda_min of an affine matrix, minus a
+    norm of one), so their minimum over samples is unimodal and its maximum over
+    K = k I lies in that bracket. A grid of ``points`` over the bracket, re-centred
+    on its best point, narrows it by (points - 1) / 2 per round, each round one
+    batched evaluation, until it is narrower than ``xtol`` times its upper end
+    (about 8 rounds; a bounded scalar search, as in the tests, finds the same k to
+    that tolerance, without SciPy's optimize, whose import costs a worker 0.35 s).
+    """
 
     def objective(ks):
         # The K-dependent margins only (C2, C4, C5), for every k at once.
@@ -162,16 +170,15 @@ def _maximise_margin(samples, gains, reading, grid):
 
     values = objective(grid)
     i = int(np.argmax(values))
-    # Each K-dependent margin is concave in k (lambda_min of an affine matrix, minus a
-    # norm of one), so their minimum over samples is unimodal: a bracketed scalar search
-    # around the best grid point finds the maximum over K = k I.
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    k_best, best = grid[i], values[i]
-    if b > a:
-        res = minimize_scalar(lambda k: -objective(k)[0], bounds=(a, b), method="bounded",
-                              options={"xatol": 1e-10 * b})
-        if -res.fun > best:
-            k_best, best = float(res.x), float(-res.fun)
+    k_best, best = float(grid[i]), float(values[i])
+    while b - a > xtol * b:
+        ks = np.linspace(a, b, points)
+        v = objective(ks)
+        j = int(np.argmax(v))
+        if v[j] > best:
+            k_best, best = float(ks[j]), float(v[j])
+        a, b = ks[max(j - 1, 0)], ks[min(j + 1, points - 1)]
     return k_best, best, values
 
 
