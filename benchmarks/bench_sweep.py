@@ -1,4 +1,4 @@
-"""Sweep throughput (runs per minute): serially in-process, and on 1 and 2 local Dask workers.
+"""Sweep throughput (runs per minute): serially, on the local process pool, and on local Dask workers.
 
 Run: ``.venv/bin/python benchmarks/bench_sweep.py [--t-end 1.0] [--levels 100] [--engine native]``.
 The sweep is the four controllers x ``--levels`` payload masses from 0 to 2 kg on
@@ -6,15 +6,25 @@ the zigzag, cut at ``--t-end`` (default 1 s simulated per run), each
 configuration into a fresh results folder, all in this one invocation:
 
 - serially in this process;
-- on a Dask ``LocalCluster`` of 1 and of 2 worker processes (one thread each),
-  started as ``pdsc sweep --workers N`` starts it, runs chunked into tasks as it does;
-- on 2 workers with one run per task (``chunk_size=1``): what the chunking buys.
+- on the local pool of 1 and of 2 worker processes (``pdsc sweep --workers N``,
+  :mod:`pdsc.sweep_local`: forked on Linux after this process prepared the arm
+  and contour), runs chunked into tasks; and on 2 with one run per task
+  (``chunk_size=1``): what the chunking buys;
+- on a Dask ``LocalCluster`` of 1 and of 2 worker processes (one thread each, as
+  :func:`pdsc.sweep_dask.local_cluster` starts one; ``run_sweep(..., client=...)``),
+  runs chunked into tasks as for the pool.
 
-Printed per configuration: the cluster's start-up (not counted in the
-throughput), the sweep's wall time (the driver's: store writes, the table and
-summary included; every worker's first run also prepares the arm, the contour,
-its trajectory and reference), runs per minute, and the CPU time the sweep took
-(driver with its in-process scheduler, plus the workers), per run. The load
+Before each configuration this process forgets what earlier ones prepared (the
+arm, contour, trajectory, reference and plants it keeps), so that each pays its
+preparation as a fresh ``pdsc sweep`` does; pandas and pyarrow are imported by
+the first configuration's table, as Pinocchio and pdsc are by this process.
+
+Printed per configuration: the Dask cluster's start-up (not counted in the
+throughput; the pool starts inside the sweep, and its start-up is counted), the
+sweep's wall time (the driver's: store writes, the table and summary included,
+and the preparation: by the driver before the pool forks, or by every Dask
+worker before its first run), runs per minute, and the CPU time the sweep took
+(driver, with Dask's in-process scheduler, plus the workers), per run. The load
 average is printed beside: on a machine that other work keeps busy, the wall
 time of 2 workers says little, and the CPU per run says what 2 free cores give.
 
@@ -25,6 +35,7 @@ prepared), stage by stage of :func:`pdsc.sweep.execute`.
 import argparse
 import collections
 import os
+import resource
 import tempfile
 import time
 
@@ -48,16 +59,24 @@ def cpu_seconds(pids):
     return total
 
 
-def run_configuration(spec, out, workers=None, chunk_size=None):
-    """(start-up, wall, CPU seconds, outcome) of one configuration; workers None: serially."""
-    from dask.distributed import Client
+def children_cpu_seconds():
+    """CPU time of this process's children that have ended and been waited for (the pool's workers)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_configuration(spec, out, kind, workers=None, chunk_size=None):
+    """(start-up, wall, CPU seconds, outcome) of one configuration; kind "serial", "pool" or "dask"."""
+    sweep._local.__dict__.clear()  # what an earlier configuration prepared in this process
     me = os.getpid()
-    if workers is None:
-        c0, t0 = cpu_seconds([me]), time.perf_counter()
-        outcome = run_sweep(spec, out, serial=True, figures=False)
-        return 0.0, time.perf_counter() - t0, cpu_seconds([me]) - c0, outcome
+    if kind != "dask":
+        c0, t0 = cpu_seconds([me]) + children_cpu_seconds(), time.perf_counter()
+        outcome = run_sweep(spec, out, serial=kind == "serial", workers=workers, figures=False,
+                            chunk_size=chunk_size)
+        return 0.0, time.perf_counter() - t0, cpu_seconds([me]) + children_cpu_seconds() - c0, outcome
+    from dask.distributed import Client
     t0 = time.perf_counter()
-    cluster = local_cluster(workers)  # as `pdsc sweep --workers N` starts it
+    cluster = local_cluster(workers)
     client = Client(cluster)
     client.wait_for_workers(workers)
     startup = time.perf_counter() - t0
@@ -129,23 +148,25 @@ def main():
                                 "grid": {"controller": ["TDC-PD", "PSC", "PDC-PD", "PDSC"],
                                          "payload_mass": [float(m) for m in np.linspace(0.0, 2.0, args.levels)]}})
     n = len(spec.runs)
-    configurations = [("serial (in-process)", None, None), ("Dask, 1 worker", 1, None),
-                      ("Dask, 2 workers", 2, None), ("Dask, 2 workers, 1 run per task", 2, 1)]
+    configurations = [("serial (in-process)", "serial", None, None), ("pool, 1 worker", "pool", 1, None),
+                      ("pool, 2 workers", "pool", 2, None), ("pool, 2 workers, 1 run per task", "pool", 2, 1),
+                      ("Dask, 1 worker", "dask", 1, None), ("Dask, 2 workers", "dask", 2, None)]
     rows, results = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (label, workers, chunk) in enumerate(configurations):
-            startup, wall, cpu, outcome = run_configuration(spec, f"{tmp}/{i}", workers, chunk)
-            rows.append((label, startup, wall, cpu, os.getloadavg()[0], outcome))
+        for i, (label, kind, workers, chunk) in enumerate(configurations):
+            load = os.getloadavg()[0]
+            startup, wall, cpu, outcome = run_configuration(spec, f"{tmp}/{i}", kind, workers, chunk)
+            rows.append((label, startup, wall, cpu, load, outcome))
             results.append(outcome.frame.drop(columns=["wall_time", "worker"]).reset_index(drop=True))
     same = all(r.equals(results[0]) for r in results[1:])
     print(f"{n} runs (4 controllers x {args.levels} payloads from 0 to 2 kg, zigzag, {args.t_end:g} s simulated "
           f"each, {args.engine} engine); every configuration's table identical to the serial one: {same}\n")
     print(f"{'configuration':<34} {'start-up [s]':>12} {'sweep [s]':>10} {'runs/min':>9} {'CPU [s]':>8}"
-          f" {'CPU/run [ms]':>13} {'load avg':>9}")
+          f" {'CPU/run [ms]':>13} {'load before':>11}")
     for label, startup, wall, cpu, load, outcome in rows:
         failed = f"  ({outcome.n_failed} not ok)" if outcome.n_failed else ""
         print(f"{label:<34} {startup:12.2f} {wall:10.2f} {60 * n / wall:9.0f} {cpu:8.2f} {1e3 * cpu / n:13.2f}"
-              f" {load:9.2f}{failed}")
+              f" {load:11.2f}{failed}")
     print(f"\nOne run's CPU time, serially, by stage (ms, mean over {args.repeat} x {n} runs):")
     for label, ms in breakdown(spec, args.repeat):
         print(f"  {label:<70} {ms:7.3f}")

@@ -333,10 +333,10 @@ class _Runner:
     """Evaluates batches of trials: in this process, on local processes, or on a Dask cluster."""
 
     def __init__(self, workers=1, scheduler=None):
-        self.pool = self.client = self.cluster = None
+        self.pool = self.client = None
         if scheduler:
             from .sweep_dask import _connect
-            self.client, self.cluster = _connect(scheduler, None)
+            self.client = _connect(scheduler)
         elif workers > 1:
             # Spawned with one BLAS thread each, as in pdsc.study.run_study.
             for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -377,8 +377,6 @@ class _Runner:
                 proc.terminate()
         if self.client is not None:
             self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
 
 
 # ------------------------------------------------------------------------ the search

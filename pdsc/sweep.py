@@ -2,20 +2,22 @@
 
 A sweep is a spec (YAML, a Python file, or a dict) of parameter levels;
 expanding it gives a list of :class:`RunParams`, each one closed-loop run. Runs
-execute on a Dask cluster: by default a ``LocalCluster`` of worker processes on
-this machine, or the scheduler at a given address (the same code either way),
+execute on worker processes on this machine (:mod:`pdsc.sweep_local`: forked on
+Linux, after this process has prepared what the runs share), on a Dask cluster
+(the scheduler at a given address, or a given client: :mod:`pdsc.sweep_dask`),
 or serially in this process.
 
 Nothing is lost: the driver writes every finished run to the results store
 (:class:`ResultStore`, one small JSON file per run, named by a hash of the
 run's parameters) as soon as it arrives, so an interrupted sweep (Ctrl-C, a
 killed worker or driver, a crashed run) resumes without redoing finished runs.
-On Dask the runs go out in chunks, many runs per task (:func:`execute_chunk`),
-and arrive, and are stored, when their chunk is done. A run that diverges or
-raises is stored with its status and error; it does not stop the sweep. When a
-worker dies, Dask reruns its unfinished tasks elsewhere; a run whose workers
-keep dying is stored as ``"lost"`` and rerun on resume. Each worker keeps what
-its runs share (arm, placement, trajectory, reference, plants) between runs.
+The runs go out in chunks, many runs per task, and arrive, and are stored, when
+their chunk is done. A run that diverges or raises is stored with its status
+and error; it does not stop the sweep. When a worker dies, its unfinished runs
+are run again (by the local pool, made again; on Dask, elsewhere); a run whose
+workers keep dying is stored as ``"lost"`` and rerun on resume. Each worker
+keeps what its runs share (arm, placement, trajectory, reference, plants)
+between runs; runs that share a plant go out together.
 
 The results are one tidy table (``results.csv``, and ``results.parquet`` when
 pyarrow is installed): one row per run and error quantity/joint, as in
@@ -410,6 +412,10 @@ def worker_info() -> dict:
             "versions": versions}
 
 
+# A forked worker is another worker than its parent.
+os.register_at_fork(after_in_child=worker_info.cache_clear)
+
+
 def execute(params: RunParams) -> dict:
     """Run one sweep run; never raises for a failing run.
 
@@ -454,6 +460,21 @@ def execute(params: RunParams) -> dict:
     return {"key": params.key, "params": params.to_dict(), "status": status, "error": error, "rows": rows,
             "wall_time": time.perf_counter() - t0, "t_simulated": t_sim, "solver": stats,
             "description": description, "worker": worker_info()["worker"], "finished": time.time()}
+
+
+def _shared_parts(params):
+    """What runs share in a worker's caches: the prepared arm and contour, and the plant."""
+    return params.urdf, params.contour, params.elbow, params.perturbation().model_error
+
+
+def in_cache_order(todo) -> list:
+    """``todo`` with the runs that share their prepared arm and plant next to each other
+    (in the order each such group first appears), so that a worker's chunk builds each
+    plant once and its caches keep what the next chunks need."""
+    groups = {}
+    for params in todo:
+        groups.setdefault(_shared_parts(params), []).append(params)
+    return [params for group in groups.values() for params in group]
 
 
 _blas_pinned = False
@@ -721,11 +742,13 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``); its workers need pdsc installed.
     workers : int, optional
-        Worker processes of the local cluster (default: the CPU count).
+        Worker processes of the local pool (default: the CPU count), used when
+        neither ``scheduler`` nor ``client`` is given (:func:`pdsc.sweep_local.run_local`).
     client : dask.distributed.Client, optional
-        Use this client (not closed here).
+        Run on this client's Dask cluster (not closed here), e.g. one of a
+        ``LocalCluster`` for Dask's dashboard.
     serial : bool
-        Run in this process, one run after another (no Dask).
+        Run in this process, one run after another.
     resume : bool
         Continue a sweep whose store is not empty: skip every stored run with a
         final status; without it a non-empty store is an error (nothing is overwritten).
@@ -735,13 +758,13 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
         Runs submitted ahead of the results (default 4 chunks per worker thread), so
         a long sweep does not flood the scheduler.
     worker_timeout : float
-        Seconds to wait for a first worker, and for it to run a first task; the
+        Dask: seconds to wait for a first worker, and for it to run a first task; the
         error then says which of the two did not happen (or the workers' own
         error when they cannot import pdsc).
     chunk_size : int, optional
-        Runs per Dask task, stored together when the task returns (default: at most
-        :data:`pdsc.sweep_dask.MAX_CHUNK`, and small enough for
-        :data:`~pdsc.sweep_dask.CHUNKS_PER_THREAD` tasks per worker thread, so that
+        Runs per task, stored together when the task returns (default: at most
+        :data:`pdsc.sweep_local.MAX_CHUNK`, and small enough for
+        :data:`~pdsc.sweep_local.CHUNKS_PER_THREAD` tasks per worker, so that
         the last tasks do not leave workers idle).
 
     Raises
@@ -758,8 +781,14 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     if existing and not resume:
         raise PdscError(f"{store.root} already holds {len(existing)} stored run(s); pass --resume (resume=True) "
                         "to continue that sweep, or choose another output folder")
+    if serial and (scheduler or client or workers):
+        raise PdscError("serial=True runs in this process: it does not go with scheduler, client or workers")
+    if workers is not None and (scheduler or client):
+        raise PdscError("workers sizes the local pool: it does not go with scheduler or client")
+    if workers is not None:
+        workers = check_number("workers", workers, low=1, integer=True)
     done = store.finished()
-    todo = [p for p in spec.runs if p.key not in done]
+    todo = in_cache_order([p for p in spec.runs if p.key not in done])
     n_skipped = len(spec.runs) - len(todo)
     store.write_spec(spec)
     n_stored, just_stored = 0, {}
@@ -777,11 +806,25 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
         if serial:
             for params in todo:
                 stored([execute(params)])
-        elif todo:
+        elif todo and (scheduler or client):
             from .sweep_dask import run_distributed
-            run_distributed(todo, stored, execute_chunk, worker_info, scheduler=scheduler, workers=workers,
-                            client=client, max_in_flight=max_in_flight, worker_timeout=worker_timeout,
-                            chunk_size=chunk_size)
+            run_distributed(todo, stored, execute_chunk, worker_info, scheduler=scheduler, client=client,
+                            max_in_flight=max_in_flight, worker_timeout=worker_timeout, chunk_size=chunk_size)
+        elif todo:
+            from .study import START_METHOD
+            from .sweep_local import run_local
+            if START_METHOD == "fork":
+                # The workers, forked, inherit what a run here prepares: the first run of
+                # each arm, contour and elbow runs in this process.
+                first = {}
+                for params in todo:
+                    first.setdefault((params.urdf, params.contour, params.elbow), params)
+                for params in first.values():
+                    stored([execute(params)])
+                warm = {params.key for params in first.values()}
+                todo = [params for params in todo if params.key not in warm]
+            run_local(todo, stored, execute, workers=workers or os.cpu_count() or 1, max_in_flight=max_in_flight,
+                      chunk_size=chunk_size)
     finally:
         frame = results_frame(spec, store, just_stored)
         write_table(frame, store.root)

@@ -1,4 +1,4 @@
-"""The Dask side of :func:`pdsc.sweep.run_sweep`: the cluster, its checks, and runs sent out in chunks.
+"""The Dask side of :func:`pdsc.sweep.run_sweep`: the client, its checks, and runs sent out in chunks.
 
 A sweep's runs go to the workers many per task (``chunk_size``), so that the
 scheduler's cost of a task, which is of the order of a whole 1 s run on the
@@ -11,31 +11,26 @@ returned as ``"lost"`` (rerun on resume).
 
 from __future__ import annotations
 
-import math
-import os
-import time
 import uuid
 
 from .errors import PdscError
+from .sweep_local import chunks, lost
 
 
-def _connect(scheduler, workers):
-    """A dask.distributed Client (and the LocalCluster it owns, if any)."""
+def _connect(scheduler):
+    """A dask.distributed Client of the scheduler at ``scheduler``."""
     try:
         from dask.distributed import Client
     except ImportError:
-        raise PdscError("parallel sweeps need dask.distributed: pip install 'dask[distributed]' "
-                        "(or run serially with --serial)") from None
-    if scheduler:
-        try:
-            return Client(scheduler, timeout="20s"), None
-        except (OSError, TimeoutError) as exc:
-            raise PdscError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
-    cluster = local_cluster(workers or os.cpu_count() or 1)
-    return Client(cluster), cluster
+        raise PdscError("sweeps on a Dask cluster need dask.distributed: pip install 'dask[distributed]' "
+                        "(or run on local worker processes without --scheduler)") from None
+    try:
+        return Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise PdscError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
 
 
-#: Dask settings of the local cluster a sweep starts: without the dashboard's statistical
+#: Dask settings of :func:`local_cluster`: without the dashboard's statistical
 #: profiler, work stealing (the scheduler hands out chunks as workers free up) and
 #: sub-second monitors, an idle cluster of 2 workers took 12 % of a core instead of 20 %,
 #: taken from the runs on a 2-core machine.
@@ -46,7 +41,8 @@ LEAN_CLUSTER = {"distributed.worker.profile.enabled": False, "distributed.schedu
 
 
 def local_cluster(workers):
-    """A ``LocalCluster`` of ``workers`` processes, one thread each, on loopback, with :data:`LEAN_CLUSTER`."""
+    """A ``LocalCluster`` of ``workers`` processes, one thread each, on loopback, with :data:`LEAN_CLUSTER`
+    (for ``run_sweep(..., client=Client(local_cluster(n)))``: a local sweep on Dask, e.g. for its dashboard)."""
     import dask
     from dask.distributed import LocalCluster
     with dask.config.set(LEAN_CLUSTER):
@@ -81,36 +77,25 @@ def _check_workers(client, where, timeout, probe):
                         f"{type(exc).__name__}: {exc}") from None
 
 
-#: Largest number of runs per Dask task (a 1 s run takes about 10 ms on the native engine).
-MAX_CHUNK = 16
-#: Tasks per worker thread that the default chunk size leaves at least (for balance at the end).
-CHUNKS_PER_THREAD = 8
-
-
-def _lost(params, exc) -> dict:
-    """The record of a run that the cluster failed (e.g. a worker that kept dying): rerun on resume."""
-    return {"key": params.key, "params": params.to_dict(), "status": "lost", "error": f"{type(exc).__name__}: {exc}",
-            "rows": [], "wall_time": math.nan, "t_simulated": 0.0, "solver": {}, "worker": None,
-            "finished": time.time()}
-
-
-def run_distributed(todo, stored, task, probe, *, scheduler=None, workers=None, client=None, max_in_flight=None,
+def run_distributed(todo, stored, task, probe, *, scheduler=None, client=None, max_in_flight=None,
                     worker_timeout=60.0, chunk_size=None):
     """Run ``todo`` (RunParams) on Dask in chunks of ``task(chunk) -> records``; ``stored(records)`` per chunk.
 
     ``probe`` is a task the workers run first (:func:`pdsc.sweep.worker_info`); the
-    other arguments are :func:`pdsc.sweep.run_sweep`'s.
+    other arguments are :func:`pdsc.sweep.run_sweep`'s. Chunks are cut as for the
+    local pool (:func:`pdsc.sweep_local.chunks`).
     """
     from dask.distributed import as_completed
     owned = client is None
     if owned:
-        client, cluster = _connect(scheduler, workers)
+        client = _connect(scheduler)
     try:
-        _check_workers(client, scheduler or "the local cluster", worker_timeout, probe)
+        _check_workers(client, scheduler or "the client's cluster", worker_timeout, probe)
         threads = sum(client.nthreads().values()) or 1
-        size = chunk_size or max(1, min(MAX_CHUNK, len(todo) // (CHUNKS_PER_THREAD * threads)))
+        all_chunks = chunks(todo, threads, chunk_size)
+        size = len(all_chunks[0]) if all_chunks else 1
         window = max(threads, max_in_flight // size) if max_in_flight else 4 * threads
-        pending = (todo[i:i + size] for i in range(0, len(todo), size))
+        pending = iter(all_chunks)
         by_future = {}
         # A fresh suffix per call: a resumed sweep must not collide with the
         # cancelled keys of an interrupted one still known to the scheduler.
@@ -136,7 +121,7 @@ def run_distributed(todo, stored, task, probe, *, scheduler=None, workers=None, 
                 except Exception as exc:
                     # The runs themselves never raise (execute catches); this is the cluster
                     # failing the task, e.g. a worker that kept dying (KilledWorker).
-                    records = [_lost(params, exc) for params in chunk]
+                    records = [lost(params, f"{type(exc).__name__}: {exc}") for params in chunk]
                 fut.release()
                 # The next chunk goes out before this one is written: no worker waits on the disk.
                 nxt = submit_next()
@@ -149,5 +134,3 @@ def run_distributed(todo, stored, task, probe, *, scheduler=None, workers=None, 
     finally:
         if owned:
             client.close()
-            if cluster is not None:
-                cluster.close()

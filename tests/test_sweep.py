@@ -1,13 +1,16 @@
-"""Sweeps: spec expansion, the run record, the store, resuming, and Dask execution.
+"""Sweeps: spec expansion, the run record, the store, resuming, the local pool and Dask execution.
 
 Independent checks: a nominal sweep run gives exactly the metrics of the study runner
-(:func:`pdsc.study.run_case`, a separate code path); the table of a run on a real local
-Dask cluster (scheduler and two worker processes on loopback) equals the serial table; after
-a worker is killed mid-sweep, the driver is interrupted (Ctrl-C) or killed (SIGKILL), a
-resumed sweep completes, and the store's execution log shows every run stored exactly once.
+(:func:`pdsc.study.run_case`, a separate code path); the tables of a run on the local
+process pool and on a real local Dask cluster (scheduler and two worker processes on
+loopback) equal the serial table; after a worker is killed mid-sweep, the driver is
+interrupted (Ctrl-C) or killed (SIGKILL), a resumed sweep completes, and the store's
+execution log shows every run stored exactly once; a run that kills its worker every
+time is stored as lost and the others as they run serially.
 """
 
 import json
+import multiprocessing
 import os
 import re
 import signal
@@ -23,7 +26,8 @@ import pytest
 from pdsc.cli import main
 from pdsc.errors import PdscError
 from pdsc.study import StudyConfig, run_case
-from pdsc.sweep import ResultStore, RunParams, SweepSpec, execute, results_frame, run_sweep
+from pdsc.sweep import ResultStore, RunParams, SweepSpec, execute, in_cache_order, results_frame, run_sweep
+from pdsc.sweep_local import MAX_DEATHS, run_local
 
 CONTROLLERS = ["TDC-PD", "PSC", "PDC-PD", "PDSC"]
 SPEC = {"name": "payload", "base": {"contour": "zigzag", "t_end": 0.3},
@@ -214,6 +218,105 @@ def test_a_full_store_needs_resume_and_resume_runs_only_what_is_missing(tmp_path
     assert final_executions(store) == [spec.runs[0].key, lost.key]
 
 
+# ------------------------------------------------------------------ the local pool
+def _pool_pids():
+    # The pool's workers, not the nannies of the Dask cluster below (named by Dask).
+    return {p.pid for p in multiprocessing.active_children() if p.name.startswith(("ForkProcess", "SpawnProcess"))}
+
+
+def test_local_pool_gives_the_serial_table(spec, serial, tmp_path):
+    out = run_sweep(spec, tmp_path, workers=2, figures=False, chunk_size=2)
+    pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+    # The first run prepared the arm and contour in this process; the others ran on two workers.
+    workers = out.frame.drop_duplicates("key")["worker"].value_counts()
+    assert len(workers) == 3 and workers[serial.frame["worker"].iloc[0]] == 1
+    assert not _pool_pids()  # the pool is gone
+
+
+def test_runs_sharing_a_plant_go_out_together():
+    runs = SweepSpec.from_dict({"grid": {"controller": CONTROLLERS, "payload_mass": [0.0, 1.0, 2.0]}}).runs
+    ordered = in_cache_order(list(runs))
+    assert sorted(ordered, key=runs.index) == list(runs)
+    assert [r.payload_mass for r in ordered] == [0.0] * 4 + [1.0] * 4 + [2.0] * 4
+    assert [r.controller for r in ordered[:4]] == CONTROLLERS
+
+
+def _kill_a_pool_worker_then_interrupt(kill_at, interrupt_at, killed):
+    """A progress callback: SIGKILL a worker of the local pool at the ``kill_at``-th report, Ctrl-C at ``interrupt_at``."""
+    def progress(done, total, record, elapsed):
+        if done == kill_at:
+            killed["pid"] = min(_pool_pids())
+            os.kill(killed["pid"], signal.SIGKILL)
+        if done == interrupt_at:
+            raise KeyboardInterrupt
+    return progress
+
+
+@pytest.mark.parametrize("chunk_size, kill_at, interrupt_at", [(1, 2, 5), (3, 2, 4), (2, 2, None)])
+def test_local_pool_survives_a_killed_worker_and_an_interrupt_without_loss_or_repeats(
+        spec, serial, tmp_path, chunk_size, kill_at, interrupt_at):
+    killed = {}
+    progress = _kill_a_pool_worker_then_interrupt(kill_at, interrupt_at, killed)
+    store = ResultStore(tmp_path)
+    if interrupt_at is None:
+        # The pool is made again and the killed worker's runs rerun: one call stores every run.
+        out = run_sweep(spec, tmp_path, workers=2, progress=progress, figures=False, chunk_size=chunk_size)
+        assert out.n_executed == 8
+    else:
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(spec, tmp_path, workers=2, progress=progress, figures=False, chunk_size=chunk_size)
+        assert not _pool_pids()  # the interrupt ended the workers
+        first = len(final_executions(store))
+        # Interrupted at a report: everything reported before it and the rest of its chunk are stored.
+        assert interrupt_at <= first < interrupt_at + chunk_size
+        out = run_sweep(spec, tmp_path, workers=2, resume=True, figures=False, chunk_size=chunk_size)
+        assert (out.n_skipped, out.n_executed) == (first, 8 - first)
+    assert sorted(final_executions(store)) == sorted(r.key for r in spec.runs)  # nothing lost, nothing twice
+    with pytest.raises(ProcessLookupError):
+        os.kill(killed["pid"], 0)  # the worker was killed (and reaped)
+    pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+
+
+def _dies_on_psc_with_1_kg(params):
+    """A sweep task whose worker process dies on one run (as a crash in compiled code would)."""
+    if params.controller == "PSC" and params.payload_mass == 1.0:
+        os._exit(3)
+    return execute(params)
+
+
+def test_a_run_that_kills_its_worker_every_time_is_stored_as_lost_and_the_others_run(spec, serial):
+    records = []
+    run_local(list(spec.runs), records.extend, _dies_on_psc_with_1_kg, workers=2, chunk_size=3)
+    assert sorted(r["key"] for r in records) == sorted(r.key for r in spec.runs)  # each once
+    by_key = {r["key"]: r for r in records}
+    poison = RunParams(contour="zigzag", controller="PSC", t_end=0.3, payload_mass=1.0).key
+    assert by_key[poison]["status"] == "lost"
+    assert f"died {MAX_DEATHS} times, with the run alone in the pool" in by_key[poison]["error"]
+    serial_store = ResultStore(serial.out)
+    for record in records:
+        if record["key"] != poison:
+            assert record["status"] == "ok" and record["rows"] == serial_store.load(record["key"])["rows"]
+
+
+def _blas_threads(params):
+    from threadpoolctl import threadpool_info
+    return {"key": params.key, "threads": [p["num_threads"] for p in threadpool_info()]}
+
+
+def test_local_workers_run_one_blas_thread_each(spec):
+    records = []
+    run_local(list(spec.runs[:2]), records.extend, _blas_threads, workers=2)
+    assert len(records) == 2 and all(r["threads"] and set(r["threads"]) == {1} for r in records)
+
+
+def test_workers_that_die_before_any_run_are_an_error(spec, monkeypatch):
+    import pdsc.sweep_local
+    monkeypatch.setattr(pdsc.sweep_local, "_worker_init", lambda state, driver: os._exit(1))
+    with pytest.raises(PdscError, match=r"the local worker processes died 3 times before starting a run \((fork|spawn) "
+                                        r"start\); run with --serial to see why"):
+        run_local(list(spec.runs), lambda records: None, execute, workers=2)
+
+
 # ------------------------------------------------------------------ Dask
 def test_local_dask_cluster_gives_the_serial_table(client, spec, serial, tmp_path):
     # Through the scheduler's address, as `pdsc sweep --scheduler ADDRESS` connects to any cluster.
@@ -299,19 +402,26 @@ def test_cli_sweep_serial_resume_and_params(tmp_path, capsys):
     assert "sweep spec not found" in capsys.readouterr().err
 
 
-def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path):
+@pytest.mark.parametrize("where", [["--serial"], ["--workers", "2"]])
+def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path, where):
+    import psutil
     import yaml
     path = tmp_path / "s.yaml"
     path.write_text(yaml.safe_dump(SPEC))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "pdsc", "sweep", str(path), "--out", str(out), "--serial",
+    proc = subprocess.Popen([sys.executable, "-m", "pdsc", "sweep", str(path), "--out", str(out), *where,
                              "--no-figures"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs = out / "runs"
     deadline = time.time() + 120
     while time.time() < deadline and len(list(runs.glob("*.json")) if runs.is_dir() else []) < 2:
         time.sleep(0.02)
+    workers = psutil.Process(proc.pid).children()
+    assert len(workers) == (2 if "--workers" in where else 0)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    # The local pool's workers die with their driver.
+    gone, alive = psutil.wait_procs(workers, timeout=30)
+    assert not alive
     before = {p.name: p.read_bytes() for p in runs.glob("*.json")}
     assert 2 <= len(before) < 8
     store = ResultStore(out)

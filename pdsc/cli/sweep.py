@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from dataclasses import fields
 
@@ -13,17 +14,17 @@ from ._args import creatable_dir, positive_int
 def register(sub):
     p = sub.add_parser(
         "sweep", help="run a parameter sweep (perturbations, gains, controllers) in parallel, resumably",
-        description="Run every run of a sweep spec (YAML, or a .py file defining SPEC) on a local Dask cluster "
+        description="Run every run of a sweep spec (YAML, or a .py file defining SPEC) on local worker processes "
                     "(default), on the Dask scheduler at --scheduler, or serially; every finished run is stored in "
                     "--out/runs/ as it arrives, and --resume continues an interrupted sweep without redoing "
                     "finished runs. Writes results.csv (and results.parquet with pyarrow), summary.md and figures/.")
     p.add_argument("spec", nargs="?", help="sweep spec file (.yaml, .yml or .py)")
     p.add_argument("--out", type=creatable_dir, default=None, help="results folder (default: results/sweeps/<spec name>)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+                   help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (default: local worker processes)")
     p.add_argument("--workers", type=positive_int, default=None,
-                   help="worker processes of the local cluster (default: the CPU count)")
-    p.add_argument("--serial", action="store_true", help="run in this process, one run after another (no Dask)")
+                   help="local worker processes (default: the CPU count)")
+    p.add_argument("--serial", action="store_true", help="run in this process, one run after another")
     p.add_argument("--resume", action="store_true", help="continue the sweep stored in --out")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--params", action="store_true", help="list the sweep parameters and exit")
@@ -54,7 +55,7 @@ def run(args):
     if args.scheduler and args.serial:
         raise PdscError("--scheduler and --serial exclude each other")
     if args.workers is not None and (args.scheduler or args.serial):
-        raise PdscError("--workers sizes the local cluster; it does not go with --scheduler or --serial")
+        raise PdscError("--workers sizes the local pool; it does not go with --scheduler or --serial")
     spec = SweepSpec.from_file(args.spec)
     if args.engine:
         spec = SweepSpec.from_dict({**spec.raw, "base": {**spec.raw.get("base", {}), "engine": args.engine}},
@@ -62,7 +63,7 @@ def run(args):
     out = args.out or validation.creatable_dir(f"results/sweeps/{spec.name}", "--out")
     varied = spec.varied()
     where = ("serially" if args.serial else f"on the Dask scheduler at {args.scheduler}" if args.scheduler
-             else f"on a local Dask cluster of {args.workers or 'all CPU'} worker(s)")
+             else f"on {args.workers or os.cpu_count() or 1} local worker process(es)")
     print(f"pdsc sweep {spec.name}: {len(spec.runs)} runs varying {', '.join(varied) or 'nothing'}, {where}; "
           f"results in {out}/", flush=True)
     bars = []
