@@ -144,7 +144,14 @@ def error_figure(cases, quantity, title, fig=None):
     for i, j in enumerate(joints):
         axes[i][0].set_ylabel(f"{'joint ' + str(j) if j else 'distance'} [{unit}]")
         axes[i][0].grid(alpha=0.3)
-        axes[i][0].legend(loc="upper right", fontsize=7, ncol=len(cases))
+    # One legend, in the top subplot, for every controller of the figure (a subplot may miss
+    # some: joint 1 has no position-domain synchronization error); a legend per subplot said
+    # the same again and cost about a tenth of the figure's drawing each.
+    handles = {}
+    for ax in fig.axes:
+        for line in ax.lines:
+            handles.setdefault(line.get_label(), line)
+    axes[0][0].legend(handles.values(), handles.keys(), loc="upper right", fontsize=7, ncol=len(cases))
     axes[-1][0].set_xlabel("t [s]")
     fig.suptitle(title)
     return fig
