@@ -90,10 +90,67 @@ class FigureCache:
 CACHE = FigureCache()
 
 
-def save_png(fig, path):
-    """``fig`` as a PNG at :data:`DPI` with :data:`PNG_OPTIONS` to ``path`` (or a file object); returns ``path``."""
+def save_png(fig, path, writer=None):
+    """``fig`` as a PNG at :data:`DPI` with :data:`PNG_OPTIONS` to ``path`` (or a file object); returns ``path``.
+
+    ``writer``: a :class:`PngWriter` to encode and write the drawn pixels in its thread
+    (the same file); default: here and now, by ``fig.savefig``.
+    """
+    if writer is not None:
+        return writer.save(fig, path)
     fig.savefig(path, dpi=DPI, format="png", pil_kwargs=PNG_OPTIONS)
     return Path(path) if isinstance(path, (str, Path)) else path
+
+
+class PngWriter:
+    """Figures drawn here, their PNGs encoded and written in a background thread.
+
+    A fifth of a study figure's cost is its PNG encoding, which runs with Python's
+    lock released: with a thread of its own it overlaps the drawing of the next
+    figure (or a worker's run) on another core. ``save`` draws ``fig`` at
+    :data:`DPI` now and copies its pixels (the figure may be drawn into again at
+    once); the file is byte for byte what :func:`save_png` writes. ``close()``
+    (or leaving a ``with`` block) waits for every file and raises the first error
+    of any write.
+    """
+
+    def __init__(self):
+        from concurrent.futures import ThreadPoolExecutor
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdsc-png")
+        self._pending = []
+
+    def save(self, fig, path):
+        import matplotlib.image
+        import numpy as np
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        if not isinstance(fig.canvas, FigureCanvasAgg):
+            # Not drawn by Agg (a new bare figure, or one shown by another backend): savefig
+            # lends it an Agg canvas for the save, as it should.
+            return save_png(fig, path)
+        dpi = fig.dpi
+        fig.set_dpi(DPI)
+        try:
+            fig.canvas.draw()
+            rgba = np.array(fig.canvas.buffer_rgba())
+        finally:
+            fig.set_dpi(dpi)
+        self._pending.append(self._pool.submit(matplotlib.image.imsave, path, rgba, format="png", origin="upper",
+                                               dpi=DPI, pil_kwargs=dict(PNG_OPTIONS)))
+        return Path(path) if isinstance(path, (str, Path)) else path
+
+    def close(self):
+        pending, self._pending = self._pending, []
+        try:
+            for future in pending:
+                future.result()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def warm_up(n_joints, cache=None):
@@ -190,8 +247,10 @@ def path_figure(cases, contour, amplification=MAGNIFICATION, ax=None):
     return fig
 
 
-def study_figures(results, config, out_dir):
-    """Write the figures of every contour of a study to ``out_dir``; returns the paths."""
+def study_figures(results, config, out_dir, writer=None):
+    """Write the figures of every contour of a study to ``out_dir``; returns the paths.
+
+    ``writer``: a :class:`PngWriter` to write them through (see :func:`save_png`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -204,8 +263,9 @@ def study_figures(results, config, out_dir):
                                       ("contour_error", "contour_error", "contour error")):
             rows = len(_error_joints(cases, quantity))
             fig = CACHE.figure(("errors", rows), lambda: _error_axes(rows))
-            written.append(save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / f"{name}_{kind}.png"))
+            written.append(save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / f"{name}_{kind}.png",
+                                    writer))
         fig = CACHE.figure("path", _path_axes)
-        written.append(save_png(path_figure(cases, cases[0].geometry, ax=fig.axes[0]), out / f"{name}_path.png"))
+        written.append(save_png(path_figure(cases, cases[0].geometry, ax=fig.axes[0]), out / f"{name}_path.png", writer))
     return written
 

@@ -403,18 +403,20 @@ def _worker(args):
     return _run_with_stability(*args)
 
 
-def contour_figures(config: StudyConfig, cases, figures_dir) -> list:
+def contour_figures(config: StudyConfig, cases, figures_dir, writer=None) -> list:
     """The figures of one contour's runs: :func:`pdsc.plotting.study_figures` and the
-    stability figure of its PDSC run (when analysed); returns the paths written."""
+    stability figure of its PDSC run (when analysed); returns the paths written.
+
+    ``writer``: a :class:`pdsc.plotting.PngWriter` to write them through."""
     from .plotting import study_figures
-    written = study_figures(cases, config, figures_dir)
+    written = study_figures(cases, config, figures_dir, writer)
     for case in cases:
         if case.stability is not None:
-            written.append(_stability_figure(case, figures_dir))
+            written.append(_stability_figure(case, figures_dir, writer))
     return written
 
 
-def _stability_figure(case, figures_dir):
+def _stability_figure(case, figures_dir, writer=None):
     from .plotting import CACHE, save_png
     from .stability.run import plot_axes
     found = case.stability
@@ -422,7 +424,7 @@ def _stability_figure(case, figures_dir):
                                   f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: plot_axes(False)))
     path = Path(figures_dir) / f"{case.contour}_PDSC_stability.png"
     path.parent.mkdir(parents=True, exist_ok=True)
-    return save_png(fig, path)
+    return save_png(fig, path, writer)
 
 
 def _cost_estimate(prepared, controller_name):
@@ -537,7 +539,17 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     under ``if __name__ == "__main__":``. Each
     contour is placed and prepared once, in a worker, and its runs sent to the workers
     with its trajectory, reference and gains (the arm without its visual geometry).
+    The figures' PNGs are encoded and written in a thread of this process
+    (:class:`pdsc.plotting.PngWriter`), all of them before this returns.
     """
+    if figures_dir is None:
+        return _run_study(config, progress, observers_for, stability, None, robot, executor, runs_dir, None)
+    from .plotting import PngWriter
+    with PngWriter() as writer:
+        return _run_study(config, progress, observers_for, stability, figures_dir, robot, executor, runs_dir, writer)
+
+
+def _run_study(config, progress, observers_for, stability, figures_dir, robot, executor, runs_dir, writer):
     pairs = [(c, k) for c in config.contours for k in config.controllers]
     robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
     skipped = {}
@@ -587,7 +599,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
                             # Drawn here while the workers run on: one process's figures are
                             # reused from contour to contour (FigureCache), and the workers
                             # need not import matplotlib and build their own.
-                            contour_figures(config, [c for c in cases if c.metrics is not None], figures_dir)
+                            contour_figures(config, [c for c in cases if c.metrics is not None], figures_dir, writer)
         # In the contours' order, as serially, not in the order the placements finished.
         names = [c if isinstance(c, str) else c.name for c in config.contours]
         return StudyResults([results[i] for i in live], {n: skipped[n] for n in names if n in skipped})
@@ -607,7 +619,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
             progress(len(results), len(pairs), case)
         if figures_dir is not None and k == config.controllers[-1]:
             contour_figures(config, [r for r in results if r.contour == case.contour and r.metrics is not None],
-                            figures_dir)
+                            figures_dir, writer)
     return results
 
 

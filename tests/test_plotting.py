@@ -96,3 +96,32 @@ def test_the_path_figure_draws_from_the_metrics_nearest_points(cases):
     for cs in cases.values():
         for c in cs:
             np.testing.assert_array_equal(c.metrics.ee_nearest, c.geometry.project(c.metrics.ee_plane))
+
+
+@pytest.mark.parametrize("kind", sorted(DRAWINGS))
+def test_the_png_writer_writes_the_file_save_png_writes(cases, kind, tmp_path):
+    """Drawn here, encoded in the writer's thread: byte for byte fig.savefig's PNG, also for a
+    figure whose resolution is not the study's (the writer draws at DPI and leaves it as it was)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    draw, make = DRAWINGS[kind]
+    fig = draw(cases["circle"], make(cases["circle"]))
+    FigureCanvasAgg(fig)  # as the study's figures (FigureCache): else the writer leaves it to savefig
+    fig.set_dpi(72)
+    with plotting.PngWriter() as writer:
+        written = save_png(fig, tmp_path / "threaded.png", writer)
+        # drawn into again at once: the file holds what was drawn when it was saved
+        draw(cases["zigzag"], plotting.clear_data(fig))
+    assert fig.dpi == 72
+    draw(cases["circle"], plotting.clear_data(fig))
+    save_png(fig, tmp_path / "direct.png")
+    assert written == tmp_path / "threaded.png"
+    assert (tmp_path / "threaded.png").read_bytes() == (tmp_path / "direct.png").read_bytes()
+
+
+def test_the_png_writer_raises_a_failed_write(cases, tmp_path):
+    draw, make = DRAWINGS["contour_error"]
+    fig = draw(cases["circle"], FigureCache().figure("contour_error", lambda: make(cases["circle"])))
+    writer = plotting.PngWriter()
+    save_png(fig, tmp_path / "missing" / "folder" / "x.png", writer)
+    with pytest.raises(FileNotFoundError):
+        writer.close()
