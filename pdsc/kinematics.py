@@ -21,6 +21,7 @@ Jacobian for any arm (:func:`ik_dls`), warm-started along a path.
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -155,6 +156,13 @@ class Task:
         R = self.placement.R
         return np.vstack([R.T @ dJ[:3], R.T @ dJ[3:]])[self._rows()]
 
+    def rates(self, velocities):
+        """Task-space rates (N, dim) of plane (x, y, phi) rates (N, 3), as :meth:`desired` lifts one."""
+        v = np.atleast_2d(velocities)
+        full = np.zeros((len(v), 6))
+        full[:, [0, 1, 5]] = v
+        return full[:, self._rows()]
+
     def desired(self, pose, velocity, acceleration):
         """Task-space desired value rates (velocity, acceleration) of plane (x, y, phi) rates."""
         def lift(v):
@@ -268,7 +276,12 @@ def ik_planar_3r(geometry: Planar3R, poses, elbow=+1, times=None):
     return np.unwrap(np.stack([q1, q2, q3], 1), axis=0)
 
 
-def ik_dls(robot, task, poses, theta0, times=None, tol=1e-12, max_iter=200, damping=1e-3):
+#: Where the DLS steps run: ``"python"`` (NumPy on Pinocchio's Python bindings) or
+#: ``"native"`` (``src/native/kinematics.cpp``, the same steps on Pinocchio's C++ API).
+IK_ENGINES = ("python", "native")
+
+
+def ik_dls(robot, task, poses, theta0, times=None, tol=1e-12, max_iter=200, damping=1e-3, engine="python"):
     """Damped-least-squares IK along poses (N, 3), warm-started from the previous solution.
 
     Each pose is solved by Levenberg-Marquardt steps ``dq = J^T (J J^T + lam^2 I)^-1 e``
@@ -277,24 +290,130 @@ def ik_dls(robot, task, poses, theta0, times=None, tol=1e-12, max_iter=200, damp
     so the path is continuous. Raises :class:`ContourError` with the first pose
     (and time) that does not converge.
 
+    ``engine`` (:data:`IK_ENGINES`): the compiled steps agree with the Python ones to
+    about 1e-14 rad, not bit for bit (LAPACK's and Eigen's sums are ordered
+    differently).
+
     Returns
     -------
     (N, nv) joint angles.
     """
-    poses = np.atleast_2d(poses)
-    out = np.empty((len(poses), robot.nv))
-    theta = np.asarray(theta0, dtype=float).copy()
-    for i, pose in enumerate(poses):
-        theta = _dls_solve(robot, task, pose, theta, tol, max_iter, damping)
-        if theta is None:
-            when = f"t = {times[i]:.4f} s, " if times is not None else ""
-            raise ContourError(f"pose unreachable for {robot.name}: {when}(x, y, phi) = ({pose[0]:.4f}, "
-                               f"{pose[1]:.4f}, {pose[2]:.4f}); IK did not converge (outside the workspace or singular)")
-        out[i] = theta
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    theta0 = np.asarray(theta0, dtype=float)
+    solver = _task_solver(robot, task, engine)
+    if solver is not None:
+        out, solved = solver.dls_path(poses, theta0, tol, max_iter, damping)
+    else:
+        out, solved = np.empty((len(poses), robot.nv)), len(poses)
+        theta = theta0.copy()
+        for i, pose in enumerate(poses):
+            theta = _dls_solve(robot, task, pose, theta, tol, max_iter, damping)
+            if theta is None:
+                solved = i
+                break
+            out[i] = theta
+    if solved < len(poses):
+        raise _unreachable(robot, poses[solved], None if times is None else times[solved])
     # A solve from a distant guess can land several turns away (the bundled arm's q2
     # at 4 pi + 2.3 from theta0 = 0, outside its limits); revolute joints are 2 pi
     # periodic, so shift the whole continuous path to the turn nearest the guess.
-    return out - 2 * np.pi * np.round((out[0] - np.asarray(theta0, dtype=float)) / (2 * np.pi))
+    return out - 2 * np.pi * np.round((out[0] - theta0) / (2 * np.pi))
+
+
+def min_norm_flow(robot, task, rates_a, rates_m, rates_b, h, poses, theta0, times=None, tol=1e-12, max_iter=200,
+                  damping=1e-3, engine="python"):
+    """Joint nodes of a redundant arm along the minimum-norm flow theta' = J^+ v(u).
+
+    From ``theta0`` (node 0), each node i >= 1 is one RK4 step of length ``h[i-1]``
+    with the task rates v at the step's start, middle and end (rows i-1 of
+    ``rates_a``, ``rates_m``, ``rates_b``, each (N-1, task dim)), then polished by
+    :func:`ik_dls` to ``poses[i]`` from the RK4 value, on ``engine`` (see :func:`ik_dls`).
+
+    Returns
+    -------
+    (N, nv) joint angles. Raises :class:`ContourError` at the first node whose
+    polish does not converge.
+    """
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    theta = np.asarray(theta0, dtype=float)
+    solver = _task_solver(robot, task, engine)
+    if solver is not None:
+        out, solved = solver.flow_path(rates_a, rates_m, rates_b, np.asarray(h, dtype=float), poses, theta, tol,
+                                       max_iter, damping)
+        if solved < len(poses):
+            raise _unreachable(robot, poses[solved], None if times is None else times[solved])
+        return out
+    out = [theta]
+    for i in range(1, len(poses)):
+        hi = h[i - 1]
+        k1 = _flow_rate(robot, task, theta, rates_a[i - 1])
+        k2 = _flow_rate(robot, task, theta + hi / 2 * k1, rates_m[i - 1])
+        k3 = _flow_rate(robot, task, theta + hi / 2 * k2, rates_m[i - 1])
+        k4 = _flow_rate(robot, task, theta + hi * k3, rates_b[i - 1])
+        theta = theta + hi / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        theta = ik_dls(robot, task, poses[i:i + 1], theta, None if times is None else times[i:i + 1], tol, max_iter,
+                       damping, "python")[0]
+        out.append(theta)
+    return np.array(out)
+
+
+def _flow_rate(robot, task, theta, rate):
+    return np.linalg.lstsq(task.jacobian(robot, theta), rate, rcond=None)[0]
+
+
+def _unreachable(robot, pose, time):
+    when = f"t = {time:.4f} s, " if time is not None else ""
+    return ContourError(f"pose unreachable for {robot.name}: {when}(x, y, phi) = ({pose[0]:.4f}, {pose[1]:.4f}, "
+                        f"{pose[2]:.4f}); IK did not converge (outside the workspace or singular)")
+
+
+def native_ik_available() -> bool:
+    """Whether the ``"native"`` IK engine (the compiled module) is built."""
+    return _native is not None
+
+
+_SOLVERS = threading.local()
+
+
+def _task_solver(robot, task, engine):
+    """The compiled task kinematics of ``robot`` set to ``task`` for the ``"native"`` engine, None for ``"python"``.
+
+    One per model and thread (it holds the task it was set to). Kept while the model
+    object lives on and its kinematics are unchanged (the end effector's position at
+    a probe configuration is compared, so a model edited in place gets a new one).
+    """
+    if engine == "python":
+        return None
+    if engine != "native":
+        raise ContourError(f"unknown IK engine {engine!r}; choose {' or '.join(IK_ENGINES)}")
+    if _native is None:
+        raise ContourError("the 'native' IK engine needs the compiled module pdsc._native (run scripts/install)")
+    cache = getattr(_SOLVERS, "cache", None)
+    if cache is None:
+        cache = _SOLVERS.cache = {}
+    model = robot.model
+    hit = cache.get(id(model))
+    if hit is not None and hit[0] is model and hit[1] == robot.ee_frame_id:
+        _, frame, data, probe, where, solver = hit
+        pin.framesForwardKinematics(model, data, probe)
+        if not np.array_equal(data.oMf[frame].translation, where):
+            hit = None
+    else:
+        hit = None
+    if hit is None:
+        data = model.createData()
+        probe = pin.integrate(model, pin.neutral(model), np.linspace(0.3, 1.1, model.nv))
+        pin.framesForwardKinematics(model, data, probe)
+        solver = _native.TaskKinematics(model.saveToString(), robot.ee_frame_id)
+        if len(cache) >= 8:
+            cache.pop(next(iter(cache)))
+        # The model is held, so its id is not reused while the entry lives.
+        cache[id(model)] = (model, robot.ee_frame_id, data, probe, data.oMf[robot.ee_frame_id].translation.copy(),
+                            solver)
+    P = task.placement
+    solver.set_task(task._rows(), task.kind == "planar", P.R, np.asarray(P.origin, dtype=float),
+                    np.asarray(P.tool, dtype=float))
+    return solver
 
 
 def _dls_solve(robot, task, pose, theta, tol, max_iter, damping):

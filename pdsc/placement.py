@@ -39,7 +39,8 @@ import pinocchio as pin
 
 from .contours import Contour, LineSegment, PathSample, Segment, TrochoidSegment
 from .errors import ContourError, PlacementError, SegmentError
-from .kinematics import TASKS, Placement, Task, ik_dls
+from . import kinematics
+from .kinematics import IK_ENGINES, TASKS, Placement, Task, ik_dls
 from .placement_checks import Failure, coarse_check, full_check, ik_method
 from .trajectory import IKOptions
 
@@ -287,6 +288,13 @@ class PlacementSearch:
         spatial arm).
     max_extra_candidates : int
         Candidates the extended search may add (its cost bound).
+    screen_engine : {"native", "python"}
+        The IK engine (:data:`pdsc.kinematics.IK_ENGINES`) on which candidates are
+        checked first. A candidate that passes is checked again on the study's own
+        ``IKOptions.engine``, whose start, tool and trajectory the result keeps, so
+        the result is that engine's; most candidates fail, and the compiled engine
+        rejects them several times faster (without the compiled module the study's
+        engine screens).
     """
 
     rotation: tuple | None = None
@@ -314,6 +322,7 @@ class PlacementSearch:
     extra_heights: tuple = (-0.15, 0.15, -0.45, 0.45)
     tool_axes: tuple = ("-z", "z", "-x", "x", "-y", "y")
     max_extra_candidates: int = 150
+    screen_engine: str = "native"
 
     def __post_init__(self):
         if not 0 < self.min_scale <= self.max_scale:
@@ -323,6 +332,9 @@ class PlacementSearch:
             raise ContourError(f"placement search: scale_factor must be in (0, 1); got {self.scale_factor}")
         if self.scale is not None and not self.scale > 0:
             raise ContourError(f"placement search: scale must be > 0; got {self.scale}")
+        if self.screen_engine not in IK_ENGINES:
+            raise ContourError(f"placement search: unknown screen_engine {self.screen_engine!r}; choose "
+                               f"{' or '.join(IK_ENGINES)}")
         bad = [a for a in self.tool_axes if a not in _AXES]
         if bad:
             raise ContourError(f"placement search: unknown tool axis {bad[0]!r}; choose from {', '.join(_AXES)}")
@@ -509,6 +521,11 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     failures, scales_tried = [], set()
     tried = 0
 
+    # Most candidates fail: the compiled IK rejects them faster. One that passes the
+    # coarse check is checked again on the study's own engine, whose start, tool and
+    # trajectory the result keeps.
+    screen = search.screen_engine if kinematics.native_ik_available() else ik.engine
+
     def attempt(opt: _Option, s, full):
         nonlocal tried
         tried += 1
@@ -528,31 +545,45 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
         start = scaled.pose(np.array([0.0])).p[0]
         derive_tool = (method == "dls" and not planar and kind in ("planar", "pose") and search.tool is None
                        and opt.tool is None)
+
+        def start_on(engine, guess):
+            try:
+                return ik_dls(robot, Task("position", plane) if derive_tool else task, start[None], guess,
+                              engine=engine)[0]
+            except ContourError:
+                raise Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
+                                                        f"({start[0]:.4f}, {start[1]:.4f})") from None
+
+        def task_at(at_start):
+            if not derive_tool:
+                return task
+            return Task(kind, replace(plane, tool=_nested(_tool_at(robot, plane, at_start, start[2]))))
+
         closest, starts = None, []
         for g, guess in enumerate(seeds if method == "dls" else seeds[:1]):
             coarse_passed = False
             try:
                 task_k, at_start = task, guess
                 if method == "dls":
-                    try:
-                        at_start = ik_dls(robot, Task("position", plane) if derive_tool else task, start[None],
-                                          guess)[0]
-                    except ContourError:
-                        raise Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
-                                                                f"({start[0]:.4f}, {start[1]:.4f})") from None
+                    at_start = start_on(screen, guess)
                     # Guesses that land on a start already checked (up to turns of unlimited
                     # joints, which no check sees) would fail the same way.
                     key = np.where(free, np.mod(at_start, 2 * np.pi), at_start)
-                    if any(np.allclose(key, k, rtol=0, atol=1e-7) for k in starts):
+                    if starts and (np.abs(np.asarray(starts) - key) <= 1e-7).all(axis=1).any():
                         continue
                     starts.append(key)
-                    if derive_tool:
-                        R_tool = _tool_at(robot, plane, at_start, start[2])
-                        task_k = Task(kind, replace(plane, tool=_nested(R_tool)))
-                theta0 = coarse_check(robot, scaled, task_k, at_start, method, ik_k, search, lo, hi)
+                    task_k = task_at(at_start)
+                theta0 = coarse_check(robot, scaled, task_k, at_start, method, replace(ik_k, engine=screen), search,
+                                      lo, hi)
                 coarse_passed = True
                 if not full:
                     return None
+                if method == "dls" and screen != ik.engine:
+                    coarse_passed = False
+                    at_start = start_on(ik.engine, guess)
+                    task_k = task_at(at_start)
+                    theta0 = coarse_check(robot, scaled, task_k, at_start, method, ik_k, search, lo, hi)
+                    coarse_passed = True
                 traj, sv, clearance = full_check(robot, scaled, task_k, theta0, ik_k, search, lo, hi,
                                                  lookup_margin, search.min_singular_value)
                 return PlacementResult(scaled, task_k, float(s), tuple(float(x) for x in theta0), "auto", sv,

@@ -16,9 +16,9 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ContourError, PdscError
-from .kinematics import Planar3R, ik_dls, ik_planar_3r
+from .kinematics import Planar3R, ik_dls, ik_planar_3r, min_norm_flow
 from .reference import PositionDomainReference
-from .trajectory import JointTrajectory
+from .trajectory import JointTrajectory, flow_rates
 
 
 class Failure(Exception):
@@ -120,12 +120,7 @@ def servo_check(robot, theta, d1, where, limit):
     return float(margin[i])
 
 
-def _flow_rate(robot, task, seg, u, theta):
-    s = seg.path(np.array([u]))
-    return np.linalg.lstsq(task.jacobian(robot, theta), task.desired(s.p[0], s.dp[0], s.ddp[0])[0], rcond=None)[0]
-
-
-def _next_node(robot, task, seg, u0, u1, pose, theta):
+def _next_node(robot, task, seg, u0, u1, pose, theta, engine):
     """The joint path's next node, found as :class:`JointTrajectory` finds it.
 
     A redundant arm follows the minimum-norm flow theta' = J^+ p'(u) (one RK4
@@ -134,13 +129,9 @@ def _next_node(robot, task, seg, u0, u1, pose, theta):
     study's trajectory.
     """
     if task.dim < robot.nv:
-        h = u1 - u0
-        k1 = _flow_rate(robot, task, seg, u0, theta)
-        k2 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k1)
-        k3 = _flow_rate(robot, task, seg, u0 + h / 2, theta + h / 2 * k2)
-        k4 = _flow_rate(robot, task, seg, u1, theta + h * k3)
-        theta = theta + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ik_dls(robot, task, pose[None], theta)[0]
+        return min_norm_flow(robot, task, *flow_rates(task, seg, np.array([u0, u1])), np.array([pose, pose]),
+                             theta, engine=engine)[1]
+    return ik_dls(robot, task, pose[None], theta, engine=engine)[0]
 
 
 def coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
@@ -162,20 +153,20 @@ def coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
         for i in range(len(u)):
             try:
                 theta, sign = _coarse_node(robot, task, search, lo, hi, method, thetas if method == "closed_form"
-                                           else None, seg, s, u, k, i, theta, sign)
+                                           else None, seg, s, u, k, i, theta, sign, ik.engine)
             except Failure as exc:
                 exc.progress = (k + i / len(u)) / len(samples)
                 raise
     return thetas[0, 0] if method == "closed_form" else np.asarray(theta0, dtype=float)
 
 
-def _coarse_node(robot, task, search, lo, hi, method, thetas, seg, s, u, k, i, theta, sign):
+def _coarse_node(robot, task, search, lo, hi, method, thetas, seg, s, u, k, i, theta, sign, engine):
     """The checks of :func:`coarse_check` at node ``i`` of segment ``k``: the node's angles and master direction."""
     if method == "closed_form":
         theta = thetas[k, i]
     elif i > 0:
         try:
-            theta = _next_node(robot, task, seg, u[i - 1], u[i], s.p[i], theta)
+            theta = _next_node(robot, task, seg, u[i - 1], u[i], s.p[i], theta, engine)
         except ContourError:
             raise Failure("IK failed", f"IK fails in segment {k + 1} at (x, y) = ({s.p[i, 0]:.4f}, "
                                         f"{s.p[i, 1]:.4f})") from None

@@ -23,7 +23,7 @@ import numpy as np
 from .contours import Contour
 from .errors import ContourError
 from .interpolation import QuinticHermite
-from .kinematics import Planar3R, Task, ik_dls, ik_planar_3r
+from .kinematics import IK_ENGINES, Planar3R, Task, ik_dls, ik_planar_3r, min_norm_flow
 from .validation import check_number
 
 
@@ -46,6 +46,14 @@ class IKOptions:
     min_singular_value : float
         Smallest task-Jacobian singular value accepted along the path; below it
         the contour is rejected as passing (too close to) a singularity.
+    engine : {"python", "native"}
+        Where the DLS steps and the minimum-norm flow run
+        (:data:`pdsc.kinematics.IK_ENGINES`). ``"native"`` is several times faster
+        and agrees with ``"python"`` to about 1e-14 rad at the nodes, but not bit
+        for bit, and the closed loops' adaptive steps carry such differences into the
+        third or fourth digit of the statistics (see the README's speed section);
+        ``"python"``, the default, keeps the results of the code before the compiled
+        IK. The placement search screens its candidates on ``"native"`` either way.
     """
 
     method: str = "auto"
@@ -53,6 +61,7 @@ class IKOptions:
     theta0: tuple | None = None
     nodes_per_segment: int = 801
     min_singular_value: float = 1e-3
+    engine: str = "python"
 
     def __post_init__(self):
         # method and elbow are checked where they are used (JointTrajectory, ik_planar_3r).
@@ -60,6 +69,8 @@ class IKOptions:
                            check_number("IK nodes_per_segment", self.nodes_per_segment, low=2, integer=True))
         object.__setattr__(self, "min_singular_value",
                            check_number("IK min_singular_value", self.min_singular_value, low=0.0))
+        if self.engine not in IK_ENGINES:
+            raise ContourError(f"unknown IK engine {self.engine!r}; choose {' or '.join(IK_ENGINES)}")
 
 
 #: Time grids whose desired motion a trajectory remembers (JointTrajectory.sample).
@@ -117,9 +128,10 @@ class JointTrajectory:
         else:
             theta0 = np.zeros(robot.nv) if opt.theta0 is None else np.asarray(opt.theta0, dtype=float)
             if redundant:
-                theta = self._min_norm_path(samples, times, ik_dls(robot, task, poses[:1], theta0, times[:1])[0])
+                theta = self._min_norm_path(samples, times, ik_dls(robot, task, poses[:1], theta0, times[:1],
+                                                                   engine=opt.engine)[0])
             else:
-                theta = ik_dls(robot, task, poses, theta0, times)
+                theta = ik_dls(robot, task, poses, theta0, times, engine=opt.engine)
         nodes = []
         n = len(u)
         for k, s in enumerate(samples):
@@ -157,25 +169,13 @@ class JointTrajectory:
         polished by DLS to the IK tolerance) makes positions and derivatives one path.
         """
         robot, task = self.robot, self.task
-
-        def rate(seg, u, theta):
-            s = seg.path(np.array([u]))
-            return np.linalg.lstsq(task.jacobian(robot, theta), task.desired(s.p[0], s.dp[0], s.ddp[0])[0],
-                                   rcond=None)[0]
-
         theta, out, n = theta_start, [], len(samples[0].p)
         u = np.linspace(0.0, 1.0, n)
         for k, (seg, s) in enumerate(zip(self.contour.segments, samples)):
-            out.append(theta)
-            for i in range(1, n):
-                h, a = u[i] - u[i - 1], u[i - 1]
-                k1 = rate(seg, a, theta)
-                k2 = rate(seg, a + h / 2, theta + h / 2 * k1)
-                k3 = rate(seg, a + h / 2, theta + h / 2 * k2)
-                k4 = rate(seg, a + h, theta + h * k3)
-                theta = theta + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-                theta = ik_dls(robot, task, s.p[i:i + 1], theta, times[k * n + i:k * n + i + 1])[0]
-                out.append(theta)
+            nodes = min_norm_flow(robot, task, *flow_rates(task, seg, u), s.p, theta, times[k * n:(k + 1) * n],
+                                  engine=self.options.engine)
+            out.extend(nodes)
+            theta = nodes[-1]
         return np.array(out)
 
     def _check_continuity(self, nodes, times):
@@ -260,3 +260,15 @@ def _is_planar_3r(robot, task):
     except Exception:
         return False
     return True
+
+
+def flow_rates(task, seg, u):
+    """The task rates of segment ``seg`` at the starts, middles and ends of the steps between nodes ``u``, and the steps.
+
+    What :func:`pdsc.kinematics.min_norm_flow` takes: (rates at u[i-1], at u[i-1] + h/2,
+    at u[i-1] + h, each (len(u) - 1, task dim)), h = diff(u).
+    """
+    a = u[:-1]
+    h = u[1:] - a
+    rates = [task.rates(seg.path(x).dp) for x in (a, a + h / 2, a + h)]
+    return (*rates, h)

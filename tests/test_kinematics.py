@@ -324,3 +324,99 @@ def test_end_effector_positions_refuse_a_wrong_frame_or_width():
     fk = _native.FramePositions(robot.model.saveToString(), robot.ee_frame_id)
     with pytest.raises(ValueError, match="wrong number of columns"):
         fk(np.zeros((4, robot.nv + 1)))
+
+
+# ------------------------------------------------------------------ compiled task kinematics and IK
+def _placed_tasks(robot, rng):
+    """Every task kind the arm allows, in a tilted plane with a tool turned off the identity."""
+    R = pin.rpy.rpyToMatrix(*rng.uniform(-1, 1, 3))
+    tool = pin.rpy.rpyToMatrix(*rng.uniform(-1, 1, 3))
+    plane = Placement(origin=tuple(rng.uniform(-0.2, 0.2, 3)), rotation=R, tool=tool)
+    kinds = ["planar", "position", "pose", "planar_position"]
+    return [Task(k, plane) for k in kinds if Task(k).dim <= robot.nv]
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "planar_10r"])
+def test_compiled_task_residual_and_jacobian_match_the_python_ones(name):
+    from pdsc.kinematics import _task_solver
+
+    robot = arm(name)
+    rng = np.random.default_rng(5)
+    for task in _placed_tasks(robot, rng):
+        solver = _task_solver(robot, task, "native")
+        for _ in range(20):
+            th, pose = rng.uniform(-3.5, 3.5, robot.nv), rng.uniform(-1, 1, 3) * [0.5, 0.5, 3.0]
+            np.testing.assert_allclose(solver.residual(th, pose), task.residual(robot, th, pose), rtol=0, atol=1e-13)
+            np.testing.assert_allclose(solver.jacobian(th), task.jacobian(robot, th), rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name,kind", [("ur5", "pose"), ("panda", "pose"), ("panda", "position"),
+                                       ("planar_10r", "planar")])
+def test_compiled_dls_matches_the_python_steps_and_solves_the_task(name, kind):
+    from pdsc.placement import master_plane
+
+    robot = arm(name)
+    rng = np.random.default_rng(2)
+    start = robot.random_angles(rng, spread=1.0)
+    M = ee_placement(robot, start)
+    # The master's plane (a planar arm's own) through the start, the start's orientation at phi = 0.
+    R = master_plane(robot)[1]
+    plane = Placement(origin=tuple(M.translation), rotation=R, tool=R.T @ M.rotation)
+    task = Task(kind, plane)
+    # A small circle of poses about the start, from a guess off it: the same Newton steps give the same nodes.
+    a = np.linspace(0, 2 * np.pi, 25)
+    poses = np.stack([0.03 * np.cos(a) - 0.03, 0.03 * np.sin(a), 0.1 * np.sin(a)], 1)
+    guess = start + rng.normal(0, 0.05, robot.nv)
+    got = ik_dls(robot, task, poses, guess, engine="native")
+    want = ik_dls(robot, task, poses, guess, engine="python")
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    # Independently: Pinocchio's Python forward kinematics lands on each pose.
+    for th, p in zip(got, poses):
+        assert np.linalg.norm(task.residual(robot, th, p)) < 1e-11
+    # An unreachable pose fails the same way in both, naming the pose and time.
+    far = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    msg = "pose unreachable for .*: t = 1.0000 s, \\(x, y, phi\\) = \\(5.0000, 0.0000, 0.0000\\)"
+    for engine in ("native", "python"):
+        with pytest.raises(ContourError, match=msg):
+            ik_dls(robot, task, far, start, times=np.array([0.0, 1.0]), engine=engine)
+    with pytest.raises(ContourError, match="unknown IK engine 'fortran'; choose python or native"):
+        ik_dls(robot, task, far, start, engine="fortran")
+
+
+@pytest.mark.parametrize("name,kind", [("panda", "pose"), ("planar_10r", "planar")])
+def test_compiled_min_norm_flow_matches_the_python_one_and_its_rate_is_the_pseudo_inverse(name, kind):
+    from pdsc.kinematics import min_norm_flow
+    from pdsc.placement import place_contour
+    from pdsc.trajectory import flow_rates
+
+    robot = arm(name)
+    placed = place_contour(robot, paper_contour("zigzag"), kind)
+    task, seg = placed.task, placed.contour.segments[0]
+    u = np.linspace(0.0, 1.0, 41)
+    rates = flow_rates(task, seg, u)
+    poses = seg.path(u).p
+    got = min_norm_flow(robot, task, *rates, poses, placed.theta0, engine="native")
+    want = min_norm_flow(robot, task, *rates, poses, placed.theta0, engine="python")
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(got[0], placed.theta0)
+    # The flow: its steps follow J^+ v (numpy's pseudo-inverse) to the RK4 order, and each node is on its pose.
+    for i in range(1, len(u)):
+        assert np.linalg.norm(task.residual(robot, got[i], poses[i])) < 1e-11
+    mid = np.linalg.pinv(task.jacobian(robot, got[20])) @ rates[0][20]
+    np.testing.assert_allclose((got[21] - got[19]) / (u[21] - u[19]), mid, rtol=0, atol=2e-3 * np.abs(mid).max())
+    for engine in ("native", "python"):
+        with pytest.raises(ContourError, match="pose unreachable for .*: t = 0.0250 s"):
+            min_norm_flow(robot, task, *rates, poses + [[50.0, 0.0, 0.0]], placed.theta0, u, engine=engine)
+
+
+def test_compiled_task_kinematics_follow_a_model_edited_in_place():
+    from pdsc.kinematics import _task_solver
+
+    robot = arm("ur5").copy()
+    task = Task("position", Placement(rotation=np.eye(3)))
+    th, pose = np.full(robot.nv, 0.4), np.array([0.1, 0.2, 0.0])
+    before = _task_solver(robot, task, "native").residual(th, pose)
+    robot.model.jointPlacements[2].translation += np.array([0.0, 0.05, 0.1])
+    after = _task_solver(robot, task, "native").residual(th, pose)
+    np.testing.assert_allclose(after, task.residual(robot, th, pose), rtol=0, atol=1e-14)
+    assert np.abs(after - before).max() > 0.01

@@ -169,6 +169,29 @@ NB_MODULE(_native, m) {
         return k(thetas);
       }, "thetas"_a, "World positions (N, 3) of the frame along joint angles (N, nv).");
 
+  nb::class_<TaskKinematics>(m, "TaskKinematics")
+      .def(nb::init<const std::string&, std::size_t>(), "model"_a, "frame"_a)
+      .def_prop_ro("nv", &TaskKinematics::nv)
+      .def("set_task", &TaskKinematics::set_task, "rows"_a, "planar"_a, "rotation"_a, "origin"_a, "tool"_a)
+      .def("residual", &TaskKinematics::residual, "theta"_a, "pose"_a)
+      .def("jacobian", &TaskKinematics::jacobian, "theta"_a)
+      .def("dls_path", [](TaskKinematics& k, const Eigen::Ref<const RowMatrixXd>& poses,
+                          const Eigen::Ref<const Eigen::VectorXd>& theta0, double tol, int max_iter, double damping) {
+        RowMatrixXd out = RowMatrixXd::Zero(poses.rows(), k.nv());
+        const Eigen::Index solved = k.dls_path(poses, theta0, tol, max_iter, damping, out);
+        return nb::make_tuple(out, solved);
+      }, "poses"_a, "theta0"_a, "tol"_a, "max_iter"_a, "damping"_a,
+         "DLS IK along poses (N, 3): (angles (N, nv), number of poses solved).")
+      .def("flow_path", [](TaskKinematics& k, const Eigen::Ref<const RowMatrixXd>& rates_a,
+                           const Eigen::Ref<const RowMatrixXd>& rates_m, const Eigen::Ref<const RowMatrixXd>& rates_b,
+                           const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const RowMatrixXd>& poses,
+                           const Eigen::Ref<const Eigen::VectorXd>& theta0, double tol, int max_iter, double damping) {
+        RowMatrixXd out = RowMatrixXd::Zero(poses.rows(), k.nv());
+        const Eigen::Index solved = k.flow_path(rates_a, rates_m, rates_b, h, poses, theta0, tol, max_iter, damping, out);
+        return nb::make_tuple(out, solved);
+      }, "rates_a"_a, "rates_m"_a, "rates_b"_a, "h"_a, "poses"_a, "theta0"_a, "tol"_a, "max_iter"_a, "damping"_a,
+         "Minimum-norm flow (RK4, then DLS per node): (angles (N, nv), number of nodes solved).");
+
   nb::class_<Probe>(m, "Probe")
       .def(nb::init<const RunSpec&>(), nb::keep_alive<1, 2>())
       .def("rhs", &Probe::rhs)

@@ -1,13 +1,20 @@
-// Forward kinematics on Pinocchio's C++ API (see kinematics.hpp).
+// Forward kinematics, task kinematics and inverse kinematics on Pinocchio's C++ API (see kinematics.hpp).
 #include "kinematics.hpp"
 
+#include <Eigen/LU>
+#include <Eigen/QR>
+#include <Eigen/SVD>
+#include <algorithm>
+#include <cmath>
 #include <stdexcept>
 
 #include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/serialization.hpp>
+#include <pinocchio/spatial/explog.hpp>
 
 namespace pdsc {
 
@@ -44,6 +51,218 @@ RowMatrixXd FramePositions::operator()(const Eigen::Ref<const RowMatrixXd>& thet
     out.row(i) = pinocchio::updateFramePlacement(k.model, k.data, k.frame).translation().transpose();
   }
   return out;
+}
+
+}  // namespace pdsc
+
+// ---------------------------------------------------------------- task kinematics and IK
+namespace pdsc {
+
+struct TaskKinematics::Impl {
+  Impl(const std::string& text, std::size_t f) {
+    model.loadFromString(text);
+    if (f >= model.frames.size()) throw std::invalid_argument("frame index out of range of the model's frames");
+    data = pinocchio::Data(model);
+    frame = f;
+    q0 = pinocchio::neutral(model);
+    q.resize(model.nq);
+    J6 = Eigen::MatrixXd::Zero(6, model.nv);
+  }
+
+  void configure(const Eigen::Ref<const Eigen::VectorXd>& theta) {
+    if (theta.size() != model.nv) throw std::invalid_argument("joint angles have the wrong size");
+    pinocchio::integrate(model, q0, theta, q);  // as Robot.configuration
+  }
+
+  // Task.residual: desired - actual, in the plane's frame, the task's rows.
+  void residual(const Eigen::Ref<const Eigen::VectorXd>& theta, const Eigen::Vector3d& pose, Eigen::VectorXd& e) {
+    configure(theta);
+    pinocchio::forwardKinematics(model, data, q);
+    const pinocchio::SE3& oMf = pinocchio::updateFramePlacement(model, data, frame);
+    const Eigen::Vector3d des = origin + pose[0] * R.col(0) + pose[1] * R.col(1);
+    full.head<3>() = R.transpose() * (des - oMf.translation());
+    if (need_angles) {
+      const double c = std::cos(pose[2]), s = std::sin(pose[2]);
+      Eigen::Matrix3d Rz;
+      Rz << c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0;
+      const Eigen::Matrix3d R_des = R * Rz * tool;
+      full.tail<3>() = R.transpose() * pinocchio::log3(Eigen::Matrix3d(R_des * oMf.rotation().transpose()));
+      if (planar) {
+        const Eigen::Vector3d x_axis = R.transpose() * oMf.rotation() * tool.row(0).transpose();
+        const double d = pose[2] - std::atan2(x_axis[1], x_axis[0]);
+        full[5] = std::atan2(std::sin(d), std::cos(d));
+      }
+    } else {
+      full.tail<3>().setZero();
+    }
+    for (std::size_t r = 0; r < rows.size(); ++r) e[r] = full[rows[r]];
+  }
+
+  // Task.jacobian: the frame Jacobian (LOCAL_WORLD_ALIGNED) in the plane's frame, the task's rows.
+  void jacobian(const Eigen::Ref<const Eigen::VectorXd>& theta, Eigen::MatrixXd& J) {
+    configure(theta);
+    J6.setZero();
+    pinocchio::computeFrameJacobian(model, data, q, frame, pinocchio::LOCAL_WORLD_ALIGNED, J6);
+    Jp.topRows<3>() = R.transpose() * J6.topRows<3>();
+    Jp.bottomRows<3>() = R.transpose() * J6.bottomRows<3>();
+    for (std::size_t r = 0; r < rows.size(); ++r) J.row(r) = Jp.row(rows[r]);
+  }
+
+  // _dls_solve: Levenberg-Marquardt steps with the damping shrinking as the error falls.
+  bool dls(const Eigen::Vector3d& pose, Eigen::VectorXd& theta, double tol, int max_iter, double damping) {
+    residual(theta, pose, e);
+    double err = e.norm(), lam = damping;
+    for (int it = 0; it < max_iter; ++it) {
+      if (err < tol) return true;
+      jacobian(theta, J);
+      const double lam_eff = lam * std::min(1.0, err);
+      A.noalias() = J * J.transpose();
+      A.diagonal().array() += lam_eff * lam_eff;
+      lu.compute(A);
+      // numpy's solve raises on an exactly singular matrix (a pose on the workspace boundary).
+      if ((lu.matrixLU().diagonal().array() == 0.0).any()) break;
+      trial = theta + J.transpose() * lu.solve(e);
+      residual(trial, pose, e_new);
+      const double err_new = e_new.norm();
+      if (err_new < err) {
+        theta.swap(trial);
+        e.swap(e_new);
+        err = err_new;
+        lam = std::max(lam / 3, 1e-9);
+      } else {
+        lam *= 4;
+        if (lam > 1e3) break;
+      }
+    }
+    if (!(err < tol * 1e3)) return false;
+    jacobian(theta, J);
+    svd.compute(J);
+    return svd.singularValues().minCoeff() > 1e-6;
+  }
+
+  // One rate of the minimum-norm flow: J^+ v (numpy's lstsq, the minimum-norm least-squares solution).
+  void flow_rate(const Eigen::VectorXd& theta, const Eigen::Ref<const Eigen::VectorXd>& v, Eigen::VectorXd& k) {
+    jacobian(theta, J);
+    cod.compute(J);
+    k = cod.solve(v);
+  }
+
+  void set_sizes() {
+    const Eigen::Index dim = static_cast<Eigen::Index>(rows.size()), nv = model.nv;
+    e.resize(dim);
+    e_new.resize(dim);
+    J.resize(dim, nv);
+    Jp.resize(6, nv);
+    A.resize(dim, dim);
+    lu = Eigen::PartialPivLU<Eigen::MatrixXd>(dim);
+    svd = Eigen::JacobiSVD<Eigen::MatrixXd>(dim, nv);
+    cod = Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(dim, nv);
+    trial.resize(nv);
+    for (auto* v : {&k1, &k2, &k3, &k4, &tmp, &guess}) v->resize(nv);
+  }
+
+  pinocchio::Model model;
+  pinocchio::Data data;
+  pinocchio::FrameIndex frame = 0;
+  Eigen::VectorXd q0, q;
+  std::vector<int> rows;
+  bool planar = false, need_angles = false;
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity(), tool = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  Eigen::Matrix<double, 6, 1> full;
+  Eigen::MatrixXd J6, Jp, J, A;
+  Eigen::VectorXd e, e_new, trial, k1, k2, k3, k4, tmp, guess;
+  Eigen::PartialPivLU<Eigen::MatrixXd> lu;
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd;
+  Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd> cod;
+};
+
+TaskKinematics::TaskKinematics(const std::string& model, std::size_t frame)
+    : impl_(std::make_unique<Impl>(model, frame)) {}
+TaskKinematics::~TaskKinematics() = default;
+
+Eigen::Index TaskKinematics::nv() const { return impl_->model.nv; }
+
+void TaskKinematics::set_task(const std::vector<int>& rows, bool planar, const Eigen::Matrix3d& R,
+                              const Eigen::Vector3d& origin, const Eigen::Matrix3d& tool) {
+  if (rows.empty() || rows.size() > 6) throw std::invalid_argument("a task has 1 to 6 rows");
+  Impl& k = *impl_;
+  k.need_angles = false;
+  for (int r : rows) {
+    if (r < 0 || r > 5) throw std::invalid_argument("task rows index the 6 twist coordinates");
+    k.need_angles = k.need_angles || r >= 3;
+  }
+  k.rows = rows;
+  k.planar = planar;
+  k.R = R;
+  k.origin = origin;
+  k.tool = tool;
+  k.set_sizes();
+}
+
+Eigen::VectorXd TaskKinematics::residual(const Eigen::Ref<const Eigen::VectorXd>& theta, const Eigen::Vector3d& pose) {
+  if (impl_->rows.empty()) throw std::logic_error("set_task first");
+  Eigen::VectorXd e(impl_->rows.size());
+  impl_->residual(theta, pose, e);
+  return e;
+}
+
+Eigen::MatrixXd TaskKinematics::jacobian(const Eigen::Ref<const Eigen::VectorXd>& theta) {
+  if (impl_->rows.empty()) throw std::logic_error("set_task first");
+  Eigen::MatrixXd J(impl_->rows.size(), impl_->model.nv);
+  impl_->jacobian(theta, J);
+  return J;
+}
+
+Eigen::Index TaskKinematics::dls_path(const Eigen::Ref<const RowMatrixXd>& poses,
+                                      const Eigen::Ref<const Eigen::VectorXd>& theta0, double tol, int max_iter,
+                                      double damping, Eigen::Ref<RowMatrixXd> out) {
+  Impl& k = *impl_;
+  if (k.rows.empty()) throw std::logic_error("set_task first");
+  if (poses.cols() != 3 || out.rows() != poses.rows() || out.cols() != k.model.nv || theta0.size() != k.model.nv)
+    throw std::invalid_argument("dls_path: poses (N, 3), theta0 (nv,), out (N, nv)");
+  Eigen::VectorXd theta = theta0;
+  for (Eigen::Index i = 0; i < poses.rows(); ++i) {
+    if (!k.dls(poses.row(i).transpose(), theta, tol, max_iter, damping)) return i;
+    out.row(i) = theta.transpose();
+  }
+  return poses.rows();
+}
+
+Eigen::Index TaskKinematics::flow_path(const Eigen::Ref<const RowMatrixXd>& rates_a,
+                                       const Eigen::Ref<const RowMatrixXd>& rates_m,
+                                       const Eigen::Ref<const RowMatrixXd>& rates_b,
+                                       const Eigen::Ref<const Eigen::VectorXd>& h,
+                                       const Eigen::Ref<const RowMatrixXd>& poses,
+                                       const Eigen::Ref<const Eigen::VectorXd>& theta0, double tol, int max_iter,
+                                       double damping, Eigen::Ref<RowMatrixXd> out) {
+  Impl& k = *impl_;
+  const Eigen::Index n = poses.rows(), dim = static_cast<Eigen::Index>(k.rows.size()), nv = k.model.nv;
+  if (k.rows.empty()) throw std::logic_error("set_task first");
+  if (n < 1 || poses.cols() != 3 || out.rows() != n || out.cols() != nv || theta0.size() != nv || h.size() != n - 1 ||
+      rates_a.rows() != n - 1 || rates_m.rows() != n - 1 || rates_b.rows() != n - 1 || rates_a.cols() != dim ||
+      rates_m.cols() != dim || rates_b.cols() != dim)
+    throw std::invalid_argument("flow_path: rates (N-1, dim), h (N-1,), poses (N, 3), theta0 (nv,), out (N, nv)");
+  Eigen::VectorXd theta = theta0;
+  out.row(0) = theta.transpose();
+  for (Eigen::Index i = 1; i < n; ++i) {
+    const double hi = h[i - 1];
+    k.flow_rate(theta, rates_a.row(i - 1).transpose(), k.k1);
+    k.tmp = theta + hi / 2 * k.k1;
+    k.flow_rate(k.tmp, rates_m.row(i - 1).transpose(), k.k2);
+    k.tmp = theta + hi / 2 * k.k2;
+    k.flow_rate(k.tmp, rates_m.row(i - 1).transpose(), k.k3);
+    k.tmp = theta + hi * k.k3;
+    k.flow_rate(k.tmp, rates_b.row(i - 1).transpose(), k.k4);
+    theta += hi / 6 * (k.k1 + 2 * k.k2 + 2 * k.k3 + k.k4);
+    k.guess = theta;
+    if (!k.dls(poses.row(i).transpose(), theta, tol, max_iter, damping)) return i;
+    // ik_dls's shift of a solution to the turn nearest its guess (round half to even, as numpy).
+    for (Eigen::Index j = 0; j < nv; ++j)
+      theta[j] -= 2 * M_PI * std::nearbyint((theta[j] - k.guess[j]) / (2 * M_PI));
+    out.row(i) = theta.transpose();
+  }
+  return n;
 }
 
 }  // namespace pdsc

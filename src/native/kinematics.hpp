@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace pdsc {
 
@@ -20,6 +21,48 @@ class FramePositions {
 
   // thetas (N, nv) joint angles -> (N, 3) world positions of the frame.
   RowMatrixXd operator()(const Eigen::Ref<const RowMatrixXd>& thetas);
+
+  Eigen::Index nv() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// The task kinematics of pdsc/kinematics.py (Task.residual, Task.jacobian) and the
+// inverse kinematics on them (ik_dls's damped least squares, the minimum-norm flow of
+// a redundant arm in JointTrajectory and the placement checks), step for step as the
+// Python does them, so that the placement search and the joint paths do not pay a
+// Python round trip per Newton step. The task (its rows of the plane-frame twist
+// [linear; angular], whether the in-plane angle is the planar one, the plane and the
+// tool) is set before the calls that use it.
+class TaskKinematics {
+ public:
+  TaskKinematics(const std::string& model, std::size_t frame);
+  ~TaskKinematics();
+
+  // rows: indices into [lin(3), ang(3)] in the plane's frame; planar: the angle row is
+  // the wrapped in-plane angle (the "planar" task); R: plane rotation (columns e1, e2, n).
+  void set_task(const std::vector<int>& rows, bool planar, const Eigen::Matrix3d& R, const Eigen::Vector3d& origin,
+                const Eigen::Matrix3d& tool);
+
+  Eigen::VectorXd residual(const Eigen::Ref<const Eigen::VectorXd>& theta, const Eigen::Vector3d& pose);
+  Eigen::MatrixXd jacobian(const Eigen::Ref<const Eigen::VectorXd>& theta);
+
+  // DLS along poses (N, 3), each warm-started from the previous solution; fills out
+  // (N, nv) and returns the number of poses solved (N when all converged).
+  Eigen::Index dls_path(const Eigen::Ref<const RowMatrixXd>& poses, const Eigen::Ref<const Eigen::VectorXd>& theta0,
+                        double tol, int max_iter, double damping, Eigen::Ref<RowMatrixXd> out);
+
+  // The minimum-norm flow theta' = J^+ v(u): from theta0, per node i >= 1 one RK4 step
+  // of length h[i-1] with the task rates v at its start, middle and end (rates_a,
+  // rates_m, rates_b rows i-1, (N-1, dim)), then DLS to poses row i, shifted to the
+  // turn nearest the RK4 value. Fills out (N, nv), row 0 = theta0; returns the nodes
+  // solved (N when all).
+  Eigen::Index flow_path(const Eigen::Ref<const RowMatrixXd>& rates_a, const Eigen::Ref<const RowMatrixXd>& rates_m,
+                         const Eigen::Ref<const RowMatrixXd>& rates_b, const Eigen::Ref<const Eigen::VectorXd>& h,
+                         const Eigen::Ref<const RowMatrixXd>& poses, const Eigen::Ref<const Eigen::VectorXd>& theta0,
+                         double tol, int max_iter, double damping, Eigen::Ref<RowMatrixXd> out);
 
   Eigen::Index nv() const;
 
