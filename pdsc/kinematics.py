@@ -368,8 +368,8 @@ def _unreachable(robot, pose, time):
 
 
 def native_ik_available() -> bool:
-    """Whether the ``"native"`` IK engine (the compiled module) is built."""
-    return _native is not None
+    """Whether the ``"native"`` IK engine is built (a module compiled before it has no TaskKinematics)."""
+    return hasattr(_native, "TaskKinematics")
 
 
 _SOLVERS = threading.local()
@@ -386,8 +386,8 @@ def _task_solver(robot, task, engine):
         return None
     if engine != "native":
         raise ContourError(f"unknown IK engine {engine!r}; choose {' or '.join(IK_ENGINES)}")
-    if _native is None:
-        raise ContourError("the 'native' IK engine needs the compiled module pdsc._native (run scripts/install)")
+    if not native_ik_available():
+        raise ContourError("the 'native' IK engine needs pdsc._native compiled with TaskKinematics (run scripts/install)")
     cache = getattr(_SOLVERS, "cache", None)
     if cache is None:
         cache = _SOLVERS.cache = {}
