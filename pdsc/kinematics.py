@@ -186,7 +186,7 @@ def ee_positions(robot, thetas):
     """
     thetas = np.asarray(thetas, dtype=float)
     if _native is not None and thetas.ndim == 2 and thetas.shape[1] == robot.nv:
-        return _frame_positions(robot.model.saveToString(), robot.ee_frame_id)(thetas)
+        return _frame_positions(model_text(robot.model), robot.ee_frame_id)(thetas)
     out = np.empty((len(thetas), 3))
     for i, th in enumerate(thetas):
         pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(th))
@@ -195,9 +195,29 @@ def ee_positions(robot, thetas):
 
 
 @functools.lru_cache(maxsize=16)
-def _frame_positions(model_text, frame_id):
+def _frame_positions(text, frame_id):
     # Keyed by the serialized model: a model changed in place gets a new one.
-    return _native.FramePositions(model_text, frame_id)
+    return _native.FramePositions(text, frame_id)
+
+
+_TEXTS = {}
+
+
+def model_text(model) -> str:
+    """``model.saveToString()`` (Pinocchio's serialization, for the compiled module), kept per model.
+
+    Serializing the 3R arm takes about 0.2 ms, as much as a fifth of a sweep run's
+    Python; comparing the model with a copy kept beside its text takes 1 us. A model
+    changed in place no longer equals its copy and is serialized again.
+    """
+    kept = _TEXTS.get(id(model))
+    if kept is not None and kept[0] == model:
+        return kept[1]
+    text = model.saveToString()
+    if len(_TEXTS) >= 256:
+        _TEXTS.pop(next(iter(_TEXTS)))
+    _TEXTS[id(model)] = (pin.Model(model), text)
+    return text
 
 
 def ee_jacobian(robot, theta, frame=LWA):

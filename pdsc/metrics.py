@@ -82,7 +82,8 @@ class RunMetrics:
         """Rows (contour, controller, quantity, joint, mean, sd, max); joint '' for the contour error."""
         out = []
         for s in self.series():
-            mean, sd, mx = s.mean, s.sd, s.max
+            size = np.abs(s.values)  # once for the three (the properties each take it again)
+            mean, sd, mx = size.mean(axis=0), size.std(axis=0), size.max(axis=0)
             for i, j in enumerate(s.joints):
                 out.append((self.contour, self.controller, s.quantity, "" if j is None else j,
                             float(mean[i]), float(sd[i]), float(mx[i])))

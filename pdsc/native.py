@@ -30,6 +30,7 @@ import numpy as np
 
 from .controllers import (PositionDomainSynchronizationControl, PositionSynchronizationControl, TimeDomainPD)
 from .friction import NoFriction, StribeckFriction
+from .kinematics import model_text
 from .perturbations import STREAMS, NoiseDisturbance, PerturbedController, SineDisturbance, StepDisturbance
 
 try:
@@ -189,7 +190,7 @@ def pack(robot, controller, trajectory, friction, options, x0, t_log, windows):
     spec.law, reference = pack_law(inner)
     if reference is not None:
         spec.reference = reference
-    spec.model = robot.model.saveToString()
+    spec.model = model_text(robot.model)
     spec.friction = pack_friction(friction, nv)
     spec.trajectory = _packed(trajectory, pack_trajectory)
     spec.x0, spec.t_log, spec.windows = np.asarray(x0, dtype=float), np.asarray(t_log, dtype=float), list(windows)

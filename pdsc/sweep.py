@@ -600,8 +600,9 @@ def results_frame(spec: SweepSpec, store: ResultStore, stored=None):
             rows.append(pvals + meta + [q, j, mean, sd, mx])
     frame = pd.DataFrame(rows, columns=names + RESULT_COLUMNS)
     frame["joint"] = frame["joint"].astype("Int64")
-    for n in names:
-        # A column holding lists somewhere holds JSON text everywhere (one type per column, for Parquet).
+    for n in (f.name for f in fields(RunParams) if f.metadata["kind"].startswith("vec")):
+        # A column holding lists somewhere holds JSON text everywhere (one type per column, for Parquet);
+        # only a per-joint parameter can hold a list.
         if frame[n].map(lambda v: isinstance(v, str) and v.startswith("[")).any():
             frame[n] = frame[n].map(lambda v: v if isinstance(v, str) or v is None else json.dumps(v))
     return frame

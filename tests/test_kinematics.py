@@ -317,6 +317,25 @@ def test_end_effector_positions_match_pinocchios_python_loop(name):
     np.testing.assert_allclose(ee_positions(robot, thetas[:5]), want[:5] + [0.1, 0.2, 0.3], atol=1e-12)
 
 
+def test_kept_model_text_is_the_serialization_of_the_model_as_it_is_now():
+    # Each change in place, of what the plant and the kinematics depend on, gives the
+    # model's new serialization, not the kept one.
+    from pdsc.kinematics import model_text
+    model = arm().copy().model
+    changes = [lambda m: m.inertias[1].__setattr__("mass", m.inertias[1].mass + 0.5),
+               lambda m: m.armature.__setitem__(0, 0.25),
+               lambda m: m.gravity.linear.__setitem__(2, 0.0),
+               lambda m: m.frames[m.nframes - 1].placement.translation.__iadd__([0.0, 0.0, 1e-9]),
+               lambda m: m.jointPlacements[2].translation.__iadd__([1e-12, 0.0, 0.0])]
+    texts = [model_text(model)]
+    for change in changes:
+        assert model_text(model) == texts[-1]
+        change(model)
+        texts.append(model_text(model))
+        assert texts[-1] == model.saveToString()
+    assert len(set(texts)) == len(texts)
+
+
 def test_end_effector_positions_refuse_a_wrong_frame_or_width():
     robot = arm()
     with pytest.raises(ValueError, match="frame index out of range"):
