@@ -58,14 +58,24 @@ class Placement:
         if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
             raise ContourError(f"placement rotation must be a 3x3 rotation matrix; got {R.tolist()}")
 
-    @property
+    # The arrays of the tuples, made once: the IK evaluates a task hundreds of thousands
+    # of times in a placement search. Read-only, as the tuples they stand for.
+    @functools.cached_property
     def R(self):
-        return np.asarray(self.rotation, dtype=float)
+        return _frozen(self.rotation)
+
+    @functools.cached_property
+    def _origin(self):
+        return _frozen(self.origin)
+
+    @functools.cached_property
+    def _tool(self):
+        return _frozen(self.tool)
 
     def to_world(self, xy):
         """World points (N, 3) of plane points (N, 2)."""
         xy = np.atleast_2d(xy)
-        return np.asarray(self.origin) + xy[:, :1] * self.R[:, 0] + xy[:, 1:2] * self.R[:, 1]
+        return self._origin + xy[:, :1] * self.R[:, 0] + xy[:, 1:2] * self.R[:, 1]
 
     def to_plane(self, points):
         """Plane coordinates (N, 2) of world points (N, 3) (the out-of-plane part dropped)."""
@@ -80,10 +90,17 @@ class Placement:
         # In the plane's frame, phi is a rotation about its normal (third axis), taking e1 to e2.
         c, s = np.cos(phi), np.sin(phi)
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return self.R @ Rz @ np.asarray(self.tool, dtype=float)
+        return self.R @ Rz @ self._tool
+
+
+def _frozen(values):
+    a = np.array(values, dtype=float)
+    a.flags.writeable = False
+    return a
 
 
 TASKS = ("planar", "position", "pose", "planar_position")
+_ROWS = {"planar": [0, 1, 5], "position": [0, 1, 2], "pose": [0, 1, 2, 3, 4, 5], "planar_position": [0, 1]}
 
 
 @dataclass(frozen=True)
@@ -104,8 +121,7 @@ class Task:
     # Task coordinates are expressed in the plane's frame (e1, e2, n): in-plane
     # position first, then out-of-plane position, then angular rates about e1, e2, n.
     def _rows(self):
-        return {"planar": [0, 1, 5], "position": [0, 1, 2], "pose": [0, 1, 2, 3, 4, 5],
-                "planar_position": [0, 1]}[self.kind]
+        return _ROWS[self.kind]
 
     def residual(self, robot, theta, pose):
         """Task error (desired - actual) at joint angles ``theta`` for a desired (x, y, phi)."""
@@ -114,19 +130,21 @@ class Task:
         oMf = robot.data.oMf[robot.ee_frame_id]
         P = self.placement
         R = P.R
-        des_p = P.to_world(pose[:2])[0]
+        des_p = P._origin + pose[0] * R[:, 0] + pose[1] * R[:, 1]  # P.to_world, for one point
         lin = R.T @ (des_p - oMf.translation)
+        if self.kind == "position" or self.kind == "planar_position":
+            return lin[:3 if self.kind == "position" else 2]
         R_des = P.orientation(pose[2])
         # log3(R_des R^T) is the world rotation vector taking the actual orientation to the desired.
         ang = R.T @ pin.log3(R_des @ oMf.rotation.T)
         if self.kind == "planar":
-            ang[2] = np.arctan2(np.sin(pose[2] - self.planar_angle(oMf.rotation)),
-                                np.cos(pose[2] - self.planar_angle(oMf.rotation)))
+            d = pose[2] - self.planar_angle(oMf.rotation)
+            ang[2] = np.arctan2(np.sin(d), np.cos(d))
         return np.concatenate([lin, ang])[self._rows()]
 
     def planar_angle(self, R_ee):
         """In-plane angle of an end-effector orientation (angle of its tool x axis in the plane)."""
-        x_axis = self.placement.R.T @ R_ee @ np.asarray(self.placement.tool).T[:, 0]
+        x_axis = self.placement.R.T @ R_ee @ self.placement._tool.T[:, 0]
         return np.arctan2(x_axis[1], x_axis[0])
 
     def jacobian(self, robot, theta):
@@ -431,8 +449,7 @@ def _task_solver(robot, task, engine):
         cache[id(model)] = (model, robot.ee_frame_id, data, probe, data.oMf[robot.ee_frame_id].translation.copy(),
                             solver)
     P = task.placement
-    solver.set_task(task._rows(), task.kind == "planar", P.R, np.asarray(P.origin, dtype=float),
-                    np.asarray(P.tool, dtype=float))
+    solver.set_task(task._rows(), task.kind == "planar", P.R, P._origin, P._tool)
     return solver
 
 
