@@ -13,7 +13,7 @@ from ..contours import PAPER_CONTOURS
 from ..controllers import CONTROLLERS, MasterRateFloor
 from ..errors import PdscError
 from ..friction import NoFriction, StribeckFriction
-from ..kinematics import TASKS, Placement, Task
+from ..kinematics import IK_ENGINES, TASKS, Placement, Task
 from ..placement import PlacementSearch
 from ..progress import add_quiet_argument, progress_bar, study_callback
 from ..simulation import ENGINES, SolverOptions
@@ -69,6 +69,9 @@ def add_run_arguments(p, contours):
                    help="floor of the master's progress rate in the relative derivative (rad/s)")
     p.add_argument("--psc-coupling", default="proportional", choices=["proportional", "integral"])
     p.add_argument("--elbow", type=int, default=1, choices=[1, -1], help="elbow branch: +1 (q2 >= 0) or -1")
+    p.add_argument("--ik-engine", default=IKOptions.engine, choices=list(IK_ENGINES),
+                   help="where the joint paths' DLS IK runs: python (default) or the compiled steps (native: "
+                        "faster, equal to about 1e-14 rad, not bit for bit)")
     p.add_argument("--pd-sampling", default="master", choices=["master", "time"])
     p.add_argument("--lookup-margin", type=positive_float, default=StudyConfig.lookup_margin,
                    help="width of the smooth saturation of the master lookup beyond a segment's range (rad)")
@@ -180,7 +183,8 @@ def config_from_args(args):
         master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol,
                                                  zoh_rate=args.rate, engine=args.engine),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
-        ik=replace(IKOptions(), elbow=args.elbow), pd_sampling=args.pd_sampling, t_end=args.t_end,
+        ik=replace(IKOptions(), elbow=args.elbow, engine=args.ik_engine), pd_sampling=args.pd_sampling,
+        t_end=args.t_end,
         lookup_margin=args.lookup_margin, merge_segments=args.merge_segments,
         reversal_blend=args.reversal_blend, gravity=not args.no_gravity,
         friction=(NoFriction() if args.no_friction else
