@@ -35,6 +35,7 @@ except ImportError:  # pragma: no cover - a broken install; the Python loop belo
     _native = None
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_EYE3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,9 @@ class Placement:
 
     def __post_init__(self):
         R = np.asarray(self.rotation, dtype=float)
-        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
+        # np.allclose(R.T R, I, atol=1e-9) (rtol 1e-5 on the diagonal), without its overhead.
+        if (R.shape != (3, 3) or not (np.abs(R.T @ R - _EYE3) <= 1e-9 + 1e-5 * _EYE3).all()
+                or np.linalg.det(R) < 0):
             raise ContourError(f"placement rotation must be a 3x3 rotation matrix; got {R.tolist()}")
 
     # The arrays of the tuples, made once: the IK evaluates a task hundreds of thousands

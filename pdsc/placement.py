@@ -32,6 +32,7 @@ two properties the position domain needs.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -435,7 +436,9 @@ def _tool_at(robot, plane: Placement, theta, phi):
     """The tool orientation that makes ``theta`` hold in-plane angle ``phi``: (R Rz(phi))^T R_ee."""
     pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(theta))
     R_ee = robot.data.oMf[robot.ee_frame_id].rotation
-    R_phi = replace(plane, tool=_nested(np.eye(3))).orientation(phi)
+    c, s = np.cos(phi), np.sin(phi)
+    # plane.orientation(phi) with the identity tool.
+    R_phi = plane.R @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.eye(3)
     return R_phi.T @ R_ee
 
 
@@ -526,15 +529,21 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     # trajectory the result keeps.
     screen = search.screen_engine if kinematics.native_ik_available() else ik.engine
 
+    @functools.lru_cache(maxsize=None)
+    def at_scale(s):
+        """The contour at scale ``s``, its path's (x, y) for the reach test and its start pose."""
+        scaled = scale_contour(contour, s, c, search.duration_power) if s != 1.0 else contour
+        return scaled, scaled.sample_path(50)[:, :2], scaled.pose(np.array([0.0])).p[0]
+
     def attempt(opt: _Option, s, full):
         nonlocal tried
         tried += 1
         scales_tried.add(s)
         label = opt.label(s)
-        scaled = scale_contour(contour, s, c, search.duration_power) if s != 1.0 else contour
+        scaled, path, start = at_scale(s)
         o = origin + opt.height * n + R[:, :2] @ (opt.centre_of(s) - c)
         plane = Placement(tuple(float(x) for x in o), _nested(R), _nested(base_tool if opt.tool is None else opt.tool))
-        pts = plane.to_world(scaled.sample_path(50)[:, :2])
+        pts = plane.to_world(path)
         far = np.linalg.norm(pts - base_point, axis=1).max()
         if far > r_max * (1 - 1e-3):
             raise Failure("beyond the reach", f"a point {far:.3f} m from the base, reach {r_max:.3f} m",
@@ -542,7 +551,6 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
         task = Task(kind, plane)
         ik_k = ik if opt.elbow is None else replace(ik, elbow=opt.elbow)
         method = ik_method(robot, task, ik_k)
-        start = scaled.pose(np.array([0.0])).p[0]
         derive_tool = (method == "dls" and not planar and kind in ("planar", "pose") and search.tool is None
                        and opt.tool is None)
 

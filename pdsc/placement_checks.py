@@ -10,13 +10,14 @@ trajectory and position-domain reference.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import ContourError, PdscError
-from .kinematics import Planar3R, ik_dls, ik_planar_3r, min_norm_flow
+from .kinematics import Planar3R, Task, ik_dls, ik_planar_3r, min_norm_flow
 from .reference import PositionDomainReference
 from .trajectory import JointTrajectory, flow_rates
 
@@ -120,7 +121,17 @@ def servo_check(robot, theta, d1, where, limit):
     return float(margin[i])
 
 
-def _next_node(robot, task, seg, u0, u1, pose, theta, engine):
+@functools.lru_cache(maxsize=64)
+def _coarse_samples(contour, n, kind):
+    """The coarse nodes u, each segment's path samples there and, for a task ``kind`` (a redundant arm), the
+    flow's rates between them (:func:`pdsc.trajectory.flow_rates`): the same for every candidate at one scale."""
+    u = np.linspace(0.0, 1.0, n)
+    samples = tuple(seg.path(u) for seg in contour.segments)
+    rates = None if kind is None else tuple(flow_rates(Task(kind), seg, u) for seg in contour.segments)
+    return u, samples, rates
+
+
+def _next_node(robot, task, rates, i, pose, theta, engine):
     """The joint path's next node, found as :class:`JointTrajectory` finds it.
 
     A redundant arm follows the minimum-norm flow theta' = J^+ p'(u) (one RK4
@@ -129,7 +140,8 @@ def _next_node(robot, task, seg, u0, u1, pose, theta, engine):
     study's trajectory.
     """
     if task.dim < robot.nv:
-        return min_norm_flow(robot, task, *flow_rates(task, seg, np.array([u0, u1])), np.array([pose, pose]),
+        ra, rm, rb, h = rates
+        return min_norm_flow(robot, task, ra[i - 1:i], rm[i - 1:i], rb[i - 1:i], h[i - 1:i], np.array([pose, pose]),
                              theta, engine=engine)[1]
     return ik_dls(robot, task, pose[None], theta, engine=engine)[0]
 
@@ -139,8 +151,8 @@ def coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
 
     Returns the start angles; raises Failure at the first violation.
     """
-    u = np.linspace(0.0, 1.0, search.coarse_nodes)
-    samples = [seg.path(u) for seg in contour.segments]
+    u, samples, rates = _coarse_samples(contour, search.coarse_nodes,
+                                        task.kind if method != "closed_form" and task.dim < robot.nv else None)
     if method == "closed_form":
         try:
             thetas = ik_planar_3r(Planar3R.of(robot, task), np.concatenate([s.p for s in samples]), ik.elbow)
@@ -148,25 +160,25 @@ def coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
             raise Failure("IK failed", str(exc)) from None
         thetas = thetas.reshape(len(samples), len(u), robot.nv)
     theta = np.asarray(theta0, dtype=float)
-    for k, (seg, s) in enumerate(zip(contour.segments, samples)):
+    for k, s in enumerate(samples):
         sign = 0
         for i in range(len(u)):
             try:
                 theta, sign = _coarse_node(robot, task, search, lo, hi, method, thetas if method == "closed_form"
-                                           else None, seg, s, u, k, i, theta, sign, ik.engine)
+                                           else None, rates and rates[k], s, u, k, i, theta, sign, ik.engine)
             except Failure as exc:
                 exc.progress = (k + i / len(u)) / len(samples)
                 raise
     return thetas[0, 0] if method == "closed_form" else np.asarray(theta0, dtype=float)
 
 
-def _coarse_node(robot, task, search, lo, hi, method, thetas, seg, s, u, k, i, theta, sign, engine):
+def _coarse_node(robot, task, search, lo, hi, method, thetas, rates, s, u, k, i, theta, sign, engine):
     """The checks of :func:`coarse_check` at node ``i`` of segment ``k``: the node's angles and master direction."""
     if method == "closed_form":
         theta = thetas[k, i]
     elif i > 0:
         try:
-            theta = _next_node(robot, task, seg, u[i - 1], u[i], s.p[i], theta, engine)
+            theta = _next_node(robot, task, rates, i, s.p[i], theta, engine)
         except ContourError:
             raise Failure("IK failed", f"IK fails in segment {k + 1} at (x, y) = ({s.p[i, 0]:.4f}, "
                                         f"{s.p[i, 1]:.4f})") from None
