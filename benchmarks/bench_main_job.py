@@ -2,7 +2,7 @@
 side by side, and where a serial study spends its time.
 
 Run: ``.venv/bin/python benchmarks/bench_main_job.py [--arms planar_3r ur5 panda planar_10r]
-[--jobs 1 2] [--split-arms ARM ...]``.
+[--jobs 1 2] [--split-arms ARM ...] [--study-args "--ik-engine native"]``.
 
 Wall time: for each arm in turn, ``pdsc study [--urdf ARM] --jobs J --quiet --out TMP`` as a
 fresh process (imports, placement, runs, stability section, figures, every file), once per J,
@@ -23,6 +23,7 @@ one invocation.
 import argparse
 import os
 import resource
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -35,9 +36,9 @@ ARMS = ("planar_3r", "ur5", "panda", "planar_10r")
 PARTS = ("set-up", "simulations", "distances", "stability", "figures", "rest")
 
 
-def study_command(arm, jobs, out):
+def study_command(arm, jobs, out, extra=()):
     cmd = [sys.executable, "-m", "pdsc", "study", "--jobs", str(jobs), "--quiet", "--out", out]
-    return cmd + ([] if arm == "planar_3r" else ["--urdf", arm])
+    return cmd + ([] if arm == "planar_3r" else ["--urdf", arm]) + list(extra)
 
 
 def children_cpu():
@@ -45,7 +46,7 @@ def children_cpu():
     return r.ru_utime + r.ru_stime
 
 
-def wall_times(arms, jobs_list):
+def wall_times(arms, jobs_list, extra=()):
     """(arm, jobs, wall s, CPU s of the process and its workers, exit status, load average before)."""
     rows = []
     for arm in arms:
@@ -53,7 +54,7 @@ def wall_times(arms, jobs_list):
             with tempfile.TemporaryDirectory() as out:
                 load = os.getloadavg()[0]
                 cpu0, t0 = children_cpu(), time.perf_counter()
-                proc = subprocess.run(study_command(arm, jobs, out), capture_output=True, text=True)
+                proc = subprocess.run(study_command(arm, jobs, out, extra), capture_output=True, text=True)
                 rows.append((arm, jobs, time.perf_counter() - t0, children_cpu() - cpu0, proc.returncode, load))
                 if proc.returncode not in (0, 1, 3):  # 1: a run diverged, 3: contours skipped
                     print(f"  {arm} --jobs {jobs}: exit {proc.returncode}: {proc.stderr.strip()[-300:]}", flush=True)
@@ -94,7 +95,7 @@ class Split:
         return lambda: setattr(owner, attr, original)
 
 
-def split_times(arm):
+def split_times(arm, extra=()):
     import pdsc.study
     from pdsc.cli import main
     from pdsc.contours import Contour
@@ -107,7 +108,8 @@ def split_times(arm):
             split.wrap(pdsc.study, "contour_figures", "figures")]
     try:
         with tempfile.TemporaryDirectory() as out:
-            argv = ["study", "--jobs", "1", "--quiet", "--out", out] + ([] if arm == "planar_3r" else ["--urdf", arm])
+            argv = (["study", "--jobs", "1", "--quiet", "--out", out] + ([] if arm == "planar_3r" else ["--urdf", arm])
+                    + list(extra))
             t0, c0 = time.perf_counter(), time.process_time()
             with split.part("rest"):
                 status = main(argv)
@@ -123,10 +125,12 @@ def main():
     ap.add_argument("--arms", nargs="+", default=list(ARMS))
     ap.add_argument("--jobs", nargs="+", type=int, default=[1, 2])
     ap.add_argument("--split-arms", nargs="*", default=None, help="arms of the split (default: --arms; none: no split)")
+    ap.add_argument("--study-args", default="", help="further options of every study, e.g. '--ik-engine native'")
     args = ap.parse_args()
+    extra = shlex.split(args.study_args)
 
     print("wall time of the whole main job (a fresh `pdsc study --quiet` process each):", flush=True)
-    rows = wall_times(args.arms, args.jobs)
+    rows = wall_times(args.arms, args.jobs, extra)
     j_max = max(args.jobs)
     print(f"\n{'arm':<11}" + "".join(f" {'jobs ' + str(j) + ' wall':>12} {'CPU':>6}" for j in args.jobs)
           + f" {'speed-up':>9}  exit")
@@ -143,7 +147,7 @@ def main():
     print("\nwhere a serial study (--jobs 1, in this process) spends its time [s], wall and then CPU:")
     print(f"{'arm':<11} {'':4} {'total':>6}" + "".join(f" {p:>11}" for p in PARTS))
     for arm in split_arms:
-        wall, cpu, status, parts, cpus = split_times(arm)
+        wall, cpu, status, parts, cpus = split_times(arm, extra)
         for label, total, by_part in (("wall", wall, parts), ("CPU", cpu, cpus)):
             print(f"{arm:<11} {label:4} {total:6.1f}" + "".join(f" {by_part[p]:11.2f}" for p in PARTS)
                   + ("" if status == 0 else f"  (exit {status})"), flush=True)
