@@ -1,12 +1,15 @@
 """The cost of placing each paper contour on an arm (:func:`pdsc.placement.place_contour`).
 
-Run: ``.venv/bin/python benchmarks/bench_placement.py [--arms ur5 panda] [--contours ...]``.
+Run: ``.venv/bin/python benchmarks/bench_placement.py [--arms ur5 panda] [--contours ...]
+[--screen-engines native python]``.
 Printed per arm and contour: the CPU time of this process and the wall time of
 the search, the candidates it checked, the scale found (or "none" and the check
 that stopped the closest candidate). CPU time is printed beside wall time
 because on a shared machine the wall time mostly measures the other work;
 with ``--extend-off`` the extended search (``PlacementSearch.extend``) is off,
-which changes nothing for contours that the first pass places.
+which changes nothing for contours that the first pass places. ``--screen-engines``: the IK
+engines on which the search screens its candidates (``PlacementSearch.screen_engine``), each
+contour placed once per engine, one after the other, so that their times stand side by side.
 """
 
 import argparse
@@ -15,6 +18,8 @@ from dataclasses import replace
 
 from pdsc.contours import PAPER_CONTOURS, paper_contour
 from pdsc.errors import PlacementError
+from pdsc.kinematics import IK_ENGINES
+from pdsc.placement import PlacementSearch
 from pdsc.robot import load_robot
 from pdsc.study import StudyConfig
 
@@ -24,22 +29,25 @@ def main():
     ap.add_argument("--arms", nargs="+", default=["ur5", "ur10", "panda", "so100"])
     ap.add_argument("--contours", nargs="+", default=list(PAPER_CONTOURS))
     ap.add_argument("--extend-off", action="store_true", help="no extended search")
+    ap.add_argument("--screen-engines", nargs="+", default=[PlacementSearch.screen_engine], choices=IK_ENGINES)
     args = ap.parse_args()
-    print(f"{'arm':<10} {'contour':<12} {'cpu s':>7} {'wall s':>7} {'candidates':>10}  result")
+    print(f"{'arm':<10} {'contour':<12} {'screen':<7} {'cpu s':>7} {'wall s':>7} {'candidates':>10}  result")
     for arm in args.arms:
         config = StudyConfig(urdf=arm)
         if args.extend_off:
             config = replace(config, placement_search=replace(config.placement_search, extend=False))
         robot = load_robot(arm)
         for c in args.contours:
-            t0, c0 = time.perf_counter(), time.process_time()
-            try:
-                placed = config.place(robot, paper_contour(c))
-                result, n = f"scale {placed.scale:.3g}", placed.candidates
-            except PlacementError as exc:
-                result, n = f"none ({(exc.closest or exc.failures)[0]['reason']})", exc.candidates
-            print(f"{arm:<10} {c:<12} {time.process_time() - c0:7.2f} {time.perf_counter() - t0:7.2f} {n:>10}  "
-                  f"{result}", flush=True)
+            for engine in args.screen_engines:
+                screened = replace(config, placement_search=replace(config.placement_search, screen_engine=engine))
+                t0, c0 = time.perf_counter(), time.process_time()
+                try:
+                    placed = screened.place(robot, paper_contour(c))
+                    result, n = f"scale {placed.scale:.3g}", placed.candidates
+                except PlacementError as exc:
+                    result, n = f"none ({(exc.closest or exc.failures)[0]['reason']})", exc.candidates
+                print(f"{arm:<10} {c:<12} {engine:<7} {time.process_time() - c0:7.2f} {time.perf_counter() - t0:7.2f} "
+                      f"{n:>10}  {result}", flush=True)
 
 
 if __name__ == "__main__":
