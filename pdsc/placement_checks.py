@@ -209,7 +209,7 @@ def full_check(robot, contour, task, theta0, ik, search, lo, hi, lookup_margin, 
         servo_check(robot, th, d1, f"in segment {k + 1}", search.min_servo_margin)
     nodes = np.concatenate([th for _, th, _, _ in traj.nodes])
     clearance = limit_clearance(robot, nodes, lo, hi, search.limit_margin, "along the path")
-    sv = min(np.linalg.svd(task.jacobian(robot, th), compute_uv=False)[-1] for th in nodes)
+    sv = min(float(v.min()) for v in traj.singular_values)
     if sv < sv_floor:
         raise Failure("near a singularity", f"task Jacobian singular value {sv:.3g} along the path")
     return traj, float(sv), float(clearance)

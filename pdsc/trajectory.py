@@ -87,6 +87,8 @@ class JointTrajectory:
         path parameters (K,) and joint angles and their u-derivatives (K, nv).
     splines : list of QuinticHermite
         theta(u) per segment, through the nodes.
+    singular_values : list of arrays
+        Per contour segment, the smallest singular value of the task Jacobian at each node (K,).
     ik_method : {"closed_form", "dls"}
     elbow : int or None
         The elbow branch of the closed form (None for DLS), reported in results.
@@ -132,20 +134,25 @@ class JointTrajectory:
                                                                    engine=opt.engine)[0])
             else:
                 theta = ik_dls(robot, task, poses, theta0, times, engine=opt.engine)
-        nodes = []
+        nodes, self.singular_values = [], []
         n = len(u)
         for k, s in enumerate(samples):
             th = theta[k * n:(k + 1) * n]
             d1 = np.empty_like(th)
             d2 = np.empty_like(th)
+            Js = np.array([task.jacobian(robot, x) for x in th])
+            # Stacked: LAPACK runs on each matrix as it would one at a time.
+            sv = np.linalg.svd(Js, compute_uv=False)[:, -1]
+            bad = np.flatnonzero(sv < opt.min_singular_value)
+            if bad.size:
+                i = bad[0]
+                raise ContourError(
+                    f"contour {c.name!r} passes near a singularity of {robot.name}: at t = {times[k * n + i]:.4f} s "
+                    f"(segment {k + 1}), (x, y, phi) = ({s.p[i, 0]:.4f}, {s.p[i, 1]:.4f}, {s.p[i, 2]:.4f}), "
+                    f"the task Jacobian's smallest singular value is {sv[i]:.2e}")
+            self.singular_values.append(sv)
             for i in range(n):
-                J = task.jacobian(robot, th[i])
-                sv = np.linalg.svd(J, compute_uv=False)
-                if sv[-1] < opt.min_singular_value:
-                    raise ContourError(
-                        f"contour {c.name!r} passes near a singularity of {robot.name}: at t = {times[k * n + i]:.4f} s "
-                        f"(segment {k + 1}), (x, y, phi) = ({s.p[i, 0]:.4f}, {s.p[i, 1]:.4f}, {s.p[i, 2]:.4f}), "
-                        f"the task Jacobian's smallest singular value is {sv[-1]:.2e}")
+                J = Js[i]
                 rate, acc = task.desired(s.p[i], s.dp[i], s.ddp[i])
                 d1[i] = np.linalg.lstsq(J, rate, rcond=None)[0]
                 d2[i] = np.linalg.lstsq(J, acc - task.drift(robot, th[i], d1[i]), rcond=None)[0]
