@@ -151,6 +151,8 @@ class JointTrajectory:
                     f"(segment {k + 1}), (x, y, phi) = ({s.p[i, 0]:.4f}, {s.p[i, 1]:.4f}, {s.p[i, 2]:.4f}), "
                     f"the task Jacobian's smallest singular value is {sv[i]:.2e}")
             self.singular_values.append(sv)
+            if redundant:
+                Jps, eye = np.linalg.pinv(Js), np.eye(robot.nv)
             for i in range(n):
                 J = Js[i]
                 rate, acc = task.desired(s.p[i], s.dp[i], s.ddp[i])
@@ -159,9 +161,8 @@ class JointTrajectory:
                 if redundant:
                     # d/du (J^+ v) = J^+ (v' - Jdot theta') + (I - J^+ J) Jdot^T (J J^T)^-1 v: the
                     # minimum-norm flow also turns in the null space.
-                    Jp = np.linalg.pinv(J)
                     dJ = task.jacobian_rate(robot, th[i], d1[i])
-                    d2[i] += (np.eye(robot.nv) - Jp @ J) @ dJ.T @ np.linalg.solve(J @ J.T, rate)
+                    d2[i] += (eye - Jps[i] @ J) @ dJ.T @ np.linalg.solve(J @ J.T, rate)
             nodes.append((u, th, d1, d2))
         self._check_continuity(nodes, times)
         return nodes
