@@ -44,3 +44,17 @@ def test_ik_engine_option_reaches_the_study_and_its_trajectory_matches_the_pytho
             np.testing.assert_allclose(p, q, rtol=0, atol=1e-12)
     with pytest.raises(Exception, match="unknown IK engine 'gpu'"):
         IKOptions(engine="gpu")
+
+
+def test_a_search_that_fails_reports_the_same_on_either_screen():
+    from pdsc.errors import PlacementError
+
+    robot = load_robot("twodofs")
+    reports = []
+    for engine in ("native", "python"):
+        with pytest.raises(PlacementError) as info:
+            place_contour(robot, paper_contour("epitrochoid"), search=PlacementSearch(screen_engine=engine))
+        e = info.value
+        reports.append((str(e), e.candidates, e.failures, e.closest, e.suggestions))
+    assert reports[0] == reports[1]
+    assert "no placement of contour 'epitrochoid' on twodofs" in reports[0][0] and reports[0][1] > 50
