@@ -398,6 +398,23 @@ def min_norm_flow(robot, task, rates_a, rates_m, rates_b, h, poses, theta0, time
     return np.array(out)
 
 
+def node_derivatives(robot, task, thetas, rates, accelerations):
+    """On the ``"native"`` engine: per node, the task Jacobian's smallest singular value, theta' and theta''.
+
+    theta' = J^+ v and theta'' = J^+ (a - Jdot theta') (+ the minimum-norm flow's
+    null-space term (I - J^+ J) Jdot^T (J J^T)^-1 v on a redundant arm), at joint
+    angles ``thetas`` (N, nv) with task rates and accelerations (N, dim): what
+    :class:`pdsc.trajectory.JointTrajectory` computes node by node in Python.
+
+    Returns
+    -------
+    sv (N,), d1 (N, nv), d2 (N, nv)
+    """
+    return _task_solver(robot, task, "native").node_derivatives(np.asarray(thetas, dtype=float),
+                                                               np.asarray(rates, dtype=float),
+                                                               np.asarray(accelerations, dtype=float))
+
+
 def _flow_rate(robot, task, theta, rate):
     return np.linalg.lstsq(task.jacobian(robot, theta), rate, rcond=None)[0]
 

@@ -23,7 +23,7 @@ import numpy as np
 from .contours import Contour
 from .errors import ContourError
 from .interpolation import QuinticHermite
-from .kinematics import IK_ENGINES, Planar3R, Task, ik_dls, ik_planar_3r, min_norm_flow
+from .kinematics import IK_ENGINES, Planar3R, Task, ik_dls, ik_planar_3r, min_norm_flow, node_derivatives
 from .validation import check_number
 
 
@@ -136,13 +136,17 @@ class JointTrajectory:
                 theta = ik_dls(robot, task, poses, theta0, times, engine=opt.engine)
         nodes, self.singular_values = [], []
         n = len(u)
+        native = opt.engine == "native" and self.ik_method == "dls"
         for k, s in enumerate(samples):
             th = theta[k * n:(k + 1) * n]
-            d1 = np.empty_like(th)
-            d2 = np.empty_like(th)
-            Js = np.array([task.jacobian(robot, x) for x in th])
-            # Stacked: LAPACK runs on each matrix as it would one at a time.
-            sv = np.linalg.svd(Js, compute_uv=False)[:, -1]
+            if native:
+                sv, d1, d2 = node_derivatives(robot, task, th, task.rates(s.dp), task.rates(s.ddp))
+            else:
+                d1 = np.empty_like(th)
+                d2 = np.empty_like(th)
+                Js = np.array([task.jacobian(robot, x) for x in th])
+                # Stacked: LAPACK runs on each matrix as it would one at a time.
+                sv = np.linalg.svd(Js, compute_uv=False)[:, -1]
             bad = np.flatnonzero(sv < opt.min_singular_value)
             if bad.size:
                 i = bad[0]
@@ -151,6 +155,9 @@ class JointTrajectory:
                     f"(segment {k + 1}), (x, y, phi) = ({s.p[i, 0]:.4f}, {s.p[i, 1]:.4f}, {s.p[i, 2]:.4f}), "
                     f"the task Jacobian's smallest singular value is {sv[i]:.2e}")
             self.singular_values.append(sv)
+            if native:
+                nodes.append((u, th, d1, d2))
+                continue
             if redundant:
                 Jps, eye = np.linalg.pinv(Js), np.eye(robot.nv)
             for i in range(n):

@@ -26,22 +26,26 @@ def test_screening_on_the_compiled_ik_keeps_the_python_result_bit_for_bit(name, 
     np.testing.assert_allclose(native.theta0, python.theta0, rtol=0, atol=1e-12)
 
 
-def test_ik_engine_option_reaches_the_study_and_its_trajectory_matches_the_python_one():
+@pytest.mark.parametrize("arm,contour", [("ur5", "circle"), ("panda", "zigzag"), ("planar_10r", "epitrochoid")])
+def test_ik_engine_option_reaches_the_study_and_its_trajectory_matches_the_python_one(arm, contour):
     from pdsc.cli import build_parser
     from pdsc.cli.study import config_from_args
     from pdsc.study import prepare
 
-    native = config_from_args(build_parser().parse_args(["study", "--urdf", "ur5", "--ik-engine", "native"]))
-    python = config_from_args(build_parser().parse_args(["study", "--urdf", "ur5"]))
+    native = config_from_args(build_parser().parse_args(["study", "--urdf", arm, "--ik-engine", "native"]))
+    python = config_from_args(build_parser().parse_args(["study", "--urdf", arm]))
     assert (native.ik.engine, python.ik.engine) == ("native", "python")
-    a, b = prepare(native, "circle"), prepare(python, "circle")
+    a, b = prepare(native, contour), prepare(python, contour)
     pa, pb = a.placement.task.placement, b.placement.task.placement
     assert a.placement.scale == b.placement.scale and (pa.origin, pa.rotation) == (pb.origin, pb.rotation)
     # The tool is the start's orientation: equal to the IK's precision, not bit for bit.
     np.testing.assert_allclose(pa.tool, pb.tool, rtol=0, atol=1e-12)
+    # Angles and their derivatives (the compiled node derivatives included), to rounding.
     for x, y in zip(a.trajectory.nodes, b.trajectory.nodes):
         for p, q in zip(x[1:], y[1:]):
-            np.testing.assert_allclose(p, q, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(p, q, rtol=0, atol=1e-11 * max(1.0, np.abs(q).max()))
+    for x, y in zip(a.trajectory.singular_values, b.trajectory.singular_values):
+        np.testing.assert_allclose(x, y, rtol=1e-12)
     with pytest.raises(Exception, match="unknown IK engine 'gpu'"):
         IKOptions(engine="gpu")
 

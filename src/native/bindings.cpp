@@ -190,7 +190,16 @@ NB_MODULE(_native, m) {
         const Eigen::Index solved = k.flow_path(rates_a, rates_m, rates_b, h, poses, theta0, tol, max_iter, damping, out);
         return nb::make_tuple(out, solved);
       }, "rates_a"_a, "rates_m"_a, "rates_b"_a, "h"_a, "poses"_a, "theta0"_a, "tol"_a, "max_iter"_a, "damping"_a,
-         "Minimum-norm flow (RK4, then DLS per node): (angles (N, nv), number of nodes solved).");
+         "Minimum-norm flow (RK4, then DLS per node): (angles (N, nv), number of nodes solved).")
+      .def("node_derivatives", [](TaskKinematics& k, const Eigen::Ref<const RowMatrixXd>& thetas,
+                                  const Eigen::Ref<const RowMatrixXd>& rates,
+                                  const Eigen::Ref<const RowMatrixXd>& accelerations) {
+        Eigen::VectorXd sv(thetas.rows());
+        RowMatrixXd d1(thetas.rows(), k.nv()), d2(thetas.rows(), k.nv());
+        k.node_derivatives(thetas, rates, accelerations, sv, d1, d2);
+        return nb::make_tuple(sv, d1, d2);
+      }, "thetas"_a, "rates"_a, "accelerations"_a,
+         "Per node: (smallest singular value of the task Jacobian, theta', theta''), as JointTrajectory's nodes.");
 
   nb::class_<Probe>(m, "Probe")
       .def(nb::init<const RunSpec&>(), nb::keep_alive<1, 2>())

@@ -1,6 +1,7 @@
 // Forward kinematics, task kinematics and inverse kinematics on Pinocchio's C++ API (see kinematics.hpp).
 #include "kinematics.hpp"
 
+#include <Eigen/Cholesky>
 #include <Eigen/LU>
 #include <Eigen/QR>
 #include <Eigen/SVD>
@@ -147,6 +148,28 @@ struct TaskKinematics::Impl {
     k = cod.solve(v);
   }
 
+  // Task.drift: the task acceleration at zero joint acceleration, Jdot(theta, v) v.
+  void drift(const Eigen::VectorXd& v, Eigen::VectorXd& out) {
+    pinocchio::forwardKinematics(model, data, q, v, zero_a);
+    pinocchio::updateFramePlacements(model, data);
+    const pinocchio::Motion a =
+        pinocchio::getFrameClassicalAcceleration(model, data, frame, pinocchio::LOCAL_WORLD_ALIGNED);
+    full.head<3>() = R.transpose() * a.linear();
+    full.tail<3>() = R.transpose() * a.angular();
+    for (std::size_t r = 0; r < rows.size(); ++r) out[r] = full[rows[r]];
+  }
+
+  // Task.jacobian_rate: dJ/dt along v, in the plane's frame, the task's rows.
+  void jacobian_rate(const Eigen::VectorXd& v, Eigen::MatrixXd& out) {
+    pinocchio::computeJointJacobiansTimeVariation(model, data, q, v);
+    pinocchio::updateFramePlacements(model, data);
+    J6.setZero();
+    pinocchio::getFrameJacobianTimeVariation(model, data, frame, pinocchio::LOCAL_WORLD_ALIGNED, J6);
+    Jp.topRows<3>() = R.transpose() * J6.topRows<3>();
+    Jp.bottomRows<3>() = R.transpose() * J6.bottomRows<3>();
+    for (std::size_t r = 0; r < rows.size(); ++r) out.row(r) = Jp.row(rows[r]);
+  }
+
   void set_sizes() {
     const Eigen::Index dim = static_cast<Eigen::Index>(rows.size()), nv = model.nv;
     e.resize(dim);
@@ -158,7 +181,11 @@ struct TaskKinematics::Impl {
     svd = Eigen::JacobiSVD<Eigen::MatrixXd>(dim, nv);
     cod = Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd>(dim, nv);
     trial.resize(nv);
-    for (auto* v : {&k1, &k2, &k3, &k4, &tmp, &guess}) v->resize(nv);
+    for (auto* v : {&k1, &k2, &k3, &k4, &tmp, &guess, &th, &v1, &v2}) v->resize(nv);
+    zero_a = Eigen::VectorXd::Zero(nv);
+    dJ.resize(dim, nv);
+    rhs.resize(dim);
+    llt = Eigen::LDLT<Eigen::MatrixXd>(dim);
   }
 
   pinocchio::Model model;
@@ -171,7 +198,9 @@ struct TaskKinematics::Impl {
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
   Eigen::Matrix<double, 6, 1> full;
   Eigen::MatrixXd J6, Jp, J, A;
-  Eigen::VectorXd e, e_new, trial, k1, k2, k3, k4, tmp, guess;
+  Eigen::VectorXd e, e_new, trial, k1, k2, k3, k4, tmp, guess, th, v1, v2, zero_a, rhs;
+  Eigen::MatrixXd dJ;
+  Eigen::LDLT<Eigen::MatrixXd> llt;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
   Eigen::JacobiSVD<Eigen::MatrixXd> svd;
   Eigen::CompleteOrthogonalDecomposition<Eigen::MatrixXd> cod;
@@ -227,6 +256,43 @@ Eigen::Index TaskKinematics::dls_path(const Eigen::Ref<const RowMatrixXd>& poses
     out.row(i) = theta.transpose();
   }
   return poses.rows();
+}
+
+void TaskKinematics::node_derivatives(const Eigen::Ref<const RowMatrixXd>& thetas,
+                                      const Eigen::Ref<const RowMatrixXd>& rates,
+                                      const Eigen::Ref<const RowMatrixXd>& accelerations,
+                                      Eigen::Ref<Eigen::VectorXd> sv, Eigen::Ref<RowMatrixXd> d1,
+                                      Eigen::Ref<RowMatrixXd> d2) {
+  Impl& k = *impl_;
+  const Eigen::Index n = thetas.rows(), dim = static_cast<Eigen::Index>(k.rows.size()), nv = k.model.nv;
+  if (k.rows.empty()) throw std::logic_error("set_task first");
+  if (thetas.cols() != nv || rates.rows() != n || rates.cols() != dim || accelerations.rows() != n ||
+      accelerations.cols() != dim || sv.size() != n || d1.rows() != n || d1.cols() != nv || d2.rows() != n ||
+      d2.cols() != nv)
+    throw std::invalid_argument("node_derivatives: thetas (N, nv), rates and accelerations (N, dim), sv (N,), "
+                                "d1 and d2 (N, nv)");
+  const bool redundant = dim < nv;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    k.th = thetas.row(i).transpose();
+    k.jacobian(k.th, k.J);  // leaves k.q at theta
+    k.svd.compute(k.J);
+    sv[i] = k.svd.singularValues().minCoeff();
+    k.cod.compute(k.J);
+    k.v1 = k.cod.solve(rates.row(i).transpose());
+    k.drift(k.v1, k.rhs);
+    k.rhs = accelerations.row(i).transpose() - k.rhs;
+    k.v2 = k.cod.solve(k.rhs);
+    if (redundant) {
+      // d/du (J^+ v) = J^+ (v' - Jdot theta') + (I - J^+ J) Jdot^T (J J^T)^-1 v.
+      k.jacobian_rate(k.v1, k.dJ);
+      k.A.noalias() = k.J * k.J.transpose();
+      k.llt.compute(k.A);
+      k.tmp = k.dJ.transpose() * k.llt.solve(rates.row(i).transpose());
+      k.v2 += k.tmp - k.cod.solve(k.J * k.tmp);
+    }
+    d1.row(i) = k.v1.transpose();
+    d2.row(i) = k.v2.transpose();
+  }
 }
 
 Eigen::Index TaskKinematics::flow_path(const Eigen::Ref<const RowMatrixXd>& rates_a,

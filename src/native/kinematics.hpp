@@ -64,6 +64,15 @@ class TaskKinematics {
                          const Eigen::Ref<const RowMatrixXd>& poses, const Eigen::Ref<const Eigen::VectorXd>& theta0,
                          double tol, int max_iter, double damping, Eigen::Ref<RowMatrixXd> out);
 
+  // JointTrajectory's node derivatives: at joint angles thetas (N, nv) with the task's
+  // rates and accelerations (N, dim), the smallest singular value of the task Jacobian,
+  // theta' = J^+ v and theta'' = J^+ (a - Jdot theta'), plus for a redundant arm the
+  // minimum-norm flow's null-space term (I - J^+ J) Jdot^T (J J^T)^-1 v. Fills sv (N),
+  // d1, d2 (N, nv).
+  void node_derivatives(const Eigen::Ref<const RowMatrixXd>& thetas, const Eigen::Ref<const RowMatrixXd>& rates,
+                        const Eigen::Ref<const RowMatrixXd>& accelerations, Eigen::Ref<Eigen::VectorXd> sv,
+                        Eigen::Ref<RowMatrixXd> d1, Eigen::Ref<RowMatrixXd> d2);
+
   Eigen::Index nv() const;
 
  private:
