@@ -120,7 +120,8 @@ def _interp_rows(t_new, t, arr):
     return np.stack([np.interp(t_new, t, arr[:, j]) for j in range(arr.shape[1])], axis=1)
 
 
-def compute_metrics(result, trajectory, task, reference=None, sync_over="all", pd_sampling="master") -> RunMetrics:
+def compute_metrics(result, trajectory, task, reference=None, sync_over="all", pd_sampling="master",
+                    nearest=True) -> RunMetrics:
     """Error measures of a :class:`~pdsc.simulation.SimulationResult`.
 
     Parameters
@@ -137,6 +138,9 @@ def compute_metrics(result, trajectory, task, reference=None, sync_over="all", p
         the position-domain controllers: the slaves, on e_s(q_m)).
     pd_sampling : {"master", "time"}
         See the module docstring; used only with a reference.
+    nearest : bool
+        Keep the contour's nearest points (``ee_nearest``, for the path figures);
+        False skips them (a sweep keeps only the statistics).
     """
     robot = trajectory.robot
     t = result.t
@@ -149,11 +153,11 @@ def compute_metrics(result, trajectory, task, reference=None, sync_over="all", p
         sampling = "master"
     elif pd_sampling not in ("master", "time"):
         raise ValueError(f"pd_sampling must be 'master' or 'time', got {pd_sampling!r}")
-    theta_d = trajectory.sample(t)[0]
+    theta_d = trajectory.angles(t)
     e = theta_d - theta
     nv = robot.nv
     ee = task.placement.to_plane(ee_positions(robot, theta))
-    distance, nearest = trajectory.contour.nearest_points(ee)
+    distance, nearest = trajectory.contour.nearest_points(ee, points_too=nearest)
     contour_err = ErrorSeries("contour_error", distance[:, None], (None,))
     tracking = ErrorSeries("tracking_error", e, tuple(range(1, nv + 1)))
     slave = None

@@ -452,7 +452,7 @@ def execute(params: RunParams) -> dict:
         if len(sim.t) > 1:
             pd = params.controller in POSITION_DOMAIN
             metrics = compute_metrics(sim, trajectory, trajectory.task, reference if pd else None,
-                                      controller.sync_over, params.pd_sampling)
+                                      controller.sync_over, params.pd_sampling, nearest=False)
             rows = [[q, None if j == "" else int(j), mean, sd, mx] for _, _, q, j, mean, sd, mx in metrics.rows()]
     except Exception as exc:  # a failing run is a result of the sweep, not its end
         status = "error"

@@ -20,6 +20,7 @@ run that kills its worker :data:`MAX_DEATHS` times alone is stored as
 from __future__ import annotations
 
 import collections
+import gc
 import math
 import multiprocessing
 import os
@@ -97,6 +98,19 @@ def _pool(workers, state, context):
                                initargs=(state, os.getpid()))
 
 
+def _start(pool):
+    """Fork the pool's workers now (they start at the first task) with the collector's
+    objects frozen: a forked worker's collections then leave the pages it shares with
+    the driver unwritten (copy on write), as Python's ``gc.freeze`` documents."""
+    gc.freeze()
+    try:
+        pool.submit(int).result()
+    except BrokenProcessPool:
+        pass  # workers that die at start: the first chunk sent out says so
+    finally:
+        gc.unfreeze()
+
+
 def _stop(pool):
     """Stop the pool now (an interrupt): cancel what is queued and end the workers running chunks."""
     # concurrent.futures has no public way to end running workers before Python 3.14
@@ -111,7 +125,7 @@ def _stop(pool):
 
 def _drain(pool, state, batches, stored, task, window):
     """Send out ``batches`` (a deque of ``[(index, params), ...]``), at most ``window`` at a time,
-    storing each as it returns; the batches that were out when the pool broke ([] if none did)."""
+    storing each as it returns; None, or when the pool broke, the batches that were out."""
     in_flight = {}
     while batches or in_flight:
         while batches and len(in_flight) < window:
@@ -136,7 +150,7 @@ def _drain(pool, state, batches, stored, task, window):
                 raise exc
         if broken:
             return list(in_flight.values())
-    return []
+    return None
 
 
 def run_local(todo, stored, task, *, workers, chunk_size=None, max_in_flight=None, start_method=None):
@@ -161,16 +175,17 @@ def run_local(todo, stored, task, *, workers, chunk_size=None, max_in_flight=Non
         batches = collections.deque([[suspects.popleft()]]) if alone else queue
         pool = _pool(workers, state, context)
         try:
+            _start(pool)
             unfinished = _drain(pool, state, batches, stored, task, 1 if alone else window)
         except BaseException:
             _stop(pool)
             raise
         # After a break: once the workers are gone, the runs' states are final.
         pool.shutdown(wait=True)
-        if alone:
-            suspects.extendleft(item for batch in reversed(batches) for item in reversed(batch))
-        if not unfinished and not (alone and batches):
+        if unfinished is None:
             continue
+        if alone:  # a suspect not sent out (the pool broke first) waits for the next pool
+            suspects.extendleft(item for batch in reversed(batches) for item in reversed(batch))
         running = [(i, p) for batch in unfinished for i, p in batch if state[i] == STARTED]
         # The runs that had not started (or had finished, unreported) go out again as they were.
         again = [[(i, p) for i, p in batch if state[i] != STARTED] for batch in unfinished]

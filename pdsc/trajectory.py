@@ -254,6 +254,20 @@ class JointTrajectory:
             self._sampled = {**dict(list(self._sampled.items())[1 - _SAMPLED_GRIDS:]), key: found}
         return tuple(a.copy() for a in found)
 
+    def angles(self, t):
+        """Desired joint angles (N, nv) at times ``t`` (N,): :meth:`sample`'s first, without the rates."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        found = self._sampled.get(t.tobytes())
+        if found is not None:
+            return found[0].copy()
+        k, u, _, _ = self.contour.locate(t)
+        th = np.empty((len(t), self.robot.nv))
+        for i, sp in enumerate(self.splines):
+            sel = k == i
+            if sel.any():
+                th[sel] = sp(u[sel])
+        return th
+
     def _sample(self, t):
         k, u, ud, udd = self.contour.locate(t)
         th = np.empty((len(t), self.robot.nv))

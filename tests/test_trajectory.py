@@ -170,6 +170,19 @@ def test_sampled_desired_motion_is_remembered_per_time_grid_and_handed_out_as_co
     np.testing.assert_allclose(traj.sample(0.7)[0][0], traj.at(0.7)[0], rtol=1e-14)
 
 
+def test_angles_are_the_sampled_angles_to_the_bit_remembered_or_not(zigzag):
+    traj, _ = zigzag
+    t = np.sort(np.random.default_rng(5).uniform(-0.1, traj.duration + 0.1, 777))  # beyond both ends too
+    fresh = traj.angles(t)
+    want = traj._sample(t)[0]
+    np.testing.assert_array_equal(fresh, want)
+    traj.sample(t)
+    kept = traj.angles(t)
+    np.testing.assert_array_equal(kept, want)
+    kept[:] = np.nan  # a copy: the remembered grid is not changed
+    np.testing.assert_array_equal(traj.angles(t), want)
+
+
 def test_quintic_hermite_bad_input():
     y = np.zeros((3, 1))
     # A repeated node (a corner) is not one interpolant: position-domain references keep a piece per side.

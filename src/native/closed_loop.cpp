@@ -14,10 +14,18 @@
 namespace pdsc {
 
 namespace {
-pinocchio::Model load(const std::string& text) {
-  pinocchio::Model m;
-  m.loadFromString(text);
-  return m;
+// The runs of a sweep come many on one plant: the model last parsed is kept (per thread)
+// with its text, and a run on the same text copies it instead of parsing it again.
+const pinocchio::Model& load(const std::string& text) {
+  thread_local std::string last_text;
+  thread_local pinocchio::Model last;
+  if (text != last_text) {
+    pinocchio::Model m;
+    m.loadFromString(text);
+    last = std::move(m);
+    last_text = text;
+  }
+  return last;
 }
 }  // namespace
 
