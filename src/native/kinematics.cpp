@@ -19,8 +19,10 @@
 
 namespace pdsc {
 
-struct FramePositions::Impl {
-  Impl(const std::string& text, std::size_t f) {
+namespace {
+// One frame of a model loaded from its serialization (the model Python built).
+struct FrameModel {
+  FrameModel(const std::string& text, std::size_t f) {
     model.loadFromString(text);
     if (f >= model.frames.size()) throw std::invalid_argument("frame index out of range of the model's frames");
     data = pinocchio::Data(model);
@@ -33,6 +35,11 @@ struct FramePositions::Impl {
   pinocchio::Data data;
   pinocchio::FrameIndex frame = 0;
   Eigen::VectorXd q0, q;
+};
+}  // namespace
+
+struct FramePositions::Impl : FrameModel {
+  using FrameModel::FrameModel;
 };
 
 FramePositions::FramePositions(const std::string& model, std::size_t frame)
@@ -54,21 +61,9 @@ RowMatrixXd FramePositions::operator()(const Eigen::Ref<const RowMatrixXd>& thet
   return out;
 }
 
-}  // namespace pdsc
-
 // ---------------------------------------------------------------- task kinematics and IK
-namespace pdsc {
-
-struct TaskKinematics::Impl {
-  Impl(const std::string& text, std::size_t f) {
-    model.loadFromString(text);
-    if (f >= model.frames.size()) throw std::invalid_argument("frame index out of range of the model's frames");
-    data = pinocchio::Data(model);
-    frame = f;
-    q0 = pinocchio::neutral(model);
-    q.resize(model.nq);
-    J6 = Eigen::MatrixXd::Zero(6, model.nv);
-  }
+struct TaskKinematics::Impl : FrameModel {
+  Impl(const std::string& text, std::size_t f) : FrameModel(text, f) { J6 = Eigen::MatrixXd::Zero(6, model.nv); }
 
   void configure(const Eigen::Ref<const Eigen::VectorXd>& theta) {
     if (theta.size() != model.nv) throw std::invalid_argument("joint angles have the wrong size");
@@ -188,10 +183,6 @@ struct TaskKinematics::Impl {
     llt = Eigen::LDLT<Eigen::MatrixXd>(dim);
   }
 
-  pinocchio::Model model;
-  pinocchio::Data data;
-  pinocchio::FrameIndex frame = 0;
-  Eigen::VectorXd q0, q;
   std::vector<int> rows;
   bool planar = false, need_angles = false;
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity(), tool = Eigen::Matrix3d::Identity();
