@@ -28,8 +28,8 @@ worker before its first run), runs per minute, and the CPU time the sweep took
 average is printed beside: on a machine that other work keeps busy, the wall
 time of 2 workers says little, and the CPU per run says what 2 free cores give.
 
-Last, where one run's CPU time goes (serially, the arm and trajectory already
-prepared), stage by stage of :func:`pdsc.sweep.execute`.
+Last, where one run's CPU time goes (serially, in the order a sweep runs them,
+the arm and trajectory already prepared), stage by stage of :func:`pdsc.sweep.execute`.
 """
 
 import argparse
@@ -108,14 +108,15 @@ def breakdown(spec, repeat):
                 stages[label] += time.thread_time() - t0
         return wrapper
 
-    for params in spec.runs:
+    runs = sweep.in_cache_order(list(spec.runs))  # the order run_sweep runs them in
+    for params in runs:
         sweep.execute(params)
     try:
         for mod, name, label in patched:
             setattr(mod, name, timed(getattr(mod, name), label))
         t0 = time.thread_time()
         for _ in range(repeat):
-            records = [sweep.execute(params) for params in spec.runs]
+            records = [sweep.execute(params) for params in runs]
         total = time.thread_time() - t0
     finally:
         for mod, name, fn in originals:

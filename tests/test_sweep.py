@@ -402,6 +402,17 @@ def test_cli_sweep_serial_resume_and_params(tmp_path, capsys):
     assert "sweep spec not found" in capsys.readouterr().err
 
 
+def test_cli_sweep_on_local_workers_shows_progress_and_gives_the_serial_table(tmp_path, capsys, spec, serial):
+    import yaml
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(SPEC))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "2", "--no-figures"]) == 0
+    captured = capsys.readouterr()
+    assert "8 runs varying controller, payload_mass, on 2 local worker process(es)" in captured.out
+    assert "8/8" in captured.err and "8 run(s) executed" in captured.out
+    pd.testing.assert_frame_equal(stable(results_frame(spec, ResultStore(tmp_path / "out"))), stable(serial.frame))
+
+
 @pytest.mark.parametrize("where", [["--serial"], ["--workers", "2"]])
 def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path, where):
     import psutil
