@@ -29,7 +29,7 @@ average is printed beside: on a machine that other work keeps busy, the wall
 time of 2 workers says little, and the CPU per run says what 2 free cores give.
 
 Last, where one run's CPU time goes (serially, in the order a sweep runs them,
-the arm and trajectory already prepared), stage by stage of :func:`pdsc.sweep.execute`.
+the arm and trajectory already prepared), stage by stage of :func:`pdsc.sweep_run.execute`.
 """
 
 import argparse
@@ -43,7 +43,7 @@ import numpy as np
 import psutil
 
 import pdsc.native
-import pdsc.sweep as sweep
+import pdsc.sweep_run as sweep
 from pdsc.sweep import ResultStore, SweepSpec, run_sweep
 from pdsc.sweep_dask import local_cluster
 
