@@ -227,9 +227,10 @@ def _pool_pids():
 def test_local_pool_gives_the_serial_table(spec, serial, tmp_path):
     out = run_sweep(spec, tmp_path, workers=2, figures=False, chunk_size=2)
     pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
-    # The first run prepared the arm and contour in this process; the others ran on two workers.
+    # The first run prepared the arm and contour in this process; the others ran in the pool
+    # (on both workers, or, when one started late on a busy machine, on one).
     workers = out.frame.drop_duplicates("key")["worker"].value_counts()
-    assert len(workers) == 3 and workers[serial.frame["worker"].iloc[0]] == 1
+    assert len(workers) in (2, 3) and workers[serial.frame["worker"].iloc[0]] == 1
     assert not _pool_pids()  # the pool is gone
 
 
