@@ -12,6 +12,7 @@ tables, metadata, figures and time series (see ``pdsc study --help``).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import csv
 import json
@@ -393,6 +394,14 @@ def _worker_init():
     # pool of its own on matrices of a few joints, only oversubscribe the cores.
     from threadpoolctl import threadpool_limits
     threadpool_limits(limits=1)
+    # A forked worker may draw figures with what this process built. matplotlib empties its
+    # cache of fonts in a forked child: a FreeType face reads its file through a descriptor
+    # whose offset parent and child would move under each other (glyphs then fail to load,
+    # "invalid outline"). The math text it has laid out (log-axis tick labels) holds such
+    # faces too: emptied here as well.
+    mathtext = sys.modules.get("matplotlib.mathtext")
+    if mathtext is not None:
+        mathtext.MathTextParser._parse_cached.cache_clear()
 
 
 def _prepare_worker(args):
@@ -441,6 +450,12 @@ def worker_pool(jobs: int, start_method: str | None = None) -> ProcessPoolExecut
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     context = multiprocessing.get_context(start_method or START_METHOD)
+    if context.get_start_method() == "fork":
+        # What every worker would import on its first runs (SciPy's KD-tree for the distance to
+        # a trochoid, 0.34 s, and the stability section), imported once, here, instead.
+        import scipy.spatial  # noqa: F401
+
+        from . import stability  # noqa: F401
     return ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
 
 
@@ -559,50 +574,8 @@ def _run_study(config, progress, observers_for, stability, figures_dir, robot, e
         return [i for i, (c, _) in enumerate(pairs) if c != contour]
 
     if config.jobs > 1 and observers_for is None and len(pairs) > 1:
-        results = [None] * len(pairs)
-        live = list(range(len(pairs)))
-        done = 0
-        with (worker_pool(config.jobs) if executor is None else contextlib.nullcontext(executor)) as pool:
-            # The contours are placed and prepared in the workers too (a placement search takes
-            # seconds on a spatial arm); each contour's runs go out, longest first, as soon as it
-            # is ready, and its figures as soon as its runs are done.
-            pending = {pool.submit(_prepare_worker, (config, c, robot)): ("prepared", c) for c in config.contours}
-            if figures_dir is not None:
-                from .plotting import warm_up
-                warm_up(robot.nv)
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    kind, key = pending.pop(future)
-                    try:
-                        value = future.result()
-                    except BaseException:
-                        # Fail as the serial study does, without running what is still queued.
-                        for queued in pending:
-                            queued.cancel()
-                        raise
-                    if kind == "prepared" and isinstance(value, PlacementError):
-                        live = [i for i in skip(key, value) if i in live]
-                    elif kind == "prepared":
-                        runs = sorted((i for i, (c, _) in enumerate(pairs) if c == key),
-                                      key=lambda i: -_cost_estimate(value, pairs[i][1]))
-                        pending.update({pool.submit(_worker, (config, key, pairs[i][1], value, stability, (), runs_dir)):
-                                        ("run", i)
-                                        for i in runs})
-                    elif kind == "run":
-                        results[key] = value
-                        done += 1
-                        if progress:
-                            progress(done, len(live), value)
-                        cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
-                        if figures_dir is not None and all(cases):
-                            # Drawn here while the workers run on: one process's figures are
-                            # reused from contour to contour (FigureCache), and the workers
-                            # need not import matplotlib and build their own.
-                            contour_figures(config, [c for c in cases if c.metrics is not None], figures_dir, writer)
-        # In the contours' order, as serially, not in the order the placements finished.
-        names = [c if isinstance(c, str) else c.name for c in config.contours]
-        return StudyResults([results[i] for i in live], {n: skipped[n] for n in names if n in skipped})
+        return _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figures_dir, executor,
+                             runs_dir, writer)
     prepared = {}
     for c in config.contours:
         value = _prepare_or_skip(config, c, robot)
@@ -621,6 +594,73 @@ def _run_study(config, progress, observers_for, stability, figures_dir, robot, e
             contour_figures(config, [r for r in results if r.contour == case.contour and r.metrics is not None],
                             figures_dir, writer)
     return results
+
+
+def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figures_dir, executor, runs_dir,
+                  writer):
+    """:func:`run_study` on worker processes: see its Notes."""
+    results = [None] * len(pairs)
+    live = list(range(len(pairs)))
+    done = 0
+    # Each contour's figures are drawn, once its runs are done, by this process or, when this
+    # one is drawing another contour's, by an idle worker: the figures are the larger part of
+    # the study's work on the paper's arm, and one process drawing them all was its critical
+    # path. The workers draw them as fast as this process does: the figures are built and
+    # drawn once here, before the pool forks (pdsc.plotting.warm_up), and every worker
+    # inherits them. With an executor of the caller's (forked before), this process draws all.
+    figures_anywhere = figures_dir is not None and executor is None and START_METHOD == "fork"
+    if figures_anywhere:
+        from .plotting import warm_up
+        warm_up(robot.nv)
+    ready = collections.deque()  # contours whose runs are done and figures not drawn
+    with (worker_pool(config.jobs) if executor is None else contextlib.nullcontext(executor)) as pool:
+        # The contours are placed and prepared in the workers too (a placement search takes
+        # seconds on a spatial arm); each contour's runs go out, longest first, as soon as it
+        # is ready.
+        pending = {pool.submit(_prepare_worker, (config, c, robot)): ("prepared", c) for c in config.contours}
+        while pending or ready:
+            if ready:
+                mine = ready.popleft()
+                while figures_anywhere and ready and len(pending) < config.jobs:
+                    pending[pool.submit(_figures_worker, (config, ready.popleft(), figures_dir))] = ("figures", None)
+                contour_figures(config, mine, figures_dir, writer)
+                continue
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                kind, key = pending.pop(future)
+                try:
+                    value = future.result()
+                except BaseException:
+                    # Fail as the serial study does, without running what is still queued.
+                    for queued in pending:
+                        queued.cancel()
+                    raise
+                if kind == "prepared" and isinstance(value, PlacementError):
+                    live = [i for i in skip(key, value) if i in live]
+                elif kind == "prepared":
+                    runs = sorted((i for i, (c, _) in enumerate(pairs) if c == key),
+                                  key=lambda i: -_cost_estimate(value, pairs[i][1]))
+                    pending.update({pool.submit(_worker, (config, key, pairs[i][1], value, stability, (), runs_dir)):
+                                    ("run", i)
+                                    for i in runs})
+                elif kind == "run":
+                    results[key] = value
+                    done += 1
+                    if progress:
+                        progress(done, len(live), value)
+                    cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
+                    if figures_dir is not None and all(cases):
+                        ready.append([c for c in cases if c.metrics is not None])
+    # In the contours' order, as serially, not in the order the placements finished.
+    names = [c if isinstance(c, str) else c.name for c in config.contours]
+    return StudyResults([results[i] for i in live], {n: skipped[n] for n in names if n in skipped})
+
+
+def _figures_worker(args):
+    from .plotting import PngWriter
+    config, cases, figures_dir = args
+    with PngWriter() as writer:
+        return contour_figures(config, cases, figures_dir, writer)
 
 
 # ------------------------------------------------------------------------ outputs

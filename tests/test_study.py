@@ -5,6 +5,7 @@ import json
 import re
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -283,3 +284,26 @@ def test_reading_flags_reach_the_config():
     assert isinstance(config_from_args(build_parser().parse_args(["study", "--no-friction"])).friction, NoFriction)
     d = config_from_args(build_parser().parse_args(["study"]))
     assert d == StudyConfig(jobs=2)
+
+
+def test_figures_drawn_by_a_worker_are_those_drawn_here(tmp_path):
+    """The parallel study hands a contour's figures to an idle worker (forked after the figures
+    were built here): its PNGs are byte for byte those this process draws, and a whole parallel
+    study writes the serial one's figures."""
+    from pdsc import study as S
+    from pdsc.plotting import warm_up
+
+    config = StudyConfig(contours=("zigzag", "circle", "diamond"), controllers=("PSC", "PDSC"), t_end=0.3, jobs=1)
+    serial = run_study(config, figures_dir=tmp_path / "serial")
+    cases = [c for c in serial if c.contour == "circle"]
+    warm_up(serial[0].simulation.theta.shape[1])
+    with S.worker_pool(1) as pool:
+        written = pool.submit(S._figures_worker, (config, cases, tmp_path / "worker")).result()
+    assert sorted(p.name for p in written) == sorted(p.name for p in (tmp_path / "serial").glob("circle_*.png"))
+    for p in written:
+        assert p.read_bytes() == (tmp_path / "serial" / p.name).read_bytes(), p.name
+    run_study(replace(config, jobs=2), figures_dir=tmp_path / "parallel")
+    names = sorted(p.name for p in (tmp_path / "serial").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "parallel").iterdir()) and len(names) == 3 * 5
+    for name in names:
+        assert (tmp_path / "parallel" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
