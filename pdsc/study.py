@@ -530,7 +530,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         :func:`write_outputs`).
     figures_dir : path, optional
         Draw each contour's figures (:func:`contour_figures`) into this folder as
-        soon as its runs are done (in this process, while the workers run on); then
+        soon as its runs are done (here, or with workers by an idle one); then
         pass ``figures=False`` to :func:`write_outputs`.
     runs_dir : path, optional
         Write each run's log (:func:`save_run`) into this folder as soon as it is done,
