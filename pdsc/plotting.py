@@ -159,8 +159,9 @@ def warm_up(n_joints, cache=None):
     :data:`CACHE`).
 
     The first figure a process draws costs several later ones (matplotlib's import, the
-    fonts, the text and tick machinery): a parallel study calls this while its workers
-    place the contours, so that the first contour's figures cost what the others do.
+    fonts, the text and tick machinery): a parallel study calls this before its pool forks,
+    so that every worker inherits the figures and can draw a contour's as fast as the
+    parent does.
     """
     from .stability.run import plot_axes
     cache = CACHE if cache is None else cache
