@@ -419,7 +419,11 @@ def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path, where):
     import psutil
     import yaml
     path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump(SPEC))
+    # Enough runs that the sweep is still running, its pool up, when the test kills it: with
+    # SPEC's 8 runs of a few ms each, the pool had sometimes finished and begun to shut down
+    # between two looks at the run files (one worker left, about one run in twenty).
+    path.write_text(yaml.safe_dump({**SPEC, "grid": {**SPEC["grid"], "payload_mass": [0.1 * i for i in range(16)]}}))
+    n = len(CONTROLLERS) * 16
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "pdsc", "sweep", str(path), "--out", str(out), *where,
                              "--no-figures"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -435,12 +439,12 @@ def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path, where):
     gone, alive = psutil.wait_procs(workers, timeout=30)
     assert not alive
     before = {p.name: p.read_bytes() for p in runs.glob("*.json")}
-    assert 2 <= len(before) < 8
+    assert 2 <= len(before) < n
     store = ResultStore(out)
     logged = len(store.executions())
     spec = SweepSpec.from_file(path)
     result = run_sweep(spec, out, serial=True, resume=True, figures=False)
-    assert result.n_executed == 8 - len(before)
+    assert result.n_executed == n - len(before)
     assert all((runs / name).read_bytes() == data for name, data in before.items())
     resumed = [e["key"] for e in store.executions()[logged:]]
     assert sorted(resumed) == sorted({r.key for r in spec.runs} - {Path(n).stem for n in before})
