@@ -371,10 +371,8 @@ class _Runner:
         if self.pool is not None:
             # Trials still running are stopped, not awaited: they stay RUNNING in the
             # storage and are evaluated again, with their parameters, on resume.
-            processes = list((self.pool._processes or {}).values())
-            self.pool.shutdown(wait=False, cancel_futures=True)
-            for proc in processes:
-                proc.terminate()
+            from .sweep_local import stop_pool
+            stop_pool(self.pool, join_timeout=None)
         if self.client is not None:
             self.client.close()
 

@@ -111,16 +111,18 @@ def _start(pool):
         gc.unfreeze()
 
 
-def _stop(pool):
-    """Stop the pool now (an interrupt): cancel what is queued and end the workers running chunks."""
+def stop_pool(pool, join_timeout=5.0):
+    """Stop a ProcessPoolExecutor now (an interrupt): cancel what is queued and end the workers
+    running tasks; wait up to ``join_timeout`` s for each to exit (None: not at all)."""
     # concurrent.futures has no public way to end running workers before Python 3.14
     # (terminate_workers); waiting would take up to a chunk of runs.
     processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for p in processes:
         p.terminate()
-    for p in processes:
-        p.join(5.0)
+    if join_timeout is not None:
+        for p in processes:
+            p.join(join_timeout)
 
 
 def _drain(pool, state, batches, stored, task, window):
@@ -178,7 +180,7 @@ def run_local(todo, stored, task, *, workers, chunk_size=None, max_in_flight=Non
             _start(pool)
             unfinished = _drain(pool, state, batches, stored, task, 1 if alone else window)
         except BaseException:
-            _stop(pool)
+            stop_pool(pool)
             raise
         # After a break: once the workers are gone, the runs' states are final.
         pool.shutdown(wait=True)
