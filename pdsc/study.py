@@ -622,7 +622,9 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
             if ready:
                 mine = ready.popleft()
                 while figures_anywhere and ready and len(pending) < config.jobs:
-                    pending[pool.submit(_figures_worker, (config, ready.popleft(), figures_dir))] = ("figures", None)
+                    # What the figures read, without the 1 kHz log and the placement, to pickle little.
+                    cases = [replace(c, simulation=None, placement=None) for c in ready.popleft()]
+                    pending[pool.submit(_figures_worker, (config, cases, figures_dir))] = ("figures", None)
                 contour_figures(config, mine, figures_dir, writer)
                 continue
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
