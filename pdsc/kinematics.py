@@ -436,9 +436,9 @@ _SOLVERS = threading.local()
 def _task_solver(robot, task, engine):
     """The compiled task kinematics of ``robot`` set to ``task`` for the ``"native"`` engine, None for ``"python"``.
 
-    One per model and thread (it holds the task it was set to). Kept while the model
-    object lives on and its kinematics are unchanged (the end effector's position at
-    a probe configuration is compared, so a model edited in place gets a new one).
+    One per model and thread (it holds the task it was set to), keyed by the model's
+    serialization (:func:`model_text`, as the compiled end-effector positions are): a
+    model edited in place gets a new one.
     """
     if engine == "python":
         return None
@@ -449,25 +449,13 @@ def _task_solver(robot, task, engine):
     cache = getattr(_SOLVERS, "cache", None)
     if cache is None:
         cache = _SOLVERS.cache = {}
-    model = robot.model
-    hit = cache.get(id(model))
-    if hit is not None and hit[0] is model and hit[1] == robot.ee_frame_id:
-        _, frame, data, probe, where, solver = hit
-        pin.framesForwardKinematics(model, data, probe)
-        if not np.array_equal(data.oMf[frame].translation, where):
-            hit = None
-    else:
-        hit = None
-    if hit is None:
-        data = model.createData()
-        probe = pin.integrate(model, pin.neutral(model), np.linspace(0.3, 1.1, model.nv))
-        pin.framesForwardKinematics(model, data, probe)
-        solver = _native.TaskKinematics(model.saveToString(), robot.ee_frame_id)
+    key = (model_text(robot.model), robot.ee_frame_id)
+    solver = cache.get(key)
+    if solver is None:
+        solver = _native.TaskKinematics(*key)
         if len(cache) >= 8:
             cache.pop(next(iter(cache)))
-        # The model is held, so its id is not reused while the entry lives.
-        cache[id(model)] = (model, robot.ee_frame_id, data, probe, data.oMf[robot.ee_frame_id].translation.copy(),
-                            solver)
+        cache[key] = solver
     P = task.placement
     solver.set_task(task._rows(), task.kind == "planar", P.R, P._origin, P._tool)
     return solver
