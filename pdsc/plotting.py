@@ -159,15 +159,34 @@ def warm_up(n_joints, cache=None):
     :data:`CACHE`).
 
     The first figure a process draws costs several later ones (matplotlib's import, the
-    fonts, the text and tick machinery): a parallel study calls this before its pool forks,
-    so that every worker inherits the figures and can draw a contour's as fast as the
-    parent does.
+    fonts, the text and tick machinery): a parallel study does this before it forks the
+    workers that draw figures, so that they inherit the figures and draw a contour's as
+    fast as the parent does.
     """
+    for _ in iter_warm_up(n_joints, cache):
+        pass
+
+
+def iter_warm_up(n_joints, cache=None):
+    """:func:`warm_up` in steps: yields after matplotlib's import and after each figure
+    (the caller may do other work between two steps)."""
+    import matplotlib.backends.backend_agg  # noqa: F401  (most of the first step)
+    yield
     from .stability.run import plot_axes
     cache = CACHE if cache is None else cache
     for key, make in ((("errors", n_joints), lambda: _error_axes(n_joints)), (("errors", 1), lambda: _error_axes(1)),
                       ("path", _path_axes), ("stability", lambda: plot_axes(False))):
-        cache.figure(key, make).canvas.draw()
+        fig = cache.figure(key, make)
+        if key == "stability":
+            # Its first two subplots are drawn on log scales (RunStability.plot): their tick
+            # labels are math text, whose parser matplotlib builds on the first one (0.1 s).
+            for ax in fig.axes[:2]:
+                ax.set_yscale("log")
+                ax.set_ylim(1e-9, 1e3)
+        fig.canvas.draw()
+        for ax in fig.axes:
+            ax.set_autoscaley_on(True)  # set_ylim turned it off
+        yield
 
 
 def _error_joints(cases, quantity):
@@ -248,25 +267,36 @@ def path_figure(cases, contour, amplification=MAGNIFICATION, ax=None):
     return fig
 
 
+#: The figures :func:`study_figures` draws for each contour (``<contour>_<kind>.png``).
+STUDY_FIGURES = ("tracking", "sync", "contour_error", "path")
+
+_ERROR_FIGURES = {"tracking": ("tracking_error", "joint tracking errors"),
+                  "sync": ("sync_error", "synchronization errors"),
+                  "contour_error": ("contour_error", "contour error")}
+
+
 def study_figures(results, config, out_dir, writer=None):
     """Write the figures of every contour of a study to ``out_dir``; returns the paths.
 
     ``writer``: a :class:`PngWriter` to write them through (see :func:`save_png`)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     written = []
     for name in dict.fromkeys(c.contour for c in results):
         cases = [c for c in results if c.contour == name and c.metrics is not None]
-        if not cases:
-            continue
-        for kind, quantity, title in (("tracking", "tracking_error", "joint tracking errors"),
-                                      ("sync", "sync_error", "synchronization errors"),
-                                      ("contour_error", "contour_error", "contour error")):
-            rows = len(_error_joints(cases, quantity))
-            fig = CACHE.figure(("errors", rows), lambda: _error_axes(rows))
-            written.append(save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / f"{name}_{kind}.png",
-                                    writer))
-        fig = CACHE.figure("path", _path_axes)
-        written.append(save_png(path_figure(cases, cases[0].geometry, ax=fig.axes[0]), out / f"{name}_path.png", writer))
+        if cases:
+            written.extend(study_figure(cases, kind, out_dir, writer) for kind in STUDY_FIGURES)
     return written
 
+
+def study_figure(cases, kind, out_dir, writer=None):
+    """One of the :data:`STUDY_FIGURES` of one contour's runs ``cases``, written to
+    ``out_dir/<contour>_<kind>.png``; returns the path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    name = cases[0].contour
+    if kind == "path":
+        fig = CACHE.figure("path", _path_axes)
+        return save_png(path_figure(cases, cases[0].geometry, ax=fig.axes[0]), out / f"{name}_path.png", writer)
+    quantity, title = _ERROR_FIGURES[kind]
+    rows = len(_error_joints(cases, quantity))
+    fig = CACHE.figure(("errors", rows), lambda: _error_axes(rows))
+    return save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / f"{name}_{kind}.png", writer)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import csv
+import gc
 import json
 import multiprocessing
 import os
@@ -413,16 +414,25 @@ def _worker(args):
 
 
 def contour_figures(config: StudyConfig, cases, figures_dir, writer=None) -> list:
-    """The figures of one contour's runs: :func:`pdsc.plotting.study_figures` and the
-    stability figure of its PDSC run (when analysed); returns the paths written.
+    """The figures of one contour's runs: the stability figure of its PDSC run (when
+    analysed) and :func:`pdsc.plotting.study_figures`; returns the paths written.
 
     ``writer``: a :class:`pdsc.plotting.PngWriter` to write them through."""
-    from .plotting import study_figures
-    written = study_figures(cases, config, figures_dir, writer)
-    for case in cases:
-        if case.stability is not None:
-            written.append(_stability_figure(case, figures_dir, writer))
-    return written
+    return [_draw_figure(cs, kind, figures_dir, writer) for cs, kind in _figure_jobs(cases)]
+
+
+def _figure_jobs(cases):
+    # One (cases, kind) per figure of one contour's runs, the costliest first: a parallel
+    # study hands them out one by one.
+    from .plotting import STUDY_FIGURES
+    return [([c], "stability") for c in cases if c.stability is not None] + [(cases, k) for k in STUDY_FIGURES]
+
+
+def _draw_figure(cases, kind, figures_dir, writer=None):
+    if kind == "stability":
+        return _stability_figure(cases[0], figures_dir, writer)
+    from .plotting import study_figure
+    return study_figure(cases, kind, figures_dir, writer)
 
 
 def _stability_figure(case, figures_dir, writer=None):
@@ -602,67 +612,127 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
     results = [None] * len(pairs)
     live = list(range(len(pairs)))
     done = 0
-    # Each contour's figures are drawn, once its runs are done, by this process or, when this
-    # one is drawing another contour's, by an idle worker: the figures are the larger part of
-    # the study's work on the paper's arm, and one process drawing them all was its critical
-    # path. The workers draw them as fast as this process does: the figures are built and
-    # drawn once here, before the pool forks (pdsc.plotting.warm_up), and every worker
-    # inherits them. With an executor of the caller's (forked before), this process draws all.
+    # The figures are the larger part of the study's work on the paper's arm. Each figure of a
+    # contour is drawn, once the contour's runs are done, by this process or by a worker of the
+    # warm pool, forked after the figures were built and drawn once here (warm_up, most of it
+    # matplotlib's import), so that it inherits them and draws as fast as this process. The
+    # cold pool is forked before that warm-up, so that its workers place and prepare the
+    # contours while it runs, on the core it leaves idle; they do not draw. One figure at a
+    # time, so that the last contour's are shared out too. With an executor of the caller's,
+    # this process draws them all.
     figures_anywhere = figures_dir is not None and executor is None and START_METHOD == "fork"
-    if figures_anywhere:
-        from .plotting import warm_up
-        warm_up(robot.nv)
-    ready = collections.deque()  # contours whose runs are done and figures not drawn
-    with (worker_pool(config.jobs) if executor is None else contextlib.nullcontext(executor)) as pool:
-        # The contours are placed and prepared in the workers too (a placement search takes
-        # seconds on a spatial arm); each contour's runs go out, longest first, as soon as it
-        # is ready.
-        pending = {pool.submit(_prepare_worker, (config, c, robot)): ("prepared", c) for c in config.contours}
-        while pending or ready:
+    n_warm = config.jobs // 2 if figures_anywhere else 0
+    queue = collections.deque(("prepared", c) for c in config.contours)  # work not yet handed to a pool
+    ready = collections.deque()  # figures (cases, kind) whose runs are done, not yet drawn
+    pending = {}  # future -> (kind, key, pool)
+
+    def task(kind, key):
+        if kind == "prepared":
+            return _prepare_worker, (config, key, robot)
+        return _worker, (config, pairs[key][0], pairs[key][1], prepared[pairs[key][0]], stability, (), runs_dir)
+
+    def dispatch():
+        # Work is handed out here as workers free up, not queued inside the pools, where it
+        # could wait behind a long task (a placement search, a contour's figures) while
+        # another worker is free; the figures go to a worker of the warm pool only.
+        for pool in pools:
+            while pool.outstanding < pool.size:
+                if pool.warm and ready:
+                    # What the figure reads, without the 1 kHz log, the placement and (but for the
+                    # stability figure) the stability analysis, to pickle little.
+                    cases, kind = ready.popleft()
+                    cases = [replace(c, simulation=None, placement=None,
+                                     stability=c.stability if kind == "stability" else None) for c in cases]
+                    future = pool.executor.submit(_figures_worker, ([(cases, kind)], figures_dir))
+                    entry = ("figure", None)
+                elif queue:
+                    entry = queue.popleft()
+                    future = pool.executor.submit(*task(*entry))
+                else:
+                    break
+                pool.outstanding += 1
+                pending[future] = (*entry, pool)
+
+    def collect(timeout):
+        nonlocal done, live
+        finished, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+        for future in finished:
+            kind, key, pool = pending.pop(future)
+            pool.outstanding -= 1
+            try:
+                value = future.result()
+            except BaseException:
+                # Fail as the serial study does, without running what is still queued.
+                for queued in pending:
+                    queued.cancel()
+                raise
+            if kind == "prepared" and isinstance(value, PlacementError):
+                live = [i for i in skip(key, value) if i in live]
+            elif kind == "prepared":
+                prepared[key] = value
+                queue.extend(("run", i) for i in sorted((i for i, (c, _) in enumerate(pairs) if c == key),
+                                                        key=lambda i: -_cost_estimate(value, pairs[i][1])))
+            elif kind == "run":
+                results[key] = value
+                done += 1
+                if progress:
+                    progress(done, len(live), value)
+                cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
+                if figures_dir is not None and all(cases):
+                    ready.extend(_figure_jobs([c for c in cases if c.metrics is not None]))
+
+    prepared = {}
+    with contextlib.ExitStack() as stack:
+        # What exists now (and after the warm-up below) is frozen out of the garbage collector
+        # while the workers live, as Python's gc.freeze documents for a fork: a collection in a
+        # worker would otherwise write to each inherited object, copying the pages they share
+        # with this process, and this process's collections walk the warmed-up figures again
+        # and again (about 0.2 s here). Not if the caller froze objects: theirs to unfreeze.
+        frozen = START_METHOD == "fork" and executor is None and gc.get_freeze_count() == 0
+        if frozen:
+            gc.freeze()
+            stack.callback(gc.unfreeze)
+        if executor is not None:
+            pools = [_Pool(executor, config.jobs)]
+        else:
+            pools = [_Pool(stack.enter_context(worker_pool(config.jobs - n_warm)), config.jobs - n_warm)]
+        if n_warm:
+            from .plotting import iter_warm_up
+            dispatch()
+            for _ in iter_warm_up(robot.nv):
+                collect(0)
+                dispatch()
+            if frozen:
+                gc.freeze()
+            pools.append(_Pool(stack.enter_context(worker_pool(n_warm)), n_warm, warm=True))
+        while pending or ready or queue:
+            dispatch()
             if ready:
-                mine = ready.popleft()
-                while figures_anywhere and ready and len(pending) < config.jobs:
-                    # What the figures read, without the 1 kHz log and the placement, to pickle little.
-                    cases = [replace(c, simulation=None, placement=None) for c in ready.popleft()]
-                    pending[pool.submit(_figures_worker, (config, cases, figures_dir))] = ("figures", None)
-                contour_figures(config, mine, figures_dir, writer)
-                continue
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                kind, key = pending.pop(future)
-                try:
-                    value = future.result()
-                except BaseException:
-                    # Fail as the serial study does, without running what is still queued.
-                    for queued in pending:
-                        queued.cancel()
-                    raise
-                if kind == "prepared" and isinstance(value, PlacementError):
-                    live = [i for i in skip(key, value) if i in live]
-                elif kind == "prepared":
-                    runs = sorted((i for i, (c, _) in enumerate(pairs) if c == key),
-                                  key=lambda i: -_cost_estimate(value, pairs[i][1]))
-                    pending.update({pool.submit(_worker, (config, key, pairs[i][1], value, stability, (), runs_dir)):
-                                    ("run", i)
-                                    for i in runs})
-                elif kind == "run":
-                    results[key] = value
-                    done += 1
-                    if progress:
-                        progress(done, len(live), value)
-                    cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
-                    if figures_dir is not None and all(cases):
-                        ready.append([c for c in cases if c.metrics is not None])
+                _draw_figure(*ready.popleft(), figures_dir, writer)
+                collect(0)
+            else:
+                collect(None)
     # In the contours' order, as serially, not in the order the placements finished.
     names = [c if isinstance(c, str) else c.name for c in config.contours]
     return StudyResults([results[i] for i in live], {n: skipped[n] for n in names if n in skipped})
 
 
+@dataclass
+class _Pool:
+    """A worker pool of :func:`_run_parallel`, the tasks handed to it and not finished, and
+    whether its workers were forked after the figures' warm-up (and so draw figures)."""
+
+    executor: ProcessPoolExecutor
+    size: int
+    warm: bool = False
+    outstanding: int = 0
+
+
 def _figures_worker(args):
     from .plotting import PngWriter
-    config, cases, figures_dir = args
+    jobs, figures_dir = args
     with PngWriter() as writer:
-        return contour_figures(config, cases, figures_dir, writer)
+        return [_draw_figure(cases, kind, figures_dir, writer) for cases, kind in jobs]
 
 
 # ------------------------------------------------------------------------ outputs

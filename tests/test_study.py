@@ -1,5 +1,6 @@
 """The study end to end: ``pdsc study`` in a subprocess, and its files' contents recomputed here."""
 
+import gc
 import csv
 import json
 import re
@@ -298,11 +299,12 @@ def test_figures_drawn_by_a_worker_are_those_drawn_here(tmp_path):
     cases = [c for c in serial if c.contour == "circle"]
     warm_up(serial[0].simulation.theta.shape[1])
     with S.worker_pool(1) as pool:
-        written = pool.submit(S._figures_worker, (config, cases, tmp_path / "worker")).result()
+        written = pool.submit(S._figures_worker, (S._figure_jobs(cases), tmp_path / "worker")).result()
     assert sorted(p.name for p in written) == sorted(p.name for p in (tmp_path / "serial").glob("circle_*.png"))
     for p in written:
         assert p.read_bytes() == (tmp_path / "serial" / p.name).read_bytes(), p.name
     run_study(replace(config, jobs=2), figures_dir=tmp_path / "parallel")
+    assert gc.get_freeze_count() == 0, "the parallel study left objects frozen out of the garbage collector"
     names = sorted(p.name for p in (tmp_path / "serial").iterdir())
     assert names == sorted(p.name for p in (tmp_path / "parallel").iterdir()) and len(names) == 3 * 5
     for name in names:

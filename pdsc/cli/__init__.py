@@ -9,6 +9,7 @@ a file. Modules whose names start with ``_`` hold shared helpers, not commands.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import pkgutil
 import sys
@@ -82,3 +83,18 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def entry_point() -> int:
+    """The ``pdsc`` executable (and ``python -m pdsc``): :func:`main`, then a quick exit.
+
+    At exit the interpreter's last garbage collections walk every object the command
+    left (a study's figures, runs and arm: 0.3-0.5 s of the main job's wall time).
+    The process ends right after, so they are left to the operating system to reclaim:
+    frozen out of the collector (``gc.freeze``). Every output is written and closed by
+    then, and exit handlers still run. :func:`main` itself, called in-process (tests,
+    scripts), frees as usual.
+    """
+    status = main()
+    gc.freeze()
+    return status
