@@ -1,7 +1,7 @@
 """The study end to end: ``pdsc study`` in a subprocess, and its files' contents recomputed here."""
 
-import gc
 import csv
+import gc
 import json
 import re
 import subprocess
