@@ -99,9 +99,11 @@ def servo_margin(robot, theta, d1) -> np.ndarray:
     rows = np.flatnonzero(np.abs(d1[:, m]) >= 1e-12)
     if rows.size == 0:
         return out
+    M = np.empty((rows.size, robot.nv, robot.nv))
+    for k, i in enumerate(rows):
+        M[k] = pin.crba(robot.model, robot.data, robot.configuration(theta[i]))
     # Pinocchio < 4 fills only the upper triangle of crba's M.
-    M = np.array([np.triu(M) + np.triu(M, 1).T
-                  for M in (pin.crba(robot.model, robot.data, robot.configuration(theta[i])) for i in rows)])
+    M = np.triu(M) + np.swapaxes(np.triu(M, 1), 1, 2)
     # Stacked: LAPACK runs on each matrix as it would one at a time, one call for all rows.
     W = np.linalg.inv(M)
     d = d1[rows]

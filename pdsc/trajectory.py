@@ -24,6 +24,7 @@ from .contours import Contour
 from .errors import ContourError
 from .interpolation import QuinticHermite
 from .kinematics import IK_ENGINES, Planar3R, Task, ik_dls, ik_planar_3r, min_norm_flow, node_derivatives
+from .linalg import lstsq
 from .validation import check_number
 
 
@@ -142,8 +143,6 @@ class JointTrajectory:
             if native:
                 sv, d1, d2 = node_derivatives(robot, task, th, task.rates(s.dp), task.rates(s.ddp))
             else:
-                d1 = np.empty_like(th)
-                d2 = np.empty_like(th)
                 Js = np.array([task.jacobian(robot, x) for x in th])
                 # Stacked: LAPACK runs on each matrix as it would one at a time.
                 sv = np.linalg.svd(Js, compute_uv=False)[:, -1]
@@ -158,18 +157,18 @@ class JointTrajectory:
             if native:
                 nodes.append((u, th, d1, d2))
                 continue
+            # theta' = J^+ v and theta'' = J^+ (v' - Jdot theta'), all nodes in one call each.
+            rates = task.rates(s.dp)
+            d1 = lstsq(Js, rates)
+            d2 = lstsq(Js, task.rates(s.ddp) - np.array([task.drift(robot, th[i], d1[i]) for i in range(n)]))
             if redundant:
+                # d/du (J^+ v) = J^+ (v' - Jdot theta') + (I - J^+ J) Jdot^T (J J^T)^-1 v: the
+                # minimum-norm flow also turns in the null space.
                 Jps, eye = np.linalg.pinv(Js), np.eye(robot.nv)
-            for i in range(n):
-                J = Js[i]
-                rate, acc = task.desired(s.p[i], s.dp[i], s.ddp[i])
-                d1[i] = np.linalg.lstsq(J, rate, rcond=None)[0]
-                d2[i] = np.linalg.lstsq(J, acc - task.drift(robot, th[i], d1[i]), rcond=None)[0]
-                if redundant:
-                    # d/du (J^+ v) = J^+ (v' - Jdot theta') + (I - J^+ J) Jdot^T (J J^T)^-1 v: the
-                    # minimum-norm flow also turns in the null space.
+                for i in range(n):
+                    J = Js[i]
                     dJ = task.jacobian_rate(robot, th[i], d1[i])
-                    d2[i] += (eye - Jps[i] @ J) @ dJ.T @ np.linalg.solve(J @ J.T, rate)
+                    d2[i] += (eye - Jps[i] @ J) @ dJ.T @ np.linalg.solve(J @ J.T, rates[i])
             nodes.append((u, th, d1, d2))
         self._check_continuity(nodes, times)
         return nodes
