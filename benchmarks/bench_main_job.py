@@ -2,14 +2,15 @@
 side by side, and where a serial study spends its time.
 
 Run: ``.venv/bin/python benchmarks/bench_main_job.py [--arms planar_3r ur5 panda planar_10r]
-[--jobs 1 2] [--split-arms ARM ...] [--study-args "--ik-engine native"]``.
+[--jobs 1 2] [--repeat N] [--split-arms ARM ...] [--study-args "--ik-engine native"]``.
 
 Wall time: for each arm in turn, ``pdsc study [--urdf ARM] --jobs J --quiet --out TMP`` as a
 fresh process (imports, placement, runs, stability section, figures, every file), once per J,
-one after the other; printed with the CPU time of the process and its workers, the exit status
-(0 all runs fine, other: see ``pdsc study --help``), the load average of the machine before
-each (other work on the machine slows the wall time, and a parallel study most) and the
-speed-up of the largest J over the smallest.
+one after the other, all of that ``--repeat`` times; printed with the CPU time of the process and
+its workers, the exit status (0 all runs fine, other: see ``pdsc study --help``), the load
+average of the machine before each (other work on the machine slows the wall time, and a
+parallel study most), then per arm the medians and the speed-up of the largest J over the
+smallest (of the median walls).
 
 Split (on ``--split-arms``, default every arm; none with an empty list): the same study in
 this process with one worker, its wall time divided, exclusively (a part called inside another counts in the inner one),
@@ -46,11 +47,12 @@ def children_cpu():
     return r.ru_utime + r.ru_stime
 
 
-def wall_times(arms, jobs_list, extra=()):
-    """(arm, jobs, wall s, CPU s of the process and its workers, exit status, load average before)."""
+def wall_times(arms, jobs_list, extra=(), repeat=1):
+    """(arm, jobs, wall s, CPU s of the process and its workers, exit status, load average before),
+    ``repeat`` times for each arm, the job counts in turn each time."""
     rows = []
     for arm in arms:
-        for jobs in jobs_list:
+        for jobs in [j for _ in range(repeat) for j in jobs_list]:
             with tempfile.TemporaryDirectory() as out:
                 load = os.getloadavg()[0]
                 cpu0, t0 = children_cpu(), time.perf_counter()
@@ -126,21 +128,27 @@ def main():
     ap.add_argument("--jobs", nargs="+", type=int, default=[1, 2])
     ap.add_argument("--split-arms", nargs="*", default=None, help="arms of the split (default: --arms; none: no split)")
     ap.add_argument("--study-args", default="", help="further options of every study, e.g. '--ik-engine native'")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="studies per arm and job count, the job counts taken in turn; the table shows medians "
+                         "(on a shared machine the speed of the cores drifts from one minute to the next)")
     args = ap.parse_args()
     extra = shlex.split(args.study_args)
 
     print("wall time of the whole main job (a fresh `pdsc study --quiet` process each):", flush=True)
-    rows = wall_times(args.arms, args.jobs, extra)
+    rows = wall_times(args.arms, args.jobs, extra, args.repeat)
     j_max = max(args.jobs)
+    median = "median of " + str(args.repeat) + " " if args.repeat > 1 else ""
     print(f"\n{'arm':<11}" + "".join(f" {'jobs ' + str(j) + ' wall':>12} {'CPU':>6}" for j in args.jobs)
           + f" {'speed-up':>9}  exit")
     for arm in args.arms:
-        w = {j: (t, cpu, rc) for a, j, t, cpu, rc, _ in rows if a == arm}
+        w = {j: (np.median([r[2] for r in rows if r[:2] == (arm, j)]), np.median([r[3] for r in rows if r[:2] == (arm, j)]),
+                 ",".join(sorted({str(r[4]) for r in rows if r[:2] == (arm, j)})))
+             for j in args.jobs}
         speed = w[min(args.jobs)][0] / w[j_max][0]
         print(f"{arm:<11}" + "".join(f" {w[j][0]:12.1f} {w[j][1]:6.1f}" for j in args.jobs)
-              + f" {speed:8.2f}x  {','.join(str(w[j][2]) for j in args.jobs)}")
-    print(f"(wall and CPU in s; CPU summed over the process and its workers; {os.cpu_count()} cores, "
-          f"load average {os.getloadavg()[0]:.1f} now)")
+              + f" {speed:8.2f}x  {';'.join(w[j][2] for j in args.jobs)}")
+    print(f"({median}wall and CPU in s; CPU summed over the process and its workers; speed-up of the median walls; "
+          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} now)")
     split_arms = args.arms if args.split_arms is None else args.split_arms
     if not split_arms:
         return

@@ -163,15 +163,6 @@ def warm_up(n_joints, cache=None):
     workers that draw figures, so that they inherit the figures and draw a contour's as
     fast as the parent does.
     """
-    for _ in iter_warm_up(n_joints, cache):
-        pass
-
-
-def iter_warm_up(n_joints, cache=None):
-    """:func:`warm_up` in steps: yields after matplotlib's import and after each figure
-    (the caller may do other work between two steps)."""
-    import matplotlib.backends.backend_agg  # noqa: F401  (most of the first step)
-    yield
     from .stability.run import plot_axes
     cache = CACHE if cache is None else cache
     for key, make in ((("errors", n_joints), lambda: _error_axes(n_joints)), (("errors", 1), lambda: _error_axes(1)),
@@ -186,7 +177,6 @@ def iter_warm_up(n_joints, cache=None):
         fig.canvas.draw()
         for ax in fig.axes:
             ax.set_autoscaley_on(True)  # set_ylim turned it off
-        yield
 
 
 def _error_joints(cases, quantity):

@@ -22,7 +22,7 @@ import os
 import platform
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -613,18 +613,20 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
     live = list(range(len(pairs)))
     done = 0
     # The figures are the larger part of the study's work on the paper's arm. Each figure of a
-    # contour is drawn, once the contour's runs are done, by this process or by a worker of the
-    # warm pool, forked after the figures were built and drawn once here (warm_up, most of it
-    # matplotlib's import), so that it inherits them and draws as fast as this process. The
-    # cold pool is forked before that warm-up, so that its workers place and prepare the
-    # contours while it runs, on the core it leaves idle; they do not draw. One figure at a
-    # time, so that the last contour's are shared out too. With an executor of the caller's,
-    # this process draws them all.
+    # contour is drawn, once the contour's runs are done, by a thread of this process or by a
+    # worker of the warm pool. That pool is forked after the thread has built and drawn the
+    # figures once (warm_up, most of it matplotlib's import), so that its workers inherit them
+    # and draw as fast. The cold pool is forked before, so that its workers place and prepare
+    # the contours meanwhile, on the core the warm-up leaves idle; they do not draw. One figure
+    # at a time, so that the last contour's are shared out too. This thread only hands out
+    # work and takes in results, so that no worker waits for it while a figure is drawn.
+    # With an executor of the caller's, the thread draws all figures.
     figures_anywhere = figures_dir is not None and executor is None and START_METHOD == "fork"
     n_warm = config.jobs // 2 if figures_anywhere else 0
     queue = collections.deque(("prepared", c) for c in config.contours)  # work not yet handed to a pool
     ready = collections.deque()  # figures (cases, kind) whose runs are done, not yet drawn
     pending = {}  # future -> (kind, key, pool)
+    prepared = {}
 
     def task(kind, key):
         if kind == "prepared":
@@ -632,20 +634,22 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
         return _worker, (config, pairs[key][0], pairs[key][1], prepared[pairs[key][0]], stability, (), runs_dir)
 
     def dispatch():
-        # Work is handed out here as workers free up, not queued inside the pools, where it
-        # could wait behind a long task (a placement search, a contour's figures) while
-        # another worker is free; the figures go to a worker of the warm pool only.
+        # Work is handed out as workers free up, not queued inside the pools, where it could
+        # wait behind a long task (a placement search, a figure) while another worker is free.
         for pool in pools:
             while pool.outstanding < pool.size:
-                if pool.warm and ready:
-                    # What the figure reads, without the 1 kHz log, the placement and (but for the
-                    # stability figure) the stability analysis, to pickle little.
+                if pool.draws and ready:
                     cases, kind = ready.popleft()
-                    cases = [replace(c, simulation=None, placement=None,
-                                     stability=c.stability if kind == "stability" else None) for c in cases]
-                    future = pool.executor.submit(_figures_worker, ([(cases, kind)], figures_dir))
+                    if pool.executor is drawer:
+                        future = drawer.submit(_draw_figure, cases, kind, figures_dir, writer)
+                    else:
+                        # What the figure reads, without the 1 kHz log, the placement and (but
+                        # for the stability figure) the stability analysis, to pickle little.
+                        cases = [replace(c, simulation=None, placement=None,
+                                         stability=c.stability if kind == "stability" else None) for c in cases]
+                        future = pool.executor.submit(_figures_worker, ([(cases, kind)], figures_dir))
                     entry = ("figure", None)
-                elif queue:
+                elif pool.runs and queue:
                     entry = queue.popleft()
                     future = pool.executor.submit(*task(*entry))
                 else:
@@ -653,9 +657,9 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
                 pool.outstanding += 1
                 pending[future] = (*entry, pool)
 
-    def collect(timeout):
+    def collect():
         nonlocal done, live
-        finished, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+        finished, _ = wait(pending, return_when=FIRST_COMPLETED)
         for future in finished:
             kind, key, pool = pending.pop(future)
             pool.outstanding -= 1
@@ -666,7 +670,15 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
                 for queued in pending:
                     queued.cancel()
                 raise
-            if kind == "prepared" and isinstance(value, PlacementError):
+            if kind == "warmed":
+                if frozen:
+                    gc.freeze()
+                warm = stack.enter_context(worker_pool(n_warm))
+                # Forked now, while the drawing thread is idle: a worker forked while it draws
+                # would inherit figures half drawn.
+                warm.submit(os.getpid)
+                pools.append(_Pool(warm, n_warm, draws=True))
+            elif kind == "prepared" and isinstance(value, PlacementError):
                 live = [i for i in skip(key, value) if i in live]
             elif kind == "prepared":
                 prepared[key] = value
@@ -681,13 +693,12 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
                 if figures_dir is not None and all(cases):
                     ready.extend(_figure_jobs([c for c in cases if c.metrics is not None]))
 
-    prepared = {}
     with contextlib.ExitStack() as stack:
-        # What exists now (and after the warm-up below) is frozen out of the garbage collector
-        # while the workers live, as Python's gc.freeze documents for a fork: a collection in a
-        # worker would otherwise write to each inherited object, copying the pages they share
-        # with this process, and this process's collections walk the warmed-up figures again
-        # and again (about 0.2 s here). Not if the caller froze objects: theirs to unfreeze.
+        # What exists now (and after the warm-up) is frozen out of the garbage collector while
+        # the workers live, as Python's gc.freeze documents for a fork: a collection in a worker
+        # would otherwise write to each inherited object, copying the pages they share with
+        # this process, and this process's collections walk the warmed-up figures again and
+        # again (about 0.2 s here). Not if the caller froze objects: theirs to unfreeze.
         frozen = START_METHOD == "fork" and executor is None and gc.get_freeze_count() == 0
         if frozen:
             gc.freeze()
@@ -696,22 +707,19 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
             pools = [_Pool(executor, config.jobs)]
         else:
             pools = [_Pool(stack.enter_context(worker_pool(config.jobs - n_warm)), config.jobs - n_warm)]
-        if n_warm:
-            from .plotting import iter_warm_up
-            dispatch()
-            for _ in iter_warm_up(robot.nv):
-                collect(0)
-                dispatch()
-            if frozen:
-                gc.freeze()
-            pools.append(_Pool(stack.enter_context(worker_pool(n_warm)), n_warm, warm=True))
+        # The cold workers are forked first, while this process has no other thread.
+        dispatch()
+        drawer = None
+        if figures_dir is not None:
+            drawer = stack.enter_context(ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdsc-figures"))
+            pools.append(_Pool(drawer, 1, draws=True, runs=False))
+            if n_warm:
+                from .plotting import warm_up
+                pending[drawer.submit(warm_up, robot.nv)] = ("warmed", None, pools[-1])
+                pools[-1].outstanding += 1
         while pending or ready or queue:
             dispatch()
-            if ready:
-                _draw_figure(*ready.popleft(), figures_dir, writer)
-                collect(0)
-            else:
-                collect(None)
+            collect()
     # In the contours' order, as serially, not in the order the placements finished.
     names = [c if isinstance(c, str) else c.name for c in config.contours]
     return StudyResults([results[i] for i in live], {n: skipped[n] for n in names if n in skipped})
@@ -719,12 +727,14 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
 
 @dataclass
 class _Pool:
-    """A worker pool of :func:`_run_parallel`, the tasks handed to it and not finished, and
-    whether its workers were forked after the figures' warm-up (and so draw figures)."""
+    """Where :func:`_run_parallel` sends work: a pool of worker processes (or this process's
+    drawing thread), whether it takes placements and runs, whether it draws figures (the
+    thread, and workers forked after its warm-up), and the tasks handed to it and not finished."""
 
-    executor: ProcessPoolExecutor
+    executor: object
     size: int
-    warm: bool = False
+    runs: bool = True
+    draws: bool = False
     outstanding: int = 0
 
 
