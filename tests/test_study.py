@@ -309,3 +309,22 @@ def test_figures_drawn_by_a_worker_are_those_drawn_here(tmp_path):
     assert names == sorted(p.name for p in (tmp_path / "parallel").iterdir()) and len(names) == 3 * 5
     for name in names:
         assert (tmp_path / "parallel" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
+
+
+def test_a_failing_figure_stops_the_parallel_study(tmp_path, monkeypatch):
+    """A figure that raises, in the drawing thread or a worker, ends the parallel study with
+    its error; no thread of the study and no frozen object is left behind."""
+    import threading
+
+    from pdsc import study as S
+
+    def broken(cases, kind, figures_dir, writer=None):
+        raise RuntimeError(f"the {kind} figure of {cases[0].contour} failed")
+
+    monkeypatch.setattr(S, "_draw_figure", broken)
+    threads = threading.active_count()
+    config = StudyConfig(contours=("zigzag", "circle"), controllers=("PSC", "PDSC"), t_end=0.1, jobs=2)
+    with pytest.raises(RuntimeError, match="figure of (zigzag|circle) failed"):
+        run_study(config, figures_dir=tmp_path)
+    assert threading.active_count() == threads
+    assert gc.get_freeze_count() == 0
