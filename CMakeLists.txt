@@ -28,6 +28,7 @@ find_package(nanobind CONFIG REQUIRED)
 nanobind_add_module(_native NB_STATIC
   src/native/bindings.cpp
   src/native/closed_loop.cpp
+  src/native/dynamics.cpp
   src/native/kinematics.cpp
   src/native/radau.cpp
   src/native/rosenbrock.cpp

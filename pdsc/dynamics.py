@@ -11,10 +11,18 @@ Eq. (7).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+
+from .kinematics import model_text
+
+try:
+    from . import _native
+except ImportError:  # pragma: no cover - a broken install
+    _native = None
 
 
 def mass_matrix(robot, theta):
@@ -106,25 +114,57 @@ def stacked_terms(robot, theta, theta_dot, gravity_too=False):
     """M and C (and G) of ``robot`` at N states, stacked: (N, nv, nv), (N, nv, nv) (, (N, nv)).
 
     The same Pinocchio calls as :func:`dynamics_terms`, without its per-state
-    partitioning; index the stacks with ``np.ix_`` once for the blocks.
+    partitioning; index the stacks with ``np.ix_`` once for the blocks. Computed by the
+    compiled module in one call (``src/native/dynamics.cpp``: the same algorithms at the
+    same configurations, equal bit for bit), else by a Python loop over the states.
     """
     theta = np.asarray(theta, dtype=float)
     theta_dot = np.asarray(theta_dot, dtype=float)
     model, data = robot.model, robot.data
     N, nv = theta.shape[0], robot.nv
-    M = np.empty((N, nv, nv))
-    C = np.empty((N, nv, nv))
-    G = np.empty((N, nv)) if gravity_too else None
-    for k in range(N):
-        q = robot.configuration(theta[k])
-        M[k] = pin.crba(model, data, q)
-        C[k] = pin.computeCoriolisMatrix(model, data, q, theta_dot[k])
-        if gravity_too:
-            G[k] = pin.computeGeneralizedGravity(model, data, q)
+    if _native is not None:
+        M, C, G = joint_space_dynamics(robot).terms(theta.reshape(N, nv), theta_dot.reshape(N, nv), gravity_too)
+        M, C = M.reshape(N, nv, nv), C.reshape(N, nv, nv)
+        G = G if gravity_too else None
+    else:
+        M = np.empty((N, nv, nv))
+        C = np.empty((N, nv, nv))
+        G = np.empty((N, nv)) if gravity_too else None
+        for k in range(N):
+            q = robot.configuration(theta[k])
+            M[k] = pin.crba(model, data, q)
+            C[k] = pin.computeCoriolisMatrix(model, data, q, theta_dot[k])
+            if gravity_too:
+                G[k] = pin.computeGeneralizedGravity(model, data, q)
     # As mass_matrix: from the upper triangle (a no-op on Pinocchio 4.x).
     upper = np.triu(np.ones((nv, nv), dtype=bool))
     M = np.where(upper, M, np.swapaxes(M, 1, 2))
     return (M, C, G) if gravity_too else (M, C)
+
+
+def stacked_accelerations(robot, theta, theta_dot, tau):
+    """Joint accelerations (N, nv) of the forward dynamics (ABA, no friction) at N states and torques.
+
+    Compiled in one call (``src/native/dynamics.cpp``, equal bit for bit), else a Python
+    loop of ``pin.aba``.
+    """
+    theta, theta_dot, tau = (np.asarray(a, dtype=float) for a in (theta, theta_dot, tau))
+    if _native is not None:
+        return joint_space_dynamics(robot).aba(theta, theta_dot, tau)
+    data = robot.model.createData()
+    return np.array([pin.aba(robot.model, data, robot.configuration(th), v, u)
+                     for th, v, u in zip(theta, theta_dot, tau)])
+
+
+def joint_space_dynamics(robot):
+    """The compiled :class:`pdsc._native.JointSpaceDynamics` of ``robot``'s model."""
+    return _joint_space_dynamics(model_text(robot.model))
+
+
+@functools.lru_cache(maxsize=16)
+def _joint_space_dynamics(text):
+    # Keyed by the serialized model: a model changed in place gets a new one.
+    return _native.JointSpaceDynamics(text)
 
 
 # ---------------------------------------------------------------- relative derivatives

@@ -286,3 +286,23 @@ def test_position_domain_model_equals_slave_rows_of_rnea(name, master):
                         what="qdd_m M_ss + qd_m C_ss")
         assert_relative(pdm.coupling, theta_ddot[m] * Mf[s, m] + qd_m * Cf[s, m] + Gf[s] + friction,
                         what="qdd_m M_sm + qd_m C_sm + G_s + F_s")
+
+
+@pytest.mark.parametrize("arm", [None, "ur5", "panda", "planar_10r"])
+def test_stacked_terms_are_pinocchios_per_state_calls(arm):
+    """The compiled stacks (src/native/dynamics.cpp) equal Pinocchio's Python calls bit for bit."""
+    from pdsc.dynamics import stacked_accelerations, stacked_terms
+    robot = load_robot(arm, None, 0)
+    rng = np.random.default_rng(3)
+    theta = rng.uniform(-3.0, 3.0, (200, robot.nv))
+    theta_dot = rng.normal(size=(200, robot.nv))
+    tau = 20.0 * rng.normal(size=(200, robot.nv))
+    M, C, G = stacked_terms(robot, theta, theta_dot, gravity_too=True)
+    q = [robot.configuration(th) for th in theta]
+    assert np.array_equal(M, [pin.crba(robot.model, robot.data, x).copy() for x in q])
+    assert np.array_equal(C, [pin.computeCoriolisMatrix(robot.model, robot.data, x, v).copy()
+                              for x, v in zip(q, theta_dot)])
+    assert np.array_equal(G, [pin.computeGeneralizedGravity(robot.model, robot.data, x).copy() for x in q])
+    assert np.array_equal(stacked_accelerations(robot, theta, theta_dot, tau),
+                          [pin.aba(robot.model, robot.data, x, v, u).copy() for x, v, u in zip(q, theta_dot, tau)])
+    assert not np.array_equal(M[0], M[1])  # the states differ: the comparison can fail

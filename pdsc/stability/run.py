@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..dynamics import stacked_terms, to_relative
+from ..dynamics import stacked_accelerations, stacked_terms, to_relative
 from ..errors import PdscError
 from ._common import _check_reading, _finite_or_none, _json_list, _json_text, _readonly
 from .conditions import StabilityReport, theorem_margins
@@ -341,14 +341,10 @@ def analyse_simulation(sim, trajectory, reference, gains, friction, K, reading="
     stops the position domain is singular and the applied law is the regularised
     one, not Eq. (12) (see :class:`pdsc.controllers.MasterRateFloor`).
     """
-    import pinocchio as pin
-
     robot = trajectory.robot
     s = robot.slaves
     F = friction.torque(sim.theta_dot)
-    data = robot.model.createData()
-    theta_ddot = np.array([pin.aba(robot.model, data, robot.configuration(th), v, tau - f)
-                           for th, v, tau, f in zip(sim.theta, sim.theta_dot, sim.tau, F)])
+    theta_ddot = stacked_accelerations(robot, sim.theta, sim.theta_dot, sim.tau - F)
     q_sd, dq_sd, ddq_sd, _ = reference.sample(sim.t, sim.theta[:, robot.master])
     return analyse_run(robot, sim.t, sim.theta, sim.theta_dot, theta_ddot, q_sd, dq_sd, ddq_sd,
                        np.take(gains.Kp, s), np.take(gains.Kd, s), np.take(gains.B, s), K,

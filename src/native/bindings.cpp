@@ -4,6 +4,7 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include "dynamics.hpp"
 #include "kinematics.hpp"
 #include "simulation.hpp"
 
@@ -168,6 +169,19 @@ NB_MODULE(_native, m) {
       .def("__call__", [](FramePositions& k, const Eigen::Ref<const RowMatrixXd>& thetas) {
         return k(thetas);
       }, "thetas"_a, "World positions (N, 3) of the frame along joint angles (N, nv).");
+
+  nb::class_<JointSpaceDynamics>(m, "JointSpaceDynamics")
+      .def(nb::init<const std::string&>(), "model"_a)
+      .def_prop_ro("nv", &JointSpaceDynamics::nv)
+      .def("terms", [](JointSpaceDynamics& d, const Eigen::Ref<const RowMatrixXd>& theta,
+                       const Eigen::Ref<const RowMatrixXd>& theta_dot, bool gravity) {
+        RowMatrixXd M, C, G;
+        d.terms(theta, theta_dot, gravity, M, C, G);
+        return nb::make_tuple(M, C, G);
+      }, "theta"_a, "theta_dot"_a, "gravity"_a,
+      "M and C (N, nv * nv, each matrix row by row) and G (N, nv; empty without gravity) at N states.")
+      .def("aba", &JointSpaceDynamics::aba, "theta"_a, "theta_dot"_a, "tau"_a,
+           "Joint accelerations (N, nv) of ABA at N states and torques.");
 
   nb::class_<TaskKinematics>(m, "TaskKinematics")
       .def(nb::init<const std::string&, std::size_t>(), "model"_a, "frame"_a)
