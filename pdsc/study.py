@@ -636,9 +636,11 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
     def dispatch():
         # Work is handed out as workers free up, not queued inside the pools, where it could
         # wait behind a long task (a placement search, a figure) while another worker is free.
+        # A worker that draws takes placements and runs first: they make the next figures
+        # ready, and the drawing thread draws meanwhile.
         for pool in pools:
             while pool.outstanding < pool.size:
-                if pool.draws and ready:
+                if pool.draws and ready and not (pool.runs and queue):
                     cases, kind = ready.popleft()
                     if pool.executor is drawer:
                         future = drawer.submit(_draw_figure, cases, kind, figures_dir, writer)
