@@ -540,8 +540,8 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         :func:`write_outputs`).
     figures_dir : path, optional
         Draw each contour's figures (:func:`contour_figures`) into this folder as
-        soon as its runs are done (here, or with workers by an idle one); then
-        pass ``figures=False`` to :func:`write_outputs`.
+        soon as its runs are done (with workers, one figure at a time, here or by a
+        worker); then pass ``figures=False`` to :func:`write_outputs`.
     runs_dir : path, optional
         Write each run's log (:func:`save_run`) into this folder as soon as it is done,
         in the worker that ran it (compressing the 16 logs took 0.5 s in this process
@@ -564,8 +564,11 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     under ``if __name__ == "__main__":``. Each
     contour is placed and prepared once, in a worker, and its runs sent to the workers
     with its trajectory, reference and gains (the arm without its visual geometry).
-    The figures' PNGs are encoded and written in a thread of this process
-    (:class:`pdsc.plotting.PngWriter`), all of them before this returns.
+    With workers, this process draws its share of the figures in a thread of its own
+    (``pdsc-figures``); the figures' PNGs are encoded and written in another
+    (:class:`pdsc.plotting.PngWriter`), all of them before this returns. While forked
+    workers live, the objects that existed before they forked are frozen out of the
+    garbage collector (``gc.freeze``; undone before this returns).
     """
     if figures_dir is None:
         return _run_study(config, progress, observers_for, stability, None, robot, executor, runs_dir, None)
