@@ -98,6 +98,7 @@ class Split:
 
 
 def split_times(arm, extra=()):
+    import pdsc.plotting
     import pdsc.study
     from pdsc.cli import main
     from pdsc.contours import Contour
@@ -107,7 +108,7 @@ def split_times(arm, extra=()):
             split.wrap(pdsc.study, "simulate", "simulations"),
             split.wrap(Contour, "nearest_points", "distances"),
             split.wrap(pdsc.study, "case_stability", "stability"),
-            split.wrap(pdsc.study, "contour_figures", "figures")]
+            split.wrap(pdsc.plotting, "contour_figures", "figures")]
     try:
         with tempfile.TemporaryDirectory() as out:
             argv = (["study", "--jobs", "1", "--quiet", "--out", out] + ([] if arm == "planar_3r" else ["--urdf", arm])

@@ -290,3 +290,37 @@ def study_figure(cases, kind, out_dir, writer=None):
     rows = len(_error_joints(cases, quantity))
     fig = CACHE.figure(("errors", rows), lambda: _error_axes(rows))
     return save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / f"{name}_{kind}.png", writer)
+
+
+def contour_figures(cases, figures_dir, writer=None) -> list:
+    """The figures of one contour's runs (:class:`pdsc.study.CaseResult`): the stability
+    figure of its PDSC run (when analysed) and the :data:`STUDY_FIGURES`; returns the
+    paths written.
+
+    ``writer``: a :class:`PngWriter` to write them through."""
+    return [draw_figure(cs, kind, figures_dir, writer) for cs, kind in figure_jobs(cases)]
+
+
+def figure_jobs(cases):
+    """The figures of one contour's runs as ``(cases, kind)`` for :func:`draw_figure`, the
+    costliest first (a parallel study hands them out one by one)."""
+    return [([c], "stability") for c in cases if c.stability is not None] + [(cases, k) for k in STUDY_FIGURES]
+
+
+def draw_figure(cases, kind, figures_dir, writer=None):
+    """One figure of :func:`figure_jobs`, written to ``figures_dir``; returns its path."""
+    if kind == "stability":
+        return stability_figure(cases[0], figures_dir, writer)
+    return study_figure(cases, kind, figures_dir, writer)
+
+
+def stability_figure(case, figures_dir, writer=None):
+    """``<contour>_PDSC_stability.png``: the theorem along a PDSC run (``case.stability``, as
+    :func:`pdsc.study.case_stability` found it); returns its path."""
+    from .stability.run import plot_axes
+    found = case.stability
+    fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
+                                  f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: plot_axes(False)))
+    path = Path(figures_dir) / f"{case.contour}_PDSC_stability.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return save_png(fig, path, writer)

@@ -32,7 +32,8 @@ import numpy as np
 from .errors import PdscError
 from .friction import NoFriction
 from .paper import CLAIMS, check_claims, contour_error_table
-from .study import StudyConfig, run_study, versions, worker_pool, write_summary
+from .study import StudyConfig, run_study, versions, write_summary
+from .study_pool import worker_pool
 
 COMPARISON_COLUMNS = ["contour", "controller", "paper_mean", "paper_sd", "ours_mean", "ours_sd", "ratio"]
 SENSITIVITY_COLUMNS = ["reading", "kind", "point", "setting", "contour", "controller", "mean_m", "sd_m", "max_m",

@@ -17,17 +17,16 @@ import contextlib
 import csv
 import gc
 import json
-import multiprocessing
 import os
 import platform
-import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from . import plotting
 from .contours import PAPER_CONTOURS, paper_contour
 from .controllers import CONTROLLERS, PSC_COUPLINGS, Gains, MasterRateFloor, gain_preset, make_controller
 from .errors import GainError, PdscError, PlacementError, SimulationError
@@ -38,6 +37,7 @@ from .placement import PlacementResult, PlacementSearch, check_placement, defaul
 from .reference import PositionDomainReference
 from .robot import load_robot
 from .simulation import SolverOptions, simulate
+from .study_pool import START_METHOD, worker_pool
 from .trajectory import IKOptions, JointTrajectory
 from .tuning import GainRule, derive_gains, is_paper_arm, override_gains
 from .validation import check_choice, check_number, optional, positive
@@ -390,21 +390,6 @@ def save_run(case, runs_dir) -> Path:
     return path
 
 
-def _worker_init():
-    # One linear-algebra thread per worker: two workers on two cores, each with a BLAS
-    # pool of its own on matrices of a few joints, only oversubscribe the cores.
-    from threadpoolctl import threadpool_limits
-    threadpool_limits(limits=1)
-    # A forked worker may draw figures with what this process built. matplotlib empties its
-    # cache of fonts in a forked child: a FreeType face reads its file through a descriptor
-    # whose offset parent and child would move under each other (glyphs then fail to load,
-    # "invalid outline"). The math text it has laid out (log-axis tick labels) holds such
-    # faces too: emptied here as well.
-    mathtext = sys.modules.get("matplotlib.mathtext")
-    if mathtext is not None:
-        mathtext.MathTextParser._parse_cached.cache_clear()
-
-
 def _prepare_worker(args):
     return _prepare_or_skip(*args)
 
@@ -413,68 +398,10 @@ def _worker(args):
     return _run_with_stability(*args)
 
 
-def contour_figures(config: StudyConfig, cases, figures_dir, writer=None) -> list:
-    """The figures of one contour's runs: the stability figure of its PDSC run (when
-    analysed) and :func:`pdsc.plotting.study_figures`; returns the paths written.
-
-    ``writer``: a :class:`pdsc.plotting.PngWriter` to write them through."""
-    return [_draw_figure(cs, kind, figures_dir, writer) for cs, kind in _figure_jobs(cases)]
-
-
-def _figure_jobs(cases):
-    # One (cases, kind) per figure of one contour's runs, the costliest first: a parallel
-    # study hands them out one by one.
-    from .plotting import STUDY_FIGURES
-    return [([c], "stability") for c in cases if c.stability is not None] + [(cases, k) for k in STUDY_FIGURES]
-
-
-def _draw_figure(cases, kind, figures_dir, writer=None):
-    if kind == "stability":
-        return _stability_figure(cases[0], figures_dir, writer)
-    from .plotting import study_figure
-    return study_figure(cases, kind, figures_dir, writer)
-
-
-def _stability_figure(case, figures_dir, writer=None):
-    from .plotting import CACHE, save_png
-    from .stability.run import plot_axes
-    found = case.stability
-    fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
-                                  f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: plot_axes(False)))
-    path = Path(figures_dir) / f"{case.contour}_PDSC_stability.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return save_png(fig, path, writer)
-
-
 def _cost_estimate(prepared, controller_name):
     # Longest first, so that no worker is left alone with a long run at the end: the
     # position-domain runs take about twice the steps per simulated second.
     return prepared.trajectory.duration * (2.0 if controller_name in POSITION_DOMAIN else 1.0)
-
-
-def worker_pool(jobs: int, start_method: str | None = None) -> ProcessPoolExecutor:
-    """``jobs`` worker processes for :func:`run_study` (close it with ``shutdown()`` or ``with``).
-
-    ``start_method``: multiprocessing's; default :data:`START_METHOD`.
-    """
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    context = multiprocessing.get_context(start_method or START_METHOD)
-    if context.get_start_method() == "fork":
-        # What every worker would import on its first runs (SciPy's KD-tree for the distance to
-        # a trochoid, 0.34 s, and the stability section), imported once, here, instead.
-        import scipy.spatial  # noqa: F401
-
-        from . import stability  # noqa: F401
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_worker_init)
-
-
-#: How :func:`worker_pool` starts its workers. Forked on Linux: a forked worker starts
-#: with what this process has imported (NumPy, Pinocchio, pdsc: about 0.5 s of CPU that a
-#: spawned one spends again). Forked workers once ran 3-5x slower here: they inherited
-#: the parent's BLAS thread pool; _worker_init now pins it to one thread. Spawned
-#: elsewhere (fork is unsafe on macOS).
-START_METHOD = "fork" if sys.platform == "linux" else "spawn"
 
 
 class StudyResults(list):
@@ -539,7 +466,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         (:func:`case_stability`, stored in ``CaseResult.stability`` for
         :func:`write_outputs`).
     figures_dir : path, optional
-        Draw each contour's figures (:func:`contour_figures`) into this folder as
+        Draw each contour's figures (:func:`pdsc.plotting.contour_figures`) into this folder as
         soon as its runs are done (with workers, one figure at a time, here or by a
         worker); then pass ``figures=False`` to :func:`write_outputs`.
     runs_dir : path, optional
@@ -548,7 +475,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         after the runs); then pass ``runs=False`` to :func:`write_outputs`.
     executor : concurrent.futures.ProcessPoolExecutor, optional
         With ``config.jobs > 1``, a pool to run on instead of a new one (several
-        studies in a row then share its worker processes, see :func:`worker_pool`).
+        studies in a row then share its worker processes, see :func:`pdsc.study_pool.worker_pool`).
 
     Returns
     -------
@@ -559,7 +486,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
 
     Notes
     -----
-    With ``config.jobs > 1`` runs go to worker processes (:func:`worker_pool`); where
+    With ``config.jobs > 1`` runs go to worker processes (:func:`pdsc.study_pool.worker_pool`); where
     they are spawned (not Linux) they re-import the calling script: call this from
     under ``if __name__ == "__main__":``. Each
     contour is placed and prepared once, in a worker, and its runs sent to the workers
@@ -572,8 +499,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     """
     if figures_dir is None:
         return _run_study(config, progress, observers_for, stability, None, robot, executor, runs_dir, None)
-    from .plotting import PngWriter
-    with PngWriter() as writer:
+    with plotting.PngWriter() as writer:
         return _run_study(config, progress, observers_for, stability, figures_dir, robot, executor, runs_dir, writer)
 
 
@@ -604,8 +530,8 @@ def _run_study(config, progress, observers_for, stability, figures_dir, robot, e
         if progress:
             progress(len(results), len(pairs), case)
         if figures_dir is not None and k == config.controllers[-1]:
-            contour_figures(config, [r for r in results if r.contour == case.contour and r.metrics is not None],
-                            figures_dir, writer)
+            plotting.contour_figures([r for r in results if r.contour == case.contour and r.metrics is not None],
+                                     figures_dir, writer)
     return results
 
 
@@ -646,7 +572,7 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
                 if pool.draws and ready and not (pool.runs and queue):
                     cases, kind = ready.popleft()
                     if pool.executor is drawer:
-                        future = drawer.submit(_draw_figure, cases, kind, figures_dir, writer)
+                        future = drawer.submit(plotting.draw_figure, cases, kind, figures_dir, writer)
                     else:
                         # What the figure reads, without the 1 kHz log, the placement and (but
                         # for the stability figure) the stability analysis, to pickle little.
@@ -696,7 +622,7 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
                     progress(done, len(live), value)
                 cases = [results[j] for j, (c, _) in enumerate(pairs) if c == pairs[key][0]]
                 if figures_dir is not None and all(cases):
-                    ready.extend(_figure_jobs([c for c in cases if c.metrics is not None]))
+                    ready.extend(plotting.figure_jobs([c for c in cases if c.metrics is not None]))
 
     with contextlib.ExitStack() as stack:
         # What exists now (and after the warm-up) is frozen out of the garbage collector while
@@ -719,8 +645,7 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
             drawer = stack.enter_context(ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdsc-figures"))
             pools.append(_Pool(drawer, 1, draws=True, runs=False))
             if n_warm:
-                from .plotting import warm_up
-                pending[drawer.submit(warm_up, robot.nv)] = ("warmed", None, pools[-1])
+                pending[drawer.submit(plotting.warm_up, robot.nv)] = ("warmed", None, pools[-1])
                 pools[-1].outstanding += 1
         while pending or ready or queue:
             dispatch()
@@ -744,10 +669,9 @@ class _Pool:
 
 
 def _figures_worker(args):
-    from .plotting import PngWriter
     jobs, figures_dir = args
-    with PngWriter() as writer:
-        return [_draw_figure(cases, kind, figures_dir, writer) for cases, kind in jobs]
+    with plotting.PngWriter() as writer:
+        return [plotting.draw_figure(cases, kind, figures_dir, writer) for cases, kind in jobs]
 
 
 # ------------------------------------------------------------------------ outputs
@@ -835,8 +759,7 @@ def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True
     }
     (out / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
     if figures:
-        from .plotting import study_figures
-        study_figures(results, config, out / "figures")
+        plotting.study_figures(results, config, out / "figures")
     stability_section(config, results, out, figures)
     return out
 
@@ -859,7 +782,7 @@ def stability_section(config: StudyConfig, results, out_dir, figures=True):
             found = case_stability(config, case, prepare(config, case.geometry, placement=case.placement))
         entries.append(found["entry"])
         if figures:
-            _stability_figure(replace(case, stability=found), out / "figures")
+            plotting.stability_figure(replace(case, stability=found), out / "figures")
     if entries:
         doc = {"theorem": "Ouyang & Pano (2014), Sec. 4, Eq. (15); forms checked: see pdsc.stability",
                "reading": "derived", "positive_definiteness": "checked on symmetric parts", "runs": entries}

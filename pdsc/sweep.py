@@ -680,7 +680,7 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
             run_distributed(todo, stored, execute_chunk, worker_info, scheduler=scheduler, client=client,
                             max_in_flight=max_in_flight, worker_timeout=worker_timeout, chunk_size=chunk_size)
         elif todo:
-            from .study import START_METHOD
+            from .study_pool import START_METHOD
             from .sweep_local import run_local
             if START_METHOD == "fork":
                 # The workers, forked, inherit what a run here prepares: the first run of

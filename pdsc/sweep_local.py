@@ -3,7 +3,7 @@
 Runs go to the workers in chunks (many runs per task, as on Dask: see
 :func:`chunks`), at most a window of chunks out at a time, and each chunk is
 stored as soon as it returns. On Linux the workers are forked
-(:data:`pdsc.study.START_METHOD`): they start with what the driver imported and
+(:data:`pdsc.study_pool.START_METHOD`): they start with what the driver imported and
 prepared (the arm, the contour's trajectory and reference, the packed C++
 forms), so no worker prepares anything before its first run; elsewhere they
 are spawned.
@@ -159,10 +159,10 @@ def run_local(todo, stored, task, *, workers, chunk_size=None, max_in_flight=Non
     """Run ``todo`` (RunParams) on ``workers`` local processes, ``task(params) -> record`` each;
     ``stored(records)`` per finished chunk, in this process.
 
-    ``start_method``: multiprocessing's (default :data:`pdsc.study.START_METHOD`);
+    ``start_method``: multiprocessing's (default :data:`pdsc.study_pool.START_METHOD`);
     the other arguments are :func:`pdsc.sweep.run_sweep`'s.
     """
-    from .study import START_METHOD
+    from .study_pool import START_METHOD
     context = multiprocessing.get_context(start_method or START_METHOD)
     items = list(enumerate(todo))
     state = context.RawArray("b", max(1, len(items)))

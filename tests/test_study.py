@@ -292,14 +292,15 @@ def test_figures_drawn_by_a_worker_are_those_drawn_here(tmp_path):
     were built here): its PNGs are byte for byte those this process draws, and a whole parallel
     study writes the serial one's figures."""
     from pdsc import study as S
-    from pdsc.plotting import warm_up
+    from pdsc.plotting import figure_jobs, warm_up
+    from pdsc.study_pool import worker_pool
 
     config = StudyConfig(contours=("zigzag", "circle", "diamond"), controllers=("PSC", "PDSC"), t_end=0.3, jobs=1)
     serial = run_study(config, figures_dir=tmp_path / "serial")
     cases = [c for c in serial if c.contour == "circle"]
     warm_up(serial[0].simulation.theta.shape[1])
-    with S.worker_pool(1) as pool:
-        written = pool.submit(S._figures_worker, (S._figure_jobs(cases), tmp_path / "worker")).result()
+    with worker_pool(1) as pool:
+        written = pool.submit(S._figures_worker, (figure_jobs(cases), tmp_path / "worker")).result()
     assert sorted(p.name for p in written) == sorted(p.name for p in (tmp_path / "serial").glob("circle_*.png"))
     for p in written:
         assert p.read_bytes() == (tmp_path / "serial" / p.name).read_bytes(), p.name
@@ -316,12 +317,12 @@ def test_a_failing_figure_stops_the_parallel_study(tmp_path, monkeypatch):
     its error; no thread of the study and no frozen object is left behind."""
     import threading
 
-    from pdsc import study as S
+    from pdsc import plotting
 
     def broken(cases, kind, figures_dir, writer=None):
         raise RuntimeError(f"the {kind} figure of {cases[0].contour} failed")
 
-    monkeypatch.setattr(S, "_draw_figure", broken)
+    monkeypatch.setattr(plotting, "draw_figure", broken)
     threads = threading.active_count()
     config = StudyConfig(contours=("zigzag", "circle"), controllers=("PSC", "PDSC"), t_end=0.1, jobs=2)
     with pytest.raises(RuntimeError, match="figure of (zigzag|circle) failed"):
