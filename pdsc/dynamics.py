@@ -20,9 +20,9 @@ import pinocchio as pin
 from .kinematics import model_text
 
 try:
-    from . import _native
-except ImportError:  # pragma: no cover - a broken install
-    _native = None
+    from ._native import JointSpaceDynamics as _JointSpaceDynamics
+except ImportError:  # pragma: no cover - a broken install, or an extension built before it: the loops below
+    _JointSpaceDynamics = None
 
 
 def mass_matrix(robot, theta):
@@ -122,7 +122,7 @@ def stacked_terms(robot, theta, theta_dot, gravity_too=False):
     theta_dot = np.asarray(theta_dot, dtype=float)
     model, data = robot.model, robot.data
     N, nv = theta.shape[0], robot.nv
-    if _native is not None:
+    if _JointSpaceDynamics is not None:
         M, C, G = joint_space_dynamics(robot).terms(theta.reshape(N, nv), theta_dot.reshape(N, nv), gravity_too)
         M, C = M.reshape(N, nv, nv), C.reshape(N, nv, nv)
         G = G if gravity_too else None
@@ -149,7 +149,7 @@ def stacked_accelerations(robot, theta, theta_dot, tau):
     loop of ``pin.aba``.
     """
     theta, theta_dot, tau = (np.asarray(a, dtype=float) for a in (theta, theta_dot, tau))
-    if _native is not None:
+    if _JointSpaceDynamics is not None:
         return joint_space_dynamics(robot).aba(theta, theta_dot, tau)
     data = robot.model.createData()
     return np.array([pin.aba(robot.model, data, robot.configuration(th), v, u)
@@ -164,7 +164,7 @@ def joint_space_dynamics(robot):
 @functools.lru_cache(maxsize=16)
 def _joint_space_dynamics(text):
     # Keyed by the serialized model: a model changed in place gets a new one.
-    return _native.JointSpaceDynamics(text)
+    return _JointSpaceDynamics(text)
 
 
 # ---------------------------------------------------------------- relative derivatives
