@@ -88,12 +88,13 @@ class Placement:
     def out_of_plane(self, points):
         return (np.atleast_2d(points) - np.asarray(self.origin)) @ self.R[:, 2]
 
-    def orientation(self, phi):
-        """World orientation of the end effector for in-plane angle phi."""
+    def orientation(self, phi, tool=None):
+        """World orientation of the end effector for in-plane angle phi (with ``tool``, a 3x3
+        rotation, instead of the placement's own)."""
         # In the plane's frame, phi is a rotation about its normal (third axis), taking e1 to e2.
         c, s = np.cos(phi), np.sin(phi)
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return self.R @ Rz @ self._tool
+        return self.R @ Rz @ (self._tool if tool is None else tool)
 
 
 def _frozen(values):

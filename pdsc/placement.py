@@ -436,10 +436,7 @@ def _tool_at(robot, plane: Placement, theta, phi):
     """The tool orientation that makes ``theta`` hold in-plane angle ``phi``: (R Rz(phi))^T R_ee."""
     pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(theta))
     R_ee = robot.data.oMf[robot.ee_frame_id].rotation
-    c, s = np.cos(phi), np.sin(phi)
-    # plane.orientation(phi) with the identity tool.
-    R_phi = plane.R @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.eye(3)
-    return R_phi.T @ R_ee
+    return plane.orientation(phi, tool=np.eye(3)).T @ R_ee
 
 
 def place_contour(robot, contour: Contour, kind: str | None = None, search: PlacementSearch = PlacementSearch(),
