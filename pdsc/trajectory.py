@@ -259,27 +259,29 @@ class JointTrajectory:
         found = self._sampled.get(t.tobytes())
         if found is not None:
             return found[0].copy()
-        k, u, _, _ = self.contour.locate(t)
         th = np.empty((len(t), self.robot.nv))
-        for i, sp in enumerate(self.splines):
-            sel = k == i
-            if sel.any():
-                th[sel] = sp(u[sel])
+        for sel, sp, u, _, _ in self._pieces(t):
+            th[sel] = sp(u)
         return th
 
     def _sample(self, t):
-        k, u, ud, udd = self.contour.locate(t)
         th = np.empty((len(t), self.robot.nv))
         thd = np.empty_like(th)
         thdd = np.empty_like(th)
+        for sel, sp, u, ud, udd in self._pieces(t):
+            v, d1, d2 = sp.derivatives(u)
+            th[sel] = v
+            thd[sel] = d1 * ud[:, None]
+            thdd[sel] = d2 * ud[:, None] ** 2 + d1 * udd[:, None]
+        return th, thd, thdd
+
+    def _pieces(self, t):
+        # Per segment with samples: which of times t, its spline, and its u, u', u'' there.
+        k, u, ud, udd = self.contour.locate(t)
         for i, sp in enumerate(self.splines):
             sel = k == i
             if sel.any():
-                v, d1, d2 = sp.derivatives(u[sel])
-                th[sel] = v
-                thd[sel] = d1 * ud[sel, None]
-                thdd[sel] = d2 * ud[sel, None] ** 2 + d1 * udd[sel, None]
-        return th, thd, thdd
+                yield sel, sp, u[sel], ud[sel], udd[sel]
 
 
 def _is_planar_3r(robot, task):
