@@ -123,7 +123,7 @@ def stacked_terms(robot, theta, theta_dot, gravity_too=False):
     model, data = robot.model, robot.data
     N, nv = theta.shape[0], robot.nv
     if _JointSpaceDynamics is not None:
-        M, C, G = joint_space_dynamics(robot).terms(theta.reshape(N, nv), theta_dot.reshape(N, nv), gravity_too)
+        M, C, G = joint_space_dynamics(robot).terms(theta, theta_dot, gravity_too)
         M, C = M.reshape(N, nv, nv), C.reshape(N, nv, nv)
         G = G if gravity_too else None
     else:
