@@ -37,7 +37,7 @@ from .placement import PlacementResult, PlacementSearch, check_placement, defaul
 from .reference import PositionDomainReference
 from .robot import load_robot
 from .simulation import SolverOptions, simulate
-from .study_pool import START_METHOD, worker_pool
+from .study_pool import START_METHOD, start_workers, worker_pool
 from .trajectory import IKOptions, JointTrajectory
 from .tuning import GainRule, derive_gains, is_paper_arm, override_gains
 from .validation import check_choice, check_number, optional, positive
@@ -607,7 +607,7 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
                 warm = stack.enter_context(worker_pool(n_warm))
                 # Forked now, while the drawing thread is idle: a worker forked while it draws
                 # would inherit figures half drawn.
-                warm.submit(os.getpid)
+                start_workers(warm)
                 pools.append(_Pool(warm, n_warm, draws=True))
             elif kind == "prepared" and isinstance(value, PlacementError):
                 live = [i for i in skip(key, value) if i in live]

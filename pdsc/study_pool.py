@@ -14,8 +14,7 @@ def worker_pool(jobs: int, start_method: str | None = None) -> ProcessPoolExecut
 
     ``start_method``: multiprocessing's; default :data:`START_METHOD`.
     """
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    one_blas_thread_when_spawned()
     context = multiprocessing.get_context(start_method or START_METHOD)
     if context.get_start_method() == "fork":
         # What every worker would import on its first runs (SciPy's KD-tree for the distance to
@@ -35,11 +34,29 @@ START_METHOD = "fork" if sys.platform == "linux" else "spawn"
 
 
 
-def _worker_init():
-    # One linear-algebra thread per worker: two workers on two cores, each with a BLAS
-    # pool of its own on matrices of a few joints, only oversubscribe the cores.
+def one_blas_thread_when_spawned():
+    """Spawned workers start with one BLAS thread each (unless the user chose otherwise):
+    set in this process's environment, which they inherit, before they start."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+def one_blas_thread():
+    """In a worker: one BLAS thread. Two workers on two cores, each with a BLAS pool of its
+    own on matrices of a few joints, only oversubscribe the cores; and a forked worker
+    inherits its parent's pool, whatever the environment says."""
     from threadpoolctl import threadpool_limits
     threadpool_limits(limits=1)
+
+
+def start_workers(pool):
+    """Start the worker processes of ``pool`` (a ProcessPoolExecutor) now: it starts them at its
+    first task, so one is sent (returns its future)."""
+    return pool.submit(int)
+
+
+def _worker_init():
+    one_blas_thread()
     # A forked worker may draw figures with what this process built. matplotlib empties its
     # cache of fonts in a forked child: a FreeType face reads its file through a descriptor
     # whose offset parent and child would move under each other (glyphs then fail to load,

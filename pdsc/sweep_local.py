@@ -31,6 +31,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 from .errors import PdscError
+from .study_pool import START_METHOD, one_blas_thread, one_blas_thread_when_spawned, start_workers
 
 #: Largest number of runs per task (a 1 s run takes about 10 ms on the native engine).
 MAX_CHUNK = 16
@@ -65,10 +66,7 @@ def _worker_init(state, driver):
     """Each worker: the shared run states; one BLAS thread; Ctrl-C left to the driver; dies with it."""
     global _state
     _state = state
-    # Two workers on two cores, each with a BLAS pool of its own on matrices of a few
-    # joints, only oversubscribe the cores.
-    from threadpoolctl import threadpool_limits
-    threadpool_limits(limits=1)
+    one_blas_thread()
     # The driver stops the workers on Ctrl-C (after storing what finished); a worker
     # interrupted itself would only fail its chunk.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -92,8 +90,7 @@ def _run_items(task, items):
 
 # ------------------------------------------------------------------------ in the driver
 def _pool(workers, state, context):
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    one_blas_thread_when_spawned()
     return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init,
                                initargs=(state, os.getpid()))
 
@@ -104,7 +101,7 @@ def _start(pool):
     the driver unwritten (copy on write), as Python's ``gc.freeze`` documents."""
     gc.freeze()
     try:
-        pool.submit(int).result()
+        start_workers(pool).result()
     except BrokenProcessPool:
         pass  # workers that die at start: the first chunk sent out says so
     finally:
@@ -162,7 +159,6 @@ def run_local(todo, stored, task, *, workers, chunk_size=None, max_in_flight=Non
     ``start_method``: multiprocessing's (default :data:`pdsc.study_pool.START_METHOD`);
     the other arguments are :func:`pdsc.sweep.run_sweep`'s.
     """
-    from .study_pool import START_METHOD
     context = multiprocessing.get_context(start_method or START_METHOD)
     items = list(enumerate(todo))
     state = context.RawArray("b", max(1, len(items)))

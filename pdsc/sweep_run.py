@@ -23,6 +23,7 @@ from .friction import StribeckFriction
 from .metrics import compute_metrics
 from .simulation import simulate
 from .study import POSITION_DOMAIN, StudyConfig, prepare
+from .study_pool import one_blas_thread
 from .trajectory import IKOptions
 
 
@@ -143,7 +144,6 @@ def execute_chunk(chunk) -> list:
     """
     global _blas_pinned
     if not _blas_pinned:
-        from threadpoolctl import threadpool_limits
-        threadpool_limits(limits=1)
+        one_blas_thread()
         _blas_pinned = True
     return [execute(params) for params in chunk]
