@@ -2,37 +2,20 @@
 
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
-#include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
-#include <pinocchio/multibody/data.hpp>
-#include <pinocchio/multibody/model.hpp>
-#include <pinocchio/serialization/model.hpp>
 #include <stdexcept>
+
+#include "model.hpp"
 
 namespace pdsc {
 
-struct JointSpaceDynamics::Impl {
-  explicit Impl(const std::string& text) {
-    model.loadFromString(text);
-    data = pinocchio::Data(model);
-    q0 = pinocchio::neutral(model);
-    q.resize(model.nq);
-  }
-
-  // As Robot.configuration: q = integrate(model, q0, theta).
-  const Eigen::VectorXd& configuration(const Eigen::Ref<const Eigen::VectorXd>& theta) {
-    pinocchio::integrate(model, q0, theta, q);
-    return q;
-  }
+struct JointSpaceDynamics::Impl : LoadedModel {
+  using LoadedModel::LoadedModel;
 
   void check(const Eigen::Ref<const RowMatrixXd>& a, Eigen::Index rows, const char* name) const {
     if (a.cols() != model.nv || a.rows() != rows)
       throw std::invalid_argument(std::string(name) + " must have one row per sample and nv columns");
   }
-
-  pinocchio::Model model;
-  pinocchio::Data data;
-  Eigen::VectorXd q0, q;
 };
 
 JointSpaceDynamics::JointSpaceDynamics(const std::string& model) : impl_(std::make_unique<Impl>(model)) {}

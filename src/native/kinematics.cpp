@@ -1,5 +1,6 @@
 // Forward kinematics, task kinematics and inverse kinematics on Pinocchio's C++ API (see kinematics.hpp).
 #include "kinematics.hpp"
+#include "model.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
@@ -11,30 +12,21 @@
 
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
-#include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/multibody.hpp>
-#include <pinocchio/serialization.hpp>
 #include <pinocchio/spatial/explog.hpp>
 
 namespace pdsc {
 
 namespace {
-// One frame of a model loaded from its serialization (the model Python built).
-struct FrameModel {
-  FrameModel(const std::string& text, std::size_t f) {
-    model.loadFromString(text);
+// One frame of a loaded model.
+struct FrameModel : LoadedModel {
+  FrameModel(const std::string& text, std::size_t f) : LoadedModel(text) {
     if (f >= model.frames.size()) throw std::invalid_argument("frame index out of range of the model's frames");
-    data = pinocchio::Data(model);
     frame = f;
-    q0 = pinocchio::neutral(model);
-    q.resize(model.nq);
   }
 
-  pinocchio::Model model;
-  pinocchio::Data data;
   pinocchio::FrameIndex frame = 0;
-  Eigen::VectorXd q0, q;
 };
 }  // namespace
 
@@ -54,8 +46,7 @@ RowMatrixXd FramePositions::operator()(const Eigen::Ref<const RowMatrixXd>& thet
   RowMatrixXd out(thetas.rows(), 3);
   for (Eigen::Index i = 0; i < thetas.rows(); ++i) {
     // As Robot.configuration and pin.framesForwardKinematics do, for one frame.
-    pinocchio::integrate(k.model, k.q0, thetas.row(i).transpose(), k.q);
-    pinocchio::forwardKinematics(k.model, k.data, k.q);
+    pinocchio::forwardKinematics(k.model, k.data, k.configuration(thetas.row(i).transpose()));
     out.row(i) = pinocchio::updateFramePlacement(k.model, k.data, k.frame).translation().transpose();
   }
   return out;
@@ -67,7 +58,7 @@ struct TaskKinematics::Impl : FrameModel {
 
   void configure(const Eigen::Ref<const Eigen::VectorXd>& theta) {
     if (theta.size() != model.nv) throw std::invalid_argument("joint angles have the wrong size");
-    pinocchio::integrate(model, q0, theta, q);  // as Robot.configuration
+    configuration(theta);
   }
 
   // Task.residual: desired - actual, in the plane's frame, the task's rows.
