@@ -30,6 +30,7 @@ nanobind_add_module(_native NB_STATIC
   src/native/closed_loop.cpp
   src/native/dynamics.cpp
   src/native/kinematics.cpp
+  src/native/model.cpp
   src/native/radau.cpp
   src/native/rosenbrock.cpp
   src/native/simulation.cpp)

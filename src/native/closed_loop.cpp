@@ -6,9 +6,8 @@
 #include <pinocchio/algorithm/aba-derivatives.hpp>
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
-#include <pinocchio/multibody.hpp>
-#include <pinocchio/serialization.hpp>
 
+#include "model.hpp"
 #include "perturbations.hpp"
 
 namespace pdsc {
@@ -21,7 +20,7 @@ const pinocchio::Model& load(const std::string& text) {
   thread_local pinocchio::Model last;
   if (text != last_text) {
     pinocchio::Model m;
-    m.loadFromString(text);
+    load_model(text, m);
     last = std::move(m);
     last_text = text;
   }
@@ -33,7 +32,7 @@ struct ClosedLoop::Impl {
   explicit Impl(const RunSpec& s)
       : spec(s), model(load(s.model)), data(model), nv(model.nv),
         ctrl(s.law, s.perturbation, s.trajectory, s.reference.segments.empty() ? nullptr : &s.reference, model.nv),
-        nz(ctrl.n_internal()), nx(2 * nv + nz), q0(pinocchio::neutral(model)), q(model.nq), tau(nv), u(nv),
+        nz(ctrl.n_internal()), nx(2 * nv + nz), q0(pinocchio::neutral(model)), q(model.nq), thv(nv), tau(nv), u(nv),
         F(nv), dF(nv), A(nv, nv), D(nv, nv), Z(nv, nz), zq(nz, nv), zv(nz, nv), zz(nz, nz), Minv(nv, nv),
         zrate(nz) {}
 
@@ -45,7 +44,8 @@ struct ClosedLoop::Impl {
     if (held) tau = *held;
     else if (partials) ctrl.torque(t, th, thd, z, tau, &A, &D, &Z);
     else ctrl.torque(t, th, thd, z, tau);
-    pinocchio::integrate(model, q0, th, q);
+    thv = th;  // a VectorXd, as the library's integrate takes it (see model.hpp's ConstRef)
+    pinocchio::integrate(model, q0, thv, q);
     spec.friction.torque(thd, F);
     u = tau - F;
   }
@@ -56,7 +56,7 @@ struct ClosedLoop::Impl {
   Eigen::Index nv;
   Controller ctrl;
   Eigen::Index nz, nx;
-  Eigen::VectorXd q0, q, tau, u, F, dF;
+  Eigen::VectorXd q0, q, thv, tau, u, F, dF;
   Eigen::MatrixXd A, D, Z, zq, zv, zz, Minv;
   Eigen::VectorXd zrate;
 };
@@ -73,7 +73,7 @@ void ClosedLoop::rhs(double t, const Eigen::VectorXd& x, Eigen::VectorXd& dx) {
   const Eigen::Index nv = m.nv, nz = m.nz;
   const auto th = x.head(nv), thd = x.segment(nv, nv), z = x.tail(nz);
   m.plant_input(t, th, thd, z, held_, false);
-  pinocchio::aba(m.model, m.data, m.q, thd, m.u);
+  pinocchio::aba(m.model, m.data, ConstRef(m.q), ConstRef(thd), ConstRef(m.u), pinocchio::Convention::LOCAL);
   dx.resize(m.nx);
   dx.head(nv) = thd;
   dx.segment(nv, nv) = m.data.ddq;

@@ -39,7 +39,7 @@ void JointSpaceDynamics::terms(const Eigen::Ref<const RowMatrixXd>& theta,
     v = theta_dot.row(k).transpose();
     // The same calls and conventions as pin.crba, pin.computeCoriolisMatrix and
     // pin.computeGeneralizedGravity with their defaults.
-    pinocchio::crba(d.model, d.data, q, pinocchio::Convention::LOCAL);
+    pinocchio::crba(d.model, d.data, ConstRef(q), pinocchio::Convention::LOCAL);
     // CRBA fills the upper triangle; pin.crba returns the matrix completed from it.
     d.data.M.triangularView<Eigen::StrictlyLower>() = d.data.M.transpose();
     for (Eigen::Index i = 0; i < nv; ++i) M.row(k).segment(i * nv, nv) = d.data.M.row(i);
@@ -63,7 +63,7 @@ RowMatrixXd JointSpaceDynamics::aba(const Eigen::Ref<const RowMatrixXd>& theta,
     const Eigen::VectorXd& q = d.configuration(theta.row(k).transpose());
     v = theta_dot.row(k).transpose();
     u = tau.row(k).transpose();
-    out.row(k) = pinocchio::aba(d.model, d.data, q, v, u, pinocchio::Convention::LOCAL).transpose();
+    out.row(k) = pinocchio::aba(d.model, d.data, ConstRef(q), ConstRef(v), ConstRef(u), pinocchio::Convention::LOCAL).transpose();
   }
   return out;
 }

@@ -13,7 +13,6 @@
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
-#include <pinocchio/multibody.hpp>
 #include <pinocchio/spatial/explog.hpp>
 
 namespace pdsc {
@@ -46,7 +45,7 @@ RowMatrixXd FramePositions::operator()(const Eigen::Ref<const RowMatrixXd>& thet
   RowMatrixXd out(thetas.rows(), 3);
   for (Eigen::Index i = 0; i < thetas.rows(); ++i) {
     // As Robot.configuration and pin.framesForwardKinematics do, for one frame.
-    pinocchio::forwardKinematics(k.model, k.data, k.configuration(thetas.row(i).transpose()));
+    pinocchio::forwardKinematics(k.model, k.data, ConstRef(k.configuration(thetas.row(i).transpose())));
     out.row(i) = pinocchio::updateFramePlacement(k.model, k.data, k.frame).translation().transpose();
   }
   return out;
@@ -54,7 +53,7 @@ RowMatrixXd FramePositions::operator()(const Eigen::Ref<const RowMatrixXd>& thet
 
 // ---------------------------------------------------------------- task kinematics and IK
 struct TaskKinematics::Impl : FrameModel {
-  Impl(const std::string& text, std::size_t f) : FrameModel(text, f) { J6 = Eigen::MatrixXd::Zero(6, model.nv); }
+  Impl(const std::string& text, std::size_t f) : FrameModel(text, f) { J6.setZero(6, model.nv); }
 
   void configure(const Eigen::Ref<const Eigen::VectorXd>& theta) {
     if (theta.size() != model.nv) throw std::invalid_argument("joint angles have the wrong size");
@@ -64,7 +63,7 @@ struct TaskKinematics::Impl : FrameModel {
   // Task.residual: desired - actual, in the plane's frame, the task's rows.
   void residual(const Eigen::Ref<const Eigen::VectorXd>& theta, const Eigen::Vector3d& pose, Eigen::VectorXd& e) {
     configure(theta);
-    pinocchio::forwardKinematics(model, data, q);
+    pinocchio::forwardKinematics(model, data, ConstRef(q));
     const pinocchio::SE3& oMf = pinocchio::updateFramePlacement(model, data, frame);
     const Eigen::Vector3d des = origin + pose[0] * R.col(0) + pose[1] * R.col(1);
     full.head<3>() = R.transpose() * (des - oMf.translation());
@@ -136,7 +135,7 @@ struct TaskKinematics::Impl : FrameModel {
 
   // Task.drift: the task acceleration at zero joint acceleration, Jdot(theta, v) v.
   void drift(const Eigen::VectorXd& v, Eigen::VectorXd& out) {
-    pinocchio::forwardKinematics(model, data, q, v, zero_a);
+    pinocchio::forwardKinematics(model, data, ConstRef(q), ConstRef(v), ConstRef(zero_a));
     pinocchio::updateFramePlacements(model, data);
     const pinocchio::Motion a =
         pinocchio::getFrameClassicalAcceleration(model, data, frame, pinocchio::LOCAL_WORLD_ALIGNED);
@@ -147,7 +146,7 @@ struct TaskKinematics::Impl : FrameModel {
 
   // Task.jacobian_rate: dJ/dt along v, in the plane's frame, the task's rows.
   void jacobian_rate(const Eigen::VectorXd& v, Eigen::MatrixXd& out) {
-    pinocchio::computeJointJacobiansTimeVariation(model, data, q, v);
+    pinocchio::computeJointJacobiansTimeVariation(model, data, ConstRef(q), ConstRef(v));
     pinocchio::updateFramePlacements(model, data);
     J6.setZero();
     pinocchio::getFrameJacobianTimeVariation(model, data, frame, pinocchio::LOCAL_WORLD_ALIGNED, J6);
@@ -179,7 +178,8 @@ struct TaskKinematics::Impl : FrameModel {
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity(), tool = Eigen::Matrix3d::Identity();
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
   Eigen::Matrix<double, 6, 1> full;
-  Eigen::MatrixXd J6, Jp, J, A;
+  pinocchio::Data::Matrix6x J6;  // the type the library's frame Jacobians take (see model.hpp)
+  Eigen::MatrixXd Jp, J, A;
   Eigen::VectorXd e, e_new, trial, k1, k2, k3, k4, tmp, guess, th, v1, v2, zero_a, rhs;
   Eigen::MatrixXd dJ;
   Eigen::LDLT<Eigen::MatrixXd> llt;

@@ -1,7 +1,7 @@
 // A Pinocchio model loaded from its serialization (the model Python built, see
 // pdsc.kinematics.model_text), its data, and joint angles made a configuration as
-// Robot.configuration makes them. For the .cpp files on Pinocchio (kinematics.cpp,
-// dynamics.cpp); the headers the bindings include do not include Pinocchio.
+// Robot.configuration makes them. For the .cpp files on Pinocchio (closed_loop.cpp,
+// kinematics.cpp, dynamics.cpp); the headers the bindings include do not include Pinocchio.
 #pragma once
 
 #include <Eigen/Core>
@@ -10,27 +10,40 @@
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/model.hpp>
-#include <pinocchio/serialization/model.hpp>
 
 namespace pdsc {
 
+// pinocchio::Model::loadFromString, compiled once, in model.cpp: Boost.Serialization of
+// every joint type is the heaviest code to compile here, and each file that called it
+// compiled it again (minutes each on a 2-core machine).
+void load_model(const std::string& text, pinocchio::Model& model);
+
+// Vectors as the compiled algorithms of Pinocchio's library take them. Its headers declare each
+// algorithm compiled for one set of argument types (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION):
+// aba, crba and forwardKinematics on Eigen::Ref<const VectorXd>, integrate on VectorXd. A call
+// with those types links to the library's; a call with any other (a VectorXd for aba, a block
+// for integrate) compiles the whole algorithm again in the calling file, for every joint type.
+using ConstRef = Eigen::Ref<const Eigen::VectorXd>;
+
 struct LoadedModel {
   explicit LoadedModel(const std::string& text) {
-    model.loadFromString(text);
+    load_model(text, model);
     data = pinocchio::Data(model);
     q0 = pinocchio::neutral(model);
     q.resize(model.nq);
+    theta_.resize(model.nv);
   }
 
   // As Robot.configuration: q = integrate(model, q0, theta), into q.
   const Eigen::VectorXd& configuration(const Eigen::Ref<const Eigen::VectorXd>& theta) {
-    pinocchio::integrate(model, q0, theta, q);
+    theta_ = theta;  // a VectorXd, as the library's integrate takes it (see ConstRef)
+    pinocchio::integrate(model, q0, theta_, q);
     return q;
   }
 
   pinocchio::Model model;
   pinocchio::Data data;
-  Eigen::VectorXd q0, q;
+  Eigen::VectorXd q0, q, theta_;
 };
 
 }  // namespace pdsc
