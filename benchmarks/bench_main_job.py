@@ -2,7 +2,8 @@
 side by side, and where a serial study spends its time.
 
 Run: ``.venv/bin/python benchmarks/bench_main_job.py [--arms planar_3r ur5 panda planar_10r]
-[--jobs 1 2] [--repeat N] [--split-arms ARM ...] [--study-args "--ik-engine native"]``.
+[--jobs 1 2] [--repeat N] [--split-arms ARM ...] [--study-args "--ik-engine native"]
+[--baseline REV]``.
 
 Wall time: for each arm in turn, ``pdsc study [--urdf ARM] --jobs J --quiet --out TMP`` as a
 fresh process (imports, placement, runs, stability section, figures, every file), once per J,
@@ -11,6 +12,22 @@ its workers, the exit status (0 all runs fine, other: see ``pdsc study --help``)
 average of the machine before each (other work on the machine slows the wall time, and a
 parallel study most), then per arm the medians and the speed-up of the largest J over the
 smallest (of the median walls).
+
+Baseline (``--baseline REV``): the same studies, in the same turns, of the code at the
+commit REV (a ``git worktree`` of it, removed afterwards, run by ``benchmarks/run_tree.py``;
+pure-Python commits only, since the compiled module is this checkout's), printed beside this
+checkout's with the ratio of the median walls. The cores of a shared machine differ in speed
+from one machine to the next and from one minute to the next: the ratio of two codes measured
+in turn in one invocation says more than either wall alone. For example ``--baseline cb648df``
+(the code when the issue "A compiled closed loop" was filed, whose ``./scripts/study`` printed
+28.5-32 s on its machine). Its studies run without ``--quiet``, which that code did not have.
+
+Machine (printed first and last): what two processes gain on this machine's cores with
+nothing of pdsc's in the way, the ceiling of any speed-up from a second worker. A pure-Python
+loop (no memory traffic, no lock, no I/O) is timed alone, then in two processes at once: the
+gain is twice the time alone over the time of the pair. 2.00x is two full cores; two virtual
+cores that share one physical core (or a host that is busy) give less, and a study, which
+also shares memory bandwidth and caches, can only gain less than that.
 
 Split (on ``--split-arms``, default every arm; none with an empty list): the same study in
 this process with one worker, its wall time divided, exclusively (a part called inside another counts in the inner one),
@@ -22,6 +39,7 @@ one invocation.
 """
 
 import argparse
+import contextlib
 import os
 import resource
 import shlex
@@ -37,9 +55,29 @@ ARMS = ("planar_3r", "ur5", "panda", "planar_10r")
 PARTS = ("set-up", "simulations", "distances", "stability", "figures", "rest")
 
 
-def study_command(arm, jobs, out, extra=()):
-    cmd = [sys.executable, "-m", "pdsc", "study", "--jobs", str(jobs), "--quiet", "--out", out]
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def study_command(arm, jobs, out, extra=(), tree=None):
+    """``pdsc study`` of this checkout, or (``tree``) of another source tree, through run_tree.py."""
+    if tree is None:
+        cmd = [sys.executable, "-m", "pdsc", "study", "--quiet"]
+    else:
+        cmd = [sys.executable, os.path.join(HERE, "run_tree.py"), tree, "study"]
+    cmd += ["--jobs", str(jobs), "--out", out]
     return cmd + ([] if arm == "planar_3r" else ["--urdf", arm]) + list(extra)
+
+
+@contextmanager
+def worktree(rev):
+    """A detached ``git worktree`` of ``rev`` in a temporary folder, removed afterwards."""
+    with tempfile.TemporaryDirectory() as parent:
+        path = os.path.join(parent, "tree")
+        subprocess.run(["git", "-C", HERE, "worktree", "add", "--detach", "--quiet", path, rev], check=True)
+        try:
+            yield path
+        finally:
+            subprocess.run(["git", "-C", HERE, "worktree", "remove", "--force", path], check=True)
 
 
 def children_cpu():
@@ -47,21 +85,54 @@ def children_cpu():
     return r.ru_utime + r.ru_stime
 
 
-def wall_times(arms, jobs_list, extra=(), repeat=1):
-    """(arm, jobs, wall s, CPU s of the process and its workers, exit status, load average before),
-    ``repeat`` times for each arm, the job counts in turn each time."""
+def _spin(n):
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i & 7
+    return time.perf_counter() - t0
+
+
+def machine_gain(n=20_000_000, rounds=3):
+    """(time of the loop alone, time of two at once, gain 2 t_alone / t_pair): the best of ``rounds``."""
+    import multiprocessing
+    ctx = multiprocessing.get_context("fork" if sys.platform == "linux" else "spawn")
+    alone, pair = [], []
+    with ctx.Pool(2) as pool:
+        for _ in range(rounds):
+            alone.append(pool.apply(_spin, (n,)))
+            pair.append(max(pool.map(_spin, [n, n], chunksize=1)))
+    t1, t2 = min(alone), min(pair)
+    return t1, t2, 2 * t1 / t2
+
+
+def print_machine_gain():
+    t1, t2, gain = machine_gain()
+    print(f"machine: a CPU-bound loop took {t1:.2f} s alone and {t2:.2f} s as two processes at once: "
+          f"two processes do {gain:.2f}x the work of one (load average {os.getloadavg()[0]:.1f})", flush=True)
+
+
+def wall_times(arms, jobs_list, extra=(), repeat=1, trees=(("", None),)):
+    """(arm, code, jobs, wall s, CPU s of the process and its workers, exit status, load average
+    before), ``repeat`` times for each arm, the codes (``trees``: (label, source tree or None for
+    this checkout)) and in each the job counts in turn each time."""
     rows = []
     for arm in arms:
-        for jobs in [j for _ in range(repeat) for j in jobs_list]:
-            with tempfile.TemporaryDirectory() as out:
-                load = os.getloadavg()[0]
-                cpu0, t0 = children_cpu(), time.perf_counter()
-                proc = subprocess.run(study_command(arm, jobs, out, extra), capture_output=True, text=True)
-                rows.append((arm, jobs, time.perf_counter() - t0, children_cpu() - cpu0, proc.returncode, load))
-                if proc.returncode not in (0, 1, 3):  # 1: a run diverged, 3: contours skipped
-                    print(f"  {arm} --jobs {jobs}: exit {proc.returncode}: {proc.stderr.strip()[-300:]}", flush=True)
-            print(f"  {arm:<11} --jobs {jobs}: {rows[-1][2]:6.1f} s wall, {rows[-1][3]:6.1f} s CPU, "
-                  f"exit {rows[-1][4]}, load average {load:.1f} before", flush=True)
+        for _ in range(repeat):
+            for label, tree in trees:
+                for jobs in jobs_list:
+                    with tempfile.TemporaryDirectory() as out:
+                        load = os.getloadavg()[0]
+                        cpu0, t0 = children_cpu(), time.perf_counter()
+                        proc = subprocess.run(study_command(arm, jobs, out, extra, tree), capture_output=True,
+                                              text=True)
+                        rows.append((arm, label, jobs, time.perf_counter() - t0, children_cpu() - cpu0,
+                                     proc.returncode, load))
+                        if proc.returncode not in (0, 1, 3):  # 1: a run diverged, 3: contours skipped
+                            print(f"  {arm}{label} --jobs {jobs}: exit {proc.returncode}: "
+                                  f"{proc.stderr.strip()[-300:]}", flush=True)
+                    print(f"  {arm + label:<20} --jobs {jobs}: {rows[-1][3]:6.1f} s wall, {rows[-1][4]:6.1f} s CPU, "
+                          f"exit {rows[-1][5]}, load average {load:.1f} before", flush=True)
     return rows
 
 
@@ -132,27 +203,47 @@ def main():
     ap.add_argument("--repeat", type=int, default=1,
                     help="studies per arm and job count, the job counts taken in turn; the table shows medians "
                          "(on a shared machine the speed of the cores drifts from one minute to the next)")
+    ap.add_argument("--baseline", metavar="REV", default=None,
+                    help="also time the studies of the code at this commit (pure Python), in the same turns")
     args = ap.parse_args()
     extra = shlex.split(args.study_args)
 
-    print("wall time of the whole main job (a fresh `pdsc study --quiet` process each):", flush=True)
-    rows = wall_times(args.arms, args.jobs, extra, args.repeat)
+    print_machine_gain()
+    print("wall time of the whole main job (a fresh `pdsc study` process each):", flush=True)
+    with contextlib.ExitStack() as stack:
+        trees = [("", None)]
+        if args.baseline:
+            trees.append((f" @{args.baseline}", stack.enter_context(worktree(args.baseline))))
+        rows = wall_times(args.arms, args.jobs, extra, args.repeat, trees)
     j_max = max(args.jobs)
     median = "median of " + str(args.repeat) + " " if args.repeat > 1 else ""
-    print(f"\n{'arm':<11}" + "".join(f" {'jobs ' + str(j) + ' wall':>12} {'CPU':>6}" for j in args.jobs)
+    print(f"\n{'arm':<20}" + "".join(f" {'jobs ' + str(j) + ' wall':>12} {'CPU':>6}" for j in args.jobs)
           + f" {'speed-up':>9}  exit")
+    walls = {}
     for arm in args.arms:
-        w = {j: (np.median([r[2] for r in rows if r[:2] == (arm, j)]), np.median([r[3] for r in rows if r[:2] == (arm, j)]),
-                 ",".join(sorted({str(r[4]) for r in rows if r[:2] == (arm, j)})))
-             for j in args.jobs}
-        speed = w[min(args.jobs)][0] / w[j_max][0]
-        print(f"{arm:<11}" + "".join(f" {w[j][0]:12.1f} {w[j][1]:6.1f}" for j in args.jobs)
-              + f" {speed:8.2f}x  {';'.join(w[j][2] for j in args.jobs)}")
+        for label, _ in trees:
+            sel = {j: [r for r in rows if r[:3] == (arm, label, j)] for j in args.jobs}
+            w = {j: (np.median([r[3] for r in sel[j]]), np.median([r[4] for r in sel[j]]),
+                     ",".join(sorted({str(r[5]) for r in sel[j]}))) for j in args.jobs}
+            walls[arm, label] = {j: w[j][0] for j in args.jobs}
+            speed = w[min(args.jobs)][0] / w[j_max][0]
+            print(f"{arm + label:<20}" + "".join(f" {w[j][0]:12.1f} {w[j][1]:6.1f}" for j in args.jobs)
+                  + f" {speed:8.2f}x  {';'.join(w[j][2] for j in args.jobs)}")
     print(f"({median}wall and CPU in s; CPU summed over the process and its workers; speed-up of the median walls; "
           f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} now)")
+    if args.baseline:
+        label = trees[1][0]
+        print(f"\nthis checkout against{label}, ratio of the median walls (how many times faster):")
+        for arm in args.arms:
+            print(f"{arm:<11}" + "".join(f"  jobs {j}: {walls[arm, label][j] / walls[arm, ''][j]:5.2f}x"
+                                         for j in args.jobs))
     split_arms = args.arms if args.split_arms is None else args.split_arms
-    if not split_arms:
-        return
+    if split_arms:
+        print_split(split_arms, extra)
+    print_machine_gain()
+
+
+def print_split(split_arms, extra):
     print("\nwhere a serial study (--jobs 1, in this process) spends its time [s], wall and then CPU:")
     print(f"{'arm':<11} {'':4} {'total':>6}" + "".join(f" {p:>11}" for p in PARTS))
     for arm in split_arms:

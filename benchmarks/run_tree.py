@@ -1,0 +1,24 @@
+"""Run ``pdsc`` from another source tree of this repository, not from the editable install.
+
+Run: ``.venv/bin/python benchmarks/run_tree.py TREE study ...`` (what ``bench_main_job.py
+--baseline`` runs in a ``git worktree`` of an earlier commit). The editable install puts an
+import hook ahead of ``sys.path`` that would load this checkout's ``pdsc`` whatever the path
+says: it is taken out, in this process and (the code runs again in them) in spawned workers.
+An older tree uses the compiled module only if it has its own build: it must be pure Python.
+"""
+
+import sys
+
+TREE = sys.argv[1]
+sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__module__]
+if TREE not in sys.path:
+    sys.path.insert(0, TREE)
+
+if __name__ == "__main__":
+    import pdsc
+
+    if not pdsc.__file__.startswith(TREE):
+        sys.exit(f"run_tree: pdsc was imported from {pdsc.__file__}, not from {TREE}")
+    from pdsc.cli import main
+
+    sys.exit(main(sys.argv[2:]))
