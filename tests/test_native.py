@@ -31,6 +31,28 @@ def test_the_extension_loads():
     assert native.available()
 
 
+#: The algorithms the extension calls, each as Pinocchio's library compiles it (src/native/model.hpp,
+#: ConstRef). A call with other argument types compiles the algorithm into the extension instead
+#: (minutes of build per file) and no longer imports it.
+LIBRARY_ALGORITHMS = ("aba", "crba", "integrate", "neutral", "forwardKinematics", "computeFrameJacobian",
+                      "getFrameJacobianTimeVariation", "computeJointJacobiansTimeVariation", "computeABADerivatives",
+                      "computeCoriolisMatrix", "computeGeneralizedGravity")
+
+
+def test_the_extension_links_pinocchios_compiled_algorithms():
+    import re
+    import shutil
+    import subprocess
+
+    import pdsc._native
+    nm = shutil.which("nm")
+    assert nm, "nm (binutils, installed with g++) is needed to read the extension's imports"
+    out = subprocess.run([nm, "-D", "-C", "--undefined-only", pdsc._native.__file__], capture_output=True, text=True,
+                         check=True).stdout
+    imported = set(re.findall(r"pinocchio::(?:impl::)?(\w+)<", out))
+    assert not set(LIBRARY_ALGORITHMS) - imported, sorted(set(LIBRARY_ALGORITHMS) - imported)
+
+
 # ------------------------------------------------------------------ pieces at fixed states
 @pytest.mark.parametrize("friction", [StribeckFriction(), StribeckFriction(f_c=(1.0, 2.0, 3.0), f_t=0.3, d=0.7,
                                                                            v_smooth=0.05, b=(0.5, 1.0, 2.0)),
