@@ -20,14 +20,16 @@ checkout's with the ratio of the median walls. The cores of a shared machine dif
 from one machine to the next and from one minute to the next: the ratio of two codes measured
 in turn in one invocation says more than either wall alone. For example ``--baseline cb648df``
 (the code when the issue "A compiled closed loop" was filed, whose ``./scripts/study`` printed
-28.5-32 s on its machine). Its studies run without ``--quiet``, which that code did not have.
+28.5-32 s on its machine). Its studies run without ``--quiet``, which that code did not have;
+``--study-args`` go to both codes.
 
 Machine (printed first and last): what two processes gain on this machine's cores with
-nothing of pdsc's in the way, the ceiling of any speed-up from a second worker. A pure-Python
-loop (no memory traffic, no lock, no I/O) is timed alone, then in two processes at once: the
-gain is twice the time alone over the time of the pair. 2.00x is two full cores; two virtual
-cores that share one physical core (or a host that is busy) give less, and a study, which
-also shares memory bandwidth and caches, can only gain less than that.
+nothing of pdsc's in the way: about the most a second worker can gain. A pure-Python loop (no
+memory traffic, no lock, no I/O) is timed alone, then in two processes at once (the best of 3
+each): the gain is twice the time alone over the time of the pair. 2.00x is two full cores; two
+virtual cores that share one physical core, or a busy host, give less. A single process may also
+run faster while the other core idles, and the cores' speed drifts: one reading varies by about
+a tenth.
 
 Split (on ``--split-arms``, default every arm; none with an empty list): the same study in
 this process with one worker, its wall time divided, exclusively (a part called inside another counts in the inner one),
