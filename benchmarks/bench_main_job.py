@@ -41,7 +41,6 @@ one invocation.
 """
 
 import argparse
-import contextlib
 import os
 import resource
 import shlex
@@ -49,7 +48,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 
 import numpy as np
 
@@ -212,7 +211,7 @@ def main():
 
     print_machine_gain()
     print("wall time of the whole main job (a fresh `pdsc study` process each):", flush=True)
-    with contextlib.ExitStack() as stack:
+    with ExitStack() as stack:
         trees = [("", None)]
         if args.baseline:
             trees.append((f" @{args.baseline}", stack.enter_context(worktree(args.baseline))))

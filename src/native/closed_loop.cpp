@@ -5,7 +5,6 @@
 
 #include <pinocchio/algorithm/aba-derivatives.hpp>
 #include <pinocchio/algorithm/aba.hpp>
-#include <pinocchio/algorithm/joint-configuration.hpp>
 
 #include "model.hpp"
 #include "perturbations.hpp"
@@ -28,13 +27,12 @@ const pinocchio::Model& load(const std::string& text) {
 }
 }  // namespace
 
-struct ClosedLoop::Impl {
+struct ClosedLoop::Impl : LoadedModel {
   explicit Impl(const RunSpec& s)
-      : spec(s), model(load(s.model)), data(model), nv(model.nv),
+      : LoadedModel(load(s.model)), spec(s), nv(model.nv),
         ctrl(s.law, s.perturbation, s.trajectory, s.reference.segments.empty() ? nullptr : &s.reference, model.nv),
-        nz(ctrl.n_internal()), nx(2 * nv + nz), q0(pinocchio::neutral(model)), q(model.nq), thv(nv), tau(nv), u(nv),
-        F(nv), dF(nv), A(nv, nv), D(nv, nv), Z(nv, nz), zq(nz, nv), zv(nz, nv), zz(nz, nz), Minv(nv, nv),
-        zrate(nz) {}
+        nz(ctrl.n_internal()), nx(2 * nv + nz), tau(nv), u(nv), F(nv), dF(nv), A(nv, nv), D(nv, nv), Z(nv, nz),
+        zq(nz, nv), zv(nz, nv), zz(nz, nz), Minv(nv, nv), zrate(nz) {}
 
   // The plant's input at (t, x), shared by rhs and jacobian: tau (held, or the law's,
   // with its partials A, D, Z when asked), q from th, friction F, and u = tau - F.
@@ -44,19 +42,16 @@ struct ClosedLoop::Impl {
     if (held) tau = *held;
     else if (partials) ctrl.torque(t, th, thd, z, tau, &A, &D, &Z);
     else ctrl.torque(t, th, thd, z, tau);
-    thv = th;  // a VectorXd, as the library's integrate takes it (see model.hpp's ConstRef)
-    pinocchio::integrate(model, q0, thv, q);
+    configuration(th);
     spec.friction.torque(thd, F);
     u = tau - F;
   }
 
   const RunSpec& spec;
-  pinocchio::Model model;
-  pinocchio::Data data;
   Eigen::Index nv;
   Controller ctrl;
   Eigen::Index nz, nx;
-  Eigen::VectorXd q0, q, thv, tau, u, F, dF;
+  Eigen::VectorXd tau, u, F, dF;
   Eigen::MatrixXd A, D, Z, zq, zv, zz, Minv;
   Eigen::VectorXd zrate;
 };

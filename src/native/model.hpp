@@ -1,6 +1,6 @@
 // A Pinocchio model loaded from its serialization (the model Python built, see
-// pdsc.kinematics.model_text), its data, and joint angles made a configuration as
-// Robot.configuration makes them. For the .cpp files on Pinocchio (closed_loop.cpp,
+// pdsc.kinematics.model_text) or copied from one loaded before, its data, and joint angles
+// made a configuration as Robot.configuration makes them. For the .cpp files on Pinocchio (closed_loop.cpp,
 // kinematics.cpp, dynamics.cpp); the headers the bindings include do not include Pinocchio.
 #pragma once
 
@@ -28,11 +28,9 @@ using ConstRef = Eigen::Ref<const Eigen::VectorXd>;
 struct LoadedModel {
   explicit LoadedModel(const std::string& text) {
     load_model(text, model);
-    data = pinocchio::Data(model);
-    q0 = pinocchio::neutral(model);
-    q.resize(model.nq);
-    theta_.resize(model.nv);
+    make_data();
   }
+  explicit LoadedModel(const pinocchio::Model& loaded) : model(loaded) { make_data(); }
 
   // As Robot.configuration: q = integrate(model, q0, theta), into q.
   const Eigen::VectorXd& configuration(const Eigen::Ref<const Eigen::VectorXd>& theta) {
@@ -44,6 +42,14 @@ struct LoadedModel {
   pinocchio::Model model;
   pinocchio::Data data;
   Eigen::VectorXd q0, q, theta_;
+
+ private:
+  void make_data() {
+    data = pinocchio::Data(model);
+    q0 = pinocchio::neutral(model);
+    q.resize(model.nq);
+    theta_.resize(model.nv);
+  }
 };
 
 }  // namespace pdsc
