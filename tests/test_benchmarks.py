@@ -35,3 +35,25 @@ def test_run_tree_refuses_a_tree_without_pdsc(tmp_path):
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode != 0
     assert "not from" in proc.stderr and str(tmp_path / "empty") in proc.stderr
+
+
+def test_cpu_timeline_follows_the_processes_a_command_starts():
+    # A parent that starts a child burning CPU for a while, then waits for it and exits 3.
+    child = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.6: pass\n"
+    parent = f"import subprocess, sys, time\ntime.sleep(0.3)\nsubprocess.run([sys.executable, '-c', {child!r}])\nsys.exit(3)\n"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "cpu_timeline.py"), "--interval", "0.05",
+                           "--every", "1", "--", sys.executable, "-c", parent], capture_output=True, text=True)
+    assert proc.returncode == 3, proc.stderr
+    seen = [line for line in proc.stdout.splitlines() if line.startswith("pid ")]
+    assert len(seen) == 2, proc.stdout
+    parent_cpu, child_cpu = (float(line.split(", ")[1].split()[0]) for line in seen)
+    first_seen = [float(line.split("seen from ")[1].split()[0]) for line in seen]
+    assert child_cpu >= 0.4 and parent_cpu < child_cpu, proc.stdout
+    assert first_seen[1] >= 0.25, proc.stdout  # the child appears after the parent's sleep
+    assert any(line.startswith("wall ") and "exit status 3" in line for line in proc.stdout.splitlines()), proc.stdout
+
+
+def test_cpu_timeline_wants_a_command():
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "cpu_timeline.py"), "--"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "no command given" in proc.stderr
