@@ -14,14 +14,16 @@ parallel study most), then per arm the medians and the speed-up of the largest J
 smallest (of the median walls).
 
 Baseline (``--baseline REV``): the same studies, in the same turns, of the code at the
-commit REV (a ``git worktree`` of it, removed afterwards, run by ``benchmarks/run_tree.py``;
-pure-Python commits only, since the compiled module is this checkout's), printed beside this
-checkout's with the ratio of the median walls. The cores of a shared machine differ in speed
+commit REV (a ``git worktree`` of it, removed afterwards, run by ``benchmarks/run_tree.py``),
+printed beside this checkout's with the ratio of the median walls. REV is either pure Python
+or has this checkout's C++ sources (``src/``, ``CMakeLists.txt``): it then runs on this
+checkout's compiled module, copied into its tree, so that changes to the Python alone are
+compared on one compiled closed loop. The cores of a shared machine differ in speed
 from one machine to the next and from one minute to the next: the ratio of two codes measured
 in turn in one invocation says more than either wall alone. For example ``--baseline cb648df``
 (the code when the issue "A compiled closed loop" was filed, whose ``./scripts/study`` printed
-28.5-32 s on its machine). Its studies run without ``--quiet``, which that code did not have;
-``--study-args`` go to both codes.
+28.5-32 s on its machine). Its studies run with ``--quiet`` where that code has it (cb648df
+does not); ``--study-args`` go to both codes.
 
 Machine (printed first and last): what two processes gain on this machine's cores with
 nothing of pdsc's in the way: about the most a second worker can gain. A pure-Python loop (no
@@ -41,6 +43,7 @@ one invocation.
 """
 
 import argparse
+import functools
 import os
 import resource
 import shlex
@@ -65,17 +68,48 @@ def study_command(arm, jobs, out, extra=(), tree=None):
         cmd = [sys.executable, "-m", "pdsc", "study", "--quiet"]
     else:
         cmd = [sys.executable, os.path.join(HERE, "run_tree.py"), tree, "study"]
+        if _has_quiet(tree):
+            cmd.append("--quiet")
     cmd += ["--jobs", str(jobs), "--out", out]
     return cmd + ([] if arm == "planar_3r" else ["--urdf", arm]) + list(extra)
 
 
+#: What the compiled module is built from: a commit with these as this checkout has them runs
+#: on this checkout's build of it.
+NATIVE_SOURCES = ("src", "CMakeLists.txt")
+
+
+@functools.lru_cache
+def _has_quiet(tree):
+    """Whether the ``pdsc study`` of ``tree`` has ``--quiet`` (asked of its ``--help``)."""
+    cmd = [sys.executable, os.path.join(HERE, "run_tree.py"), tree, "study", "--help"]
+    return "--quiet" in subprocess.run(cmd, capture_output=True, text=True).stdout
+
+
 @contextmanager
 def worktree(rev):
-    """A detached ``git worktree`` of ``rev`` in a temporary folder, removed afterwards."""
+    """A detached ``git worktree`` of ``rev`` in a temporary folder, removed afterwards.
+
+    Where ``rev``'s C++ sources (:data:`NATIVE_SOURCES`) are this checkout's, the compiled
+    module of this checkout's install is copied into the tree's ``pdsc/``, so that a commit that
+    changed only Python runs on the same compiled closed loop."""
     with tempfile.TemporaryDirectory() as parent:
         path = os.path.join(parent, "tree")
         subprocess.run(["git", "-C", HERE, "worktree", "add", "--detach", "--quiet", path, rev], check=True)
         try:
+            same_native = subprocess.run(["git", "-C", HERE, "diff", "--quiet", rev, "--", *NATIVE_SOURCES]).returncode == 0
+            if same_native and os.path.isdir(os.path.join(path, "src", "native")):
+                import importlib.util
+                import shutil
+                spec = importlib.util.find_spec("pdsc._native")
+                if spec is None:
+                    sys.exit("bench_main_job: this checkout has no compiled pdsc._native to lend the baseline; "
+                             "run scripts/install first")
+                shutil.copy2(spec.origin, os.path.join(path, "pdsc"))
+            # Byte-compiled as scripts/install does this checkout: where PYTHONDONTWRITEBYTECODE is
+            # set, each of its studies would otherwise compile its modules again (0.2 s or more).
+            subprocess.run([sys.executable, "-m", "compileall", "-q", os.path.join(path, "pdsc")], check=True,
+                           stdout=subprocess.DEVNULL)
             yield path
         finally:
             subprocess.run(["git", "-C", HERE, "worktree", "remove", "--force", path], check=True)
@@ -205,7 +239,8 @@ def main():
                     help="studies per arm and job count, the job counts taken in turn; the table shows medians "
                          "(on a shared machine the speed of the cores drifts from one minute to the next)")
     ap.add_argument("--baseline", metavar="REV", default=None,
-                    help="also time the studies of the code at this commit (pure Python), in the same turns")
+                    help="also time the studies of the code at this commit (pure Python, or with this "
+                         "checkout's C++ sources), in the same turns")
     args = ap.parse_args()
     extra = shlex.split(args.study_args)
 

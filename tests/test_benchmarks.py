@@ -1,5 +1,6 @@
 """The benchmarks' helpers that decide what is measured (not their timings)."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -57,3 +58,23 @@ def test_cpu_timeline_wants_a_command():
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "cpu_timeline.py"), "--"],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "no command given" in proc.stderr
+
+
+def test_a_baseline_with_this_checkouts_cpp_runs_on_its_compiled_module_byte_compiled(tmp_path):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import bench_main_job
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    with bench_main_job.worktree("HEAD") as tree:
+        tree = Path(tree)
+        assert [p.name for p in (tree / "pdsc").glob("_native*.so")], "the compiled module was not lent (do src/ or CMakeLists.txt differ from HEAD here?)"
+        assert list((tree / "pdsc" / "__pycache__").glob("study.*.pyc")), "the tree was not byte-compiled"
+        cmd = bench_main_job.study_command("planar_3r", 1, str(tmp_path / "out"), ["--contour", "zigzag", "--controller",
+                                           "TDC-PD", "--no-figures", "--t-end", "0.05"], tree=str(tree))
+        assert "--quiet" in cmd
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        runs = json.loads((tmp_path / "out" / "metadata.json").read_text())["runs"]
+        assert [r["solver_stats"]["engine"] for r in runs] == ["native"]
+    assert not tree.exists()
