@@ -44,9 +44,11 @@ one invocation.
 
 import argparse
 import functools
+import importlib.util
 import os
 import resource
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -99,8 +101,6 @@ def worktree(rev):
         try:
             same_native = subprocess.run(["git", "-C", HERE, "diff", "--quiet", rev, "--", *NATIVE_SOURCES]).returncode == 0
             if same_native and os.path.isdir(os.path.join(path, "src", "native")):
-                import importlib.util
-                import shutil
                 spec = importlib.util.find_spec("pdsc._native")
                 if spec is None:
                     sys.exit("bench_main_job: this checkout has no compiled pdsc._native to lend the baseline; "
