@@ -62,6 +62,7 @@ PARTS = ("set-up", "simulations", "distances", "stability", "figures", "rest")
 
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
 
 
 def study_command(arm, jobs, out, extra=(), tree=None):
@@ -69,9 +70,7 @@ def study_command(arm, jobs, out, extra=(), tree=None):
     if tree is None:
         cmd = [sys.executable, "-m", "pdsc", "study", "--quiet"]
     else:
-        cmd = [sys.executable, os.path.join(HERE, "run_tree.py"), tree, "study"]
-        if _has_quiet(tree):
-            cmd.append("--quiet")
+        cmd = _tree_command(tree, "study") + (["--quiet"] if _has_quiet(tree) else [])
     cmd += ["--jobs", str(jobs), "--out", out]
     return cmd + ([] if arm == "planar_3r" else ["--urdf", arm]) + list(extra)
 
@@ -81,26 +80,33 @@ def study_command(arm, jobs, out, extra=(), tree=None):
 NATIVE_SOURCES = ("src", "CMakeLists.txt")
 
 
+def _tree_command(tree, *args):
+    """``pdsc ARGS`` of the source tree ``tree``, through run_tree.py."""
+    return [sys.executable, os.path.join(HERE, "run_tree.py"), tree, *args]
+
+
 @functools.lru_cache
 def _has_quiet(tree):
     """Whether the ``pdsc study`` of ``tree`` has ``--quiet`` (asked of its ``--help``)."""
-    cmd = [sys.executable, os.path.join(HERE, "run_tree.py"), tree, "study", "--help"]
-    return "--quiet" in subprocess.run(cmd, capture_output=True, text=True).stdout
+    return "--quiet" in subprocess.run(_tree_command(tree, "study", "--help"), capture_output=True, text=True).stdout
 
 
 @contextmanager
 def worktree(rev):
     """A detached ``git worktree`` of ``rev`` in a temporary folder, removed afterwards.
 
-    Where ``rev``'s C++ sources (:data:`NATIVE_SOURCES`) are this checkout's, the compiled
-    module of this checkout's install is copied into the tree's ``pdsc/``, so that a commit that
-    changed only Python runs on the same compiled closed loop."""
+    Where ``rev`` has C++ sources (:data:`NATIVE_SOURCES`), they must be this checkout's: the
+    compiled module of this checkout's install is then copied into the tree's ``pdsc/``, so that
+    a commit that changed only Python runs on the same compiled closed loop."""
     with tempfile.TemporaryDirectory() as parent:
         path = os.path.join(parent, "tree")
         subprocess.run(["git", "-C", HERE, "worktree", "add", "--detach", "--quiet", path, rev], check=True)
         try:
-            same_native = subprocess.run(["git", "-C", HERE, "diff", "--quiet", rev, "--", *NATIVE_SOURCES]).returncode == 0
-            if same_native and os.path.isdir(os.path.join(path, "src", "native")):
+            if os.path.isdir(os.path.join(path, "src", "native")):
+                if subprocess.run(["git", "-C", ROOT, "diff", "--quiet", rev, "--", *NATIVE_SOURCES]).returncode:
+                    sys.exit(f"bench_main_job: the C++ sources of {rev} ({', '.join(NATIVE_SOURCES)}) differ from "
+                             "this checkout's, so it has no compiled module to run on; choose a commit with the "
+                             "same C++ sources or a pure-Python one")
                 spec = importlib.util.find_spec("pdsc._native")
                 if spec is None:
                     sys.exit("bench_main_job: this checkout has no compiled pdsc._native to lend the baseline; "

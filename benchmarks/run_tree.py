@@ -4,7 +4,8 @@ Run: ``.venv/bin/python benchmarks/run_tree.py TREE study ...`` (what ``bench_ma
 --baseline`` runs in a ``git worktree`` of an earlier commit). The editable install puts an
 import hook ahead of ``sys.path`` that would load this checkout's ``pdsc`` whatever the path
 says: it is taken out, in this process and (the code runs again in them) in spawned workers.
-An older tree uses the compiled module only if it has its own build: it must be pure Python.
+A tree uses a compiled module only if its ``pdsc/`` holds one: its own build, or the one
+``bench_main_job.py --baseline`` copies in for a commit with this checkout's C++ sources.
 """
 
 import sys

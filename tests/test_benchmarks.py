@@ -1,9 +1,12 @@
 """The benchmarks' helpers that decide what is measured (not their timings)."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,12 +63,17 @@ def test_cpu_timeline_wants_a_command():
     assert proc.returncode == 2 and "no command given" in proc.stderr
 
 
-def test_a_baseline_with_this_checkouts_cpp_runs_on_its_compiled_module_byte_compiled(tmp_path):
+def _bench_main_job():
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
         import bench_main_job
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
+    return bench_main_job
+
+
+def test_a_baseline_with_this_checkouts_cpp_runs_on_its_compiled_module_byte_compiled(tmp_path):
+    bench_main_job = _bench_main_job()
     with bench_main_job.worktree("HEAD") as tree:
         tree = Path(tree)
         assert [p.name for p in (tree / "pdsc").glob("_native*.so")], "the compiled module was not lent (do src/ or CMakeLists.txt differ from HEAD here?)"
@@ -78,3 +86,15 @@ def test_a_baseline_with_this_checkouts_cpp_runs_on_its_compiled_module_byte_com
         runs = json.loads((tmp_path / "out" / "metadata.json").read_text())["runs"]
         assert [r["solver_stats"]["engine"] for r in runs] == ["native"]
     assert not tree.exists()
+
+
+def test_a_baseline_with_other_cpp_sources_is_refused_by_name():
+    bench_main_job = _bench_main_job()
+    last = subprocess.run(["git", "-C", str(ROOT), "rev-list", "-1", "HEAD", "--", "src"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    before = f"{last}~1"  # the commit before the last change to the C++ sources
+    worktrees = subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], capture_output=True, text=True).stdout
+    with pytest.raises(SystemExit, match=re.escape(f"the C++ sources of {before} (") + ".* differ"):
+        with bench_main_job.worktree(before):
+            pass
+    assert subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], capture_output=True, text=True).stdout == worktrees
