@@ -21,10 +21,10 @@ import statistics
 import time
 from dataclasses import replace
 
-from pdsc.contours import PAPER_CONTOURS
-from pdsc.controllers import CONTROLLERS
-from pdsc.simulation import SolverOptions
-from pdsc.study import StudyConfig, prepare, run_case
+from pdsc.motion.contours import PAPER_CONTOURS
+from pdsc.control.laws import CONTROLLERS
+from pdsc.sim.engine import SolverOptions
+from pdsc.experiments.study import StudyConfig, prepare, run_case
 
 
 def run(config, contour, name, prepared):

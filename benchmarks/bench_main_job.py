@@ -211,15 +211,15 @@ class Split:
 
 def split_times(arm, extra=()):
     import pdsc.plotting
-    import pdsc.study
+    import pdsc.experiments.study
     from pdsc.cli import main
-    from pdsc.contours import Contour
+    from pdsc.motion.contours import Contour
 
     split = Split()
-    undo = [split.wrap(pdsc.study, "prepare", "set-up"), split.wrap(pdsc.study, "load_robot", "set-up"),
-            split.wrap(pdsc.study, "simulate", "simulations"),
+    undo = [split.wrap(pdsc.experiments.study, "prepare", "set-up"), split.wrap(pdsc.experiments.study, "load_robot", "set-up"),
+            split.wrap(pdsc.experiments.study, "simulate", "simulations"),
             split.wrap(Contour, "nearest_points", "distances"),
-            split.wrap(pdsc.study, "case_stability", "stability"),
+            split.wrap(pdsc.experiments.study, "case_stability", "stability"),
             split.wrap(pdsc.plotting, "contour_figures", "figures")]
     try:
         with tempfile.TemporaryDirectory() as out:

@@ -15,8 +15,8 @@ trajectory. All measured in this one invocation.
 import argparse
 import time
 
-from pdsc.simulation import SolverOptions
-from pdsc.study import StudyConfig, prepare, run_case
+from pdsc.sim.engine import SolverOptions
+from pdsc.experiments.study import StudyConfig, prepare, run_case
 
 CONTROLLERS = ("TDC-PD", "PSC", "PDC-PD", "PDSC")
 PLANAR = tuple(f"planar_{n}r" for n in range(2, 11))

@@ -1,4 +1,4 @@
-"""The cost of placing each paper contour on an arm (:func:`pdsc.placement.place_contour`).
+"""The cost of placing each paper contour on an arm (:func:`pdsc.motion.placement.search.place_contour`).
 
 Run: ``.venv/bin/python benchmarks/bench_placement.py [--arms ur5 panda] [--contours ...]
 [--screen-engines native python]``.
@@ -16,12 +16,12 @@ import argparse
 import time
 from dataclasses import replace
 
-from pdsc.contours import PAPER_CONTOURS, paper_contour
+from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
 from pdsc.errors import PlacementError
-from pdsc.kinematics import IK_ENGINES
-from pdsc.placement import PlacementSearch
-from pdsc.robot import load_robot
-from pdsc.study import StudyConfig
+from pdsc.model.kinematics import IK_ENGINES
+from pdsc.motion.placement.search import PlacementSearch
+from pdsc.model.robot import load_robot
+from pdsc.experiments.study import StudyConfig
 
 
 def main():

@@ -8,7 +8,7 @@ wall time with N worker processes, all measured in this one invocation.
 import argparse
 import time
 
-from pdsc.study import StudyConfig, run_study
+from pdsc.experiments.study import StudyConfig, run_study
 
 
 def main():

@@ -7,11 +7,11 @@ configuration into a fresh results folder, all in this one invocation:
 
 - serially in this process;
 - on the local pool of 1 and of 2 worker processes (``pdsc sweep --workers N``,
-  :mod:`pdsc.sweep_local`: forked on Linux after this process prepared the arm
+  :mod:`pdsc.experiments.workers.local`: forked on Linux after this process prepared the arm
   and contour), runs chunked into tasks; and on 2 with one run per task
   (``chunk_size=1``): what the chunking buys;
 - on a Dask ``LocalCluster`` of 1 and of 2 worker processes (one thread each, as
-  :func:`pdsc.sweep_dask.local_cluster` starts one; ``run_sweep(..., client=...)``),
+  :func:`pdsc.experiments.workers.cluster.local_cluster` starts one; ``run_sweep(..., client=...)``),
   runs chunked into tasks as for the pool.
 
 Before each configuration this process forgets what earlier ones prepared (the
@@ -29,7 +29,7 @@ average is printed beside: on a machine that other work keeps busy, the wall
 time of 2 workers says little, and the CPU per run says what 2 free cores give.
 
 Last, where one run's CPU time goes (serially, in the order a sweep runs them,
-the arm and trajectory already prepared), stage by stage of :func:`pdsc.sweep_run.execute`.
+the arm and trajectory already prepared), stage by stage of :func:`pdsc.experiments.sweep.execute.execute`.
 """
 
 import argparse
@@ -42,10 +42,10 @@ import time
 import numpy as np
 import psutil
 
-import pdsc.native
-import pdsc.sweep_run as sweep
-from pdsc.sweep import ResultStore, SweepSpec, run_sweep
-from pdsc.sweep_dask import local_cluster
+import pdsc.sim.native
+import pdsc.experiments.sweep.execute as sweep
+from pdsc.experiments.sweep.driver import ResultStore, SweepSpec, run_sweep
+from pdsc.experiments.workers.cluster import local_cluster
 
 
 def cpu_seconds(pids):
@@ -94,8 +94,8 @@ def run_configuration(spec, out, kind, workers=None, chunk_size=None):
 def breakdown(spec, repeat):
     """CPU milliseconds per run of each stage of execute (serially, after a first pass that prepares)."""
     stages = collections.defaultdict(float)
-    patched = [(pdsc.native, "run", "closed loop (compiled, pdsc._native.simulate)"),
-               (pdsc.native, "pack", "packing the run for C++"), (sweep, "simulate", "simulate"),
+    patched = [(pdsc.sim.native, "run", "closed loop (compiled, pdsc._native.simulate)"),
+               (pdsc.sim.native, "pack", "packing the run for C++"), (sweep, "simulate", "simulate"),
                (sweep, "compute_metrics", "metrics"), (sweep, "make_controller", "controller")]
     originals = [(mod, name, getattr(mod, name)) for mod, name, _ in patched]
 

@@ -14,8 +14,8 @@ import argparse
 import tempfile
 import time
 
-from pdsc.gain_search import ExecutionModel, tune
-from pdsc.study import StudyConfig
+from pdsc.experiments.tune.search import ExecutionModel, tune
+from pdsc.experiments.study import StudyConfig
 
 
 def main():

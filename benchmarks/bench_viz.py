@@ -16,8 +16,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from pdsc.contours import PAPER_CONTOURS
-from pdsc.study import StudyConfig, run_study
+from pdsc.motion.contours import PAPER_CONTOURS
+from pdsc.experiments.study import StudyConfig, run_study
 from pdsc.viz import MeshcatScene, MeshcatTrace, study_observers
 
 

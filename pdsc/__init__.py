@@ -7,9 +7,9 @@ The public API, in a flat namespace (see :mod:`pdsc.api`)::
     run = pdsc.run(arm, "zigzag", "PDSC")       # one closed-loop run -> pdsc.Run
     study = pdsc.compare(arm)                   # contours x controllers -> pdsc.Study
     pdsc.check(arm)                             # properties P1-P3 of the dynamics
-    best = pdsc.tune("PDSC", ["zigzag"])        # gains searched with Optuna -> pdsc.gain_search.TuneResult
+    best = pdsc.tune("PDSC", ["zigzag"])        # gains searched with Optuna -> pdsc.experiments.tune.search.TuneResult
 
-The modules of the package (``pdsc.robot``, ``pdsc.controllers``, ``pdsc.study``,
+The modules of the package (``pdsc.model.robot``, ``pdsc.control.laws``, ``pdsc.experiments.study``,
 ``pdsc.viz``, ...) are its documented submodules, one per step of the data flow;
 the README lists them. Importing ``pdsc`` loads none of them: the names below are
 imported on first use.
@@ -18,17 +18,17 @@ imported on first use.
 from __future__ import annotations
 
 __all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
-# The gain search (pdsc.gain_search), imported on first use like the rest.
+# The gain search (pdsc.experiments.tune.search), imported on first use like the rest.
 _GAIN_SEARCH = ("tune", "TuneResult", "ExecutionModel", "Objective", "SearchSpace", "ZohLimits")
 
 
 def __getattr__(name):
     # Pinocchio, SciPy and the rest load on first use, so that `import pdsc` stays fast.
     if name in __all__:
-        from . import api
+        from pdsc import api
         return getattr(api, name)
     if name in _GAIN_SEARCH:
-        from . import gain_search
+        from pdsc.experiments.tune import search as gain_search
         return getattr(gain_search, name)
     if name == "__version__":
         import importlib.metadata

@@ -1,1 +1,1 @@
-from .cli import entry_point; raise SystemExit(entry_point())
+from pdsc.cli import entry_point; raise SystemExit(entry_point())

@@ -1,19 +1,19 @@
 """The public face of pdsc: load an arm, run a controller on a contour, run a study, check P1-P3.
 
 Everything here is re-exported by :mod:`pdsc` (``pdsc.run``, ``pdsc.Study``, ...).
-The functions choose the set-up as ``pdsc study`` does (:mod:`pdsc.study`): the
-contour placed for the arm (:mod:`pdsc.placement`; the paper's placement on the
-paper's arm), the inverse-kinematics branch of :class:`pdsc.trajectory.IKOptions`,
-the paper's gains on the paper's arm and :mod:`pdsc.tuning`'s rule on any other.
+The functions choose the set-up as ``pdsc study`` does (:mod:`pdsc.experiments.study`): the
+contour placed for the arm (:mod:`pdsc.motion.placement.search`; the paper's placement on the
+paper's arm), the inverse-kinematics branch of :class:`pdsc.motion.trajectory.IKOptions`,
+the paper's gains on the paper's arm and :mod:`pdsc.control.gain_rule`'s rule on any other.
 Each choice can be replaced by a keyword:
 
 ``elbow``
     The elbow branch, +1 (q2 >= 0, the default) or -1.
 ``gains``
-    A :class:`pdsc.controllers.Gains` used as it is, or a dict of replacements
+    A :class:`pdsc.control.laws.Gains` used as it is, or a dict of replacements
     ``{"Kp": ..., "Kd": ..., "Ks": ..., "B": ...}`` (one value, or one per joint)
-    applied to the preset or rule (:func:`pdsc.tuning.override_gains`).
-any field of :class:`pdsc.study.StudyConfig`
+    applied to the preset or rule (:func:`pdsc.control.gain_rule.override_gains`).
+any field of :class:`pdsc.experiments.study.StudyConfig`
     ``t_end``, ``floor``, ``friction``, ``solver``, ``psc_coupling``, ``placement``,
     ``task``, ``task_kind``, ``placement_search``, ``gain_source``, ``gain_rule``,
     ``pd_sampling``, ``jobs``, ...
@@ -29,14 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers import CONTROLLERS, Gains
-from .errors import PdscError
-from .plotting import MAGNIFICATION
-from .progress import progress_bar, study_callback
-from .robot import PLANAR_NAME, REGISTRY, Robot
-from .robot import load_robot as _load_robot
-from .study import StudyConfig, format_tables, prepare, run_case, run_study, summary_rows, write_outputs
-from .trajectory import IKOptions
+from pdsc.control.laws import CONTROLLERS, Gains
+from pdsc.errors import PdscError
+from pdsc.plotting import MAGNIFICATION
+from pdsc.util.progress import progress_bar, study_callback
+from pdsc.model.robot import PLANAR_NAME, REGISTRY, Robot
+from pdsc.model.robot import load_robot as _load_robot
+from pdsc.experiments.study import StudyConfig, format_tables, prepare, run_case, run_study, summary_rows, write_outputs
+from pdsc.motion.trajectory import IKOptions
 
 __all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
 
@@ -53,7 +53,7 @@ def load_robot(name_or_path=None, *, ee_frame=None, master=0) -> Robot:
     ----------
     name_or_path : str or Path, optional
         A registry name (``planar_3r``, ``ur5``, ``panda``, ... and ``planar_<N>r``
-        for N = 2..10, see :data:`pdsc.robot.REGISTRY`) or the path of a URDF file.
+        for N = 2..10, see :data:`pdsc.model.robot.REGISTRY`) or the path of a URDF file.
     ee_frame : str, optional
         End-effector frame; default the registry's, else the chain's last body.
     master : int or str
@@ -61,7 +61,7 @@ def load_robot(name_or_path=None, *, ee_frame=None, master=0) -> Robot:
 
     Returns
     -------
-    pdsc.robot.Robot
+    pdsc.model.robot.Robot
 
     Examples
     --------
@@ -116,7 +116,7 @@ def _config(arm: Robot, contours, controllers, options) -> StudyConfig:
     elif isinstance(gains, dict) and gains and set(gains) <= set(_GAIN_NAMES):
         options["gain_overrides"] = {**(options.get("gain_overrides") or {}), **options.pop("gains")}
     elif gains is not None and not (isinstance(gains, dict) and set(gains) <= {"linear", "nonlinear"}):
-        raise PdscError(f"gains must be a pdsc.controllers.Gains or a dict with keys from {', '.join(_GAIN_NAMES)}, "
+        raise PdscError(f"gains must be a pdsc.control.laws.Gains or a dict with keys from {', '.join(_GAIN_NAMES)}, "
                         f"got {gains!r}")
     contours = tuple(contours)
     for c in contours:
@@ -139,7 +139,7 @@ def run(arm=None, contour="zigzag", controller="PDSC", **options) -> Run:
     controller : str
         ``"TDC-PD"``, ``"PSC"``, ``"PDC-PD"`` or ``"PDSC"``.
     **options
-        ``elbow``, ``gains`` and the fields of :class:`pdsc.study.StudyConfig`
+        ``elbow``, ``gains`` and the fields of :class:`pdsc.experiments.study.StudyConfig`
         (see :mod:`pdsc.api`); e.g. ``t_end=0.5`` cuts the run at 0.5 s.
 
     Returns
@@ -170,7 +170,7 @@ def run(arm=None, contour="zigzag", controller="PDSC", **options) -> Run:
 def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=None, live=None, **options) -> Study:
     """The paper's study on ``arm``: every contour with every controller, side by side.
 
-    (Named ``compare`` because ``pdsc.study`` is the module that does the work.)
+    (Named ``compare`` because ``pdsc.experiments.study`` is the module that does the work.)
 
     Parameters
     ----------
@@ -211,7 +211,7 @@ def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=
     if viewer is not None:
         import io
 
-        from .viz import LiveDrawing, study_observers
+        from pdsc.viz import LiveDrawing, study_observers
         _, observers_for = study_observers(viewer, live or LiveDrawing(), stream=io.StringIO())
     with progress_bar(len(config.contours) * len(config.controllers), "pdsc.compare", enabled=progress) as bar:
         results = run_study(config, study_callback(bar), observers_for, robot=arm)
@@ -219,7 +219,7 @@ def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=
 
 
 def check(arm=None, **options):
-    """Properties P1-P3 of the arm's dynamics at random states (:func:`pdsc.properties.check_properties`).
+    """Properties P1-P3 of the arm's dynamics at random states (:func:`pdsc.model.properties.check_properties`).
 
     Parameters
     ----------
@@ -230,7 +230,7 @@ def check(arm=None, **options):
 
     Returns
     -------
-    pdsc.properties.PropertyReport
+    pdsc.model.properties.PropertyReport
         ``passed``, ``failures``, ``to_text()``; it prints as its table.
 
     Examples
@@ -244,7 +244,7 @@ def check(arm=None, **options):
     ...
     all properties hold within the tolerance
     """
-    from .properties import check_properties
+    from pdsc.model.properties import check_properties
     return check_properties(_arm(arm), **options)
 
 
@@ -258,20 +258,20 @@ class Run:
 
     Attributes
     ----------
-    robot : pdsc.robot.Robot
+    robot : pdsc.model.robot.Robot
     controller : str
-    contour : pdsc.contours.Contour
+    contour : pdsc.motion.contours.Contour
         The contour as placed for the arm.
-    simulation : pdsc.simulation.SimulationResult
+    simulation : pdsc.sim.engine.SimulationResult
         The 1 kHz log (``simulation.to_frame()`` for a table of it).
-    metrics : pdsc.metrics.RunMetrics or None
+    metrics : pdsc.sim.metrics.RunMetrics or None
         ``metrics.contour_error.mean`` (m), ``tracking_error``, ``sync_error`` (rad), ...
-    gains : pdsc.controllers.Gains
+    gains : pdsc.control.laws.Gains
     gain_info : dict
         Where the gains came from (the paper's preset, or the rule's derivation:
         ``rule``, ``inertia``, ``effective_inertia``, ``disturbance``).
-    placement : pdsc.placement.PlacementResult
-    config : pdsc.study.StudyConfig
+    placement : pdsc.motion.placement.search.PlacementResult
+    config : pdsc.experiments.study.StudyConfig
         Every reading and setting of the run.
     error : str or None
         Why the run stopped early (diverged or stalled), else None.
@@ -327,7 +327,7 @@ class Run:
             ``magnify``), or an error over time.
         magnify : float
         """
-        from .plotting import error_figure, path_figure
+        from pdsc.plotting import error_figure, path_figure
         _check_plot(kind)
         if self.metrics is None:
             raise PdscError(f"{self.controller} on {self.contour.name} logged too little to plot: {self.error}")
@@ -337,7 +337,7 @@ class Run:
 
     def scene(self, magnify=MAGNIFICATION, scene=None):
         """A :class:`pdsc.viz.MeshcatScene` with this run drawn (its own server; close it when done)."""
-        from .viz import MeshcatTrace, viewer_scene
+        from pdsc.viz import MeshcatTrace, viewer_scene
         scene = scene if scene is not None else viewer_scene(magnify)
         trace = MeshcatTrace(scene, group=self.contour.name)
         path = self.placement.task.placement.to_world(self.contour.sample_path())
@@ -396,7 +396,7 @@ class Study:
     Attributes
     ----------
     runs : list of Run
-    config : pdsc.study.StudyConfig
+    config : pdsc.experiments.study.StudyConfig
 
     Examples
     --------
@@ -458,7 +458,7 @@ class Study:
         magnify : float
             Magnification of the distance from the contour (``"path"``).
         """
-        from .plotting import _figure, error_figure, path_figure
+        from pdsc.plotting import _figure, error_figure, path_figure
         _check_plot(kind)
         names = [contour] if contour is not None else list(dict.fromkeys(r.contour.name for r in self.runs))
         groups = {n: [r for r in self.runs if r.contour.name == n and r.metrics is not None] for n in names}
@@ -501,5 +501,5 @@ class Study:
 
 
 def _color(controller):
-    from .plotting import COLORS
+    from pdsc.plotting import COLORS
     return COLORS.get(controller)

@@ -35,7 +35,7 @@ class SimulationError(RuntimeError):
     state : numpy.ndarray
         Last state reached.
     result : object or None
-        What was logged up to ``t`` (a :class:`pdsc.simulation.SimulationResult`).
+        What was logged up to ``t`` (a :class:`pdsc.sim.engine.SimulationResult`).
     """
 
     def __init__(self, message, t, state, result=None):
@@ -46,7 +46,7 @@ class SimulationError(RuntimeError):
 
 
 class PlacementError(ContourError):
-    """No placement of a contour on an arm passed the checks (:func:`pdsc.placement.place_contour`).
+    """No placement of a contour on an arm passed the checks (:func:`pdsc.motion.placement.search.place_contour`).
 
     Its message is a short report: the checks that failed most often with one
     example each, the candidates that came closest, and what to try.

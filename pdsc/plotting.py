@@ -163,10 +163,9 @@ def warm_up(n_joints, cache=None):
     workers that draw figures, so that they inherit the figures and draw a contour's as
     fast as the parent does.
     """
-    from .stability.run import plot_axes
     cache = CACHE if cache is None else cache
     for key, make in ((("errors", n_joints), lambda: _error_axes(n_joints)), (("errors", 1), lambda: _error_axes(1)),
-                      ("path", _path_axes), ("stability", lambda: plot_axes(False))):
+                      ("path", _path_axes), ("stability", lambda: stability_axes(False))):
         fig = cache.figure(key, make)
         if key == "stability":
             # Its first two subplots are drawn on log scales (RunStability.plot): their tick
@@ -293,7 +292,7 @@ def study_figure(cases, kind, out_dir, writer=None):
 
 
 def contour_figures(cases, figures_dir, writer=None) -> list:
-    """The figures of one contour's runs (:class:`pdsc.study.CaseResult`): the stability
+    """The figures of one contour's runs (:class:`pdsc.experiments.study.CaseResult`): the stability
     figure of its PDSC run (when analysed) and the :data:`STUDY_FIGURES`; returns the
     paths written.
 
@@ -316,11 +315,24 @@ def draw_figure(cases, kind, figures_dir, writer=None):
 
 def stability_figure(case, figures_dir, writer=None):
     """``<contour>_PDSC_stability.png``: the theorem along a PDSC run (``case.stability``, as
-    :func:`pdsc.study.case_stability` found it); returns its path."""
-    from .stability.run import plot_axes
+    :func:`pdsc.experiments.study.case_stability` found it); returns its path."""
     found = case.stability
     fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
-                                  f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: plot_axes(False)))
+                                  f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: stability_axes(False)))
     path = Path(figures_dir) / f"{case.contour}_PDSC_stability.png"
     path.parent.mkdir(parents=True, exist_ok=True)
     return save_png(fig, path, writer)
+
+
+def stability_axes(pyplot=True):
+    """The empty figure of :meth:`pdsc.control.stability.RunStability.plot`: four subplots sharing the time axis, fixed margins.
+
+    ``pyplot``: made by pyplot (shown by ``plt.show()``), else a bare Figure.
+    """
+    if pyplot:
+        import matplotlib.pyplot as plt
+        fig = plt.figure(figsize=(8, 9))
+    else:
+        fig = _figure(figsize=(8, 9))
+    fig.subplots(4, 1, sharex=True)
+    return set_margins(fig, left=0.86, right=0.045, top=0.32, bottom=0.48, gap=0.13)

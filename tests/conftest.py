@@ -8,10 +8,10 @@ import uuid
 import pytest
 
 from browser import TAG_VARIABLE, processes_left
-from pdsc.contours import paper_contour
-from pdsc.reference import PositionDomainReference
-from pdsc.robot import load_robot
-from pdsc.trajectory import JointTrajectory
+from pdsc.motion.contours import paper_contour
+from pdsc.motion.reference import PositionDomainReference
+from pdsc.model.robot import load_robot
+from pdsc.motion.trajectory import JointTrajectory
 
 
 @pytest.fixture(scope="module")

@@ -14,10 +14,10 @@ import pytest
 
 import pdsc
 import pdsc.api
-import pdsc.progress
-from pdsc.controllers import gain_preset
+import pdsc.util.progress
+from pdsc.control.laws import gain_preset
 from pdsc.errors import PdscError
-from pdsc.study import StudyConfig, run_case
+from pdsc.experiments.study import StudyConfig, run_case
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,7 +31,7 @@ def _run_doctests(module):
     return tests, runner.summarize(verbose=False)
 
 
-@pytest.mark.parametrize("module", [pdsc.api, pdsc.progress], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("module", [pdsc.api, pdsc.util.progress], ids=lambda m: m.__name__)
 def test_docstring_examples_run(module):
     tests, result = _run_doctests(module)
     assert result.attempted > 0 and result.failed == 0, f"{result.failed} of {result.attempted} examples failed"
@@ -85,7 +85,7 @@ def test_overrides_reach_the_run():
 @pytest.mark.parametrize("kwargs, message", [
     (dict(t_stop=1.0), "unknown option(s) t_stop; choose from elbow, "),
     (dict(elbow=0), "elbow must be +1 or -1, got 0"),
-    (dict(gains={"Kq": 1.0}), "gains must be a pdsc.controllers.Gains or a dict with keys from Kp, Kd, Ks, B"),
+    (dict(gains={"Kq": 1.0}), "gains must be a pdsc.control.laws.Gains or a dict with keys from Kp, Kd, Ks, B"),
 ])
 def test_bad_options_are_named(kwargs, message):
     with pytest.raises(PdscError, match=re.escape(message)):
@@ -100,7 +100,7 @@ def test_bad_controller_and_arm_are_named():
 
 
 def test_an_arm_that_cannot_be_reloaded_is_refused():
-    from pdsc.robot import Robot, bundled_urdf
+    from pdsc.model.robot import Robot, bundled_urdf
     arm = Robot.from_xml(bundled_urdf().read_text(), ee_frame="ee", name="mine")
     with pytest.raises(PdscError, match="mine .from <URDF string>. cannot be loaded again"):
         pdsc.run(arm, "zigzag", "PDSC", t_end=0.1)
@@ -173,7 +173,7 @@ def bad_imports(source, modules, where="") -> list:
 
 def test_notebooks_import_only_the_public_api():
     modules = _documented_submodules()
-    assert {"pdsc.robot", "pdsc.viz", "pdsc.study", "pdsc.api"} <= modules
+    assert {"pdsc.model.robot", "pdsc.viz", "pdsc.experiments.study", "pdsc.api"} <= modules
     bad = []
     for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
         nb = nbformat.read(path, as_version=4)
@@ -184,10 +184,10 @@ def test_notebooks_import_only_the_public_api():
 
 
 def test_the_notebook_import_check_can_fail():
-    modules = {"pdsc.robot", "pdsc.viz"}
-    source = ("%matplotlib inline\nimport pdsc\nfrom pdsc import run, Secret\nfrom pdsc.robot import load_robot, _x\n"
+    modules = {"pdsc.model.robot", "pdsc.viz"}
+    source = ("%matplotlib inline\nimport pdsc\nfrom pdsc import run, Secret\nfrom pdsc.model.robot import load_robot, _x\n"
               "from pdsc.hidden import y\nimport pdsc.other\nfrom pdsc import viz\n")
-    assert bad_imports(source, modules) == ["from pdsc import Secret", "pdsc.robot._x is private",
+    assert bad_imports(source, modules) == ["from pdsc import Secret", "pdsc.model.robot._x is private",
                                             "from pdsc.hidden import ...", "import pdsc.other"]
 
 

@@ -9,17 +9,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pdsc.arms import summarize
+from pdsc.experiments.registry_table import summarize
 from pdsc.cli import main
-from pdsc.contours import paper_contour
-from pdsc.controllers import CONTROLLERS, MasterRateFloor, make_controller
-from pdsc.dynamics import mass_matrix
-from pdsc.placement import PlacementSearch, default_task_kind, place_contour
-from pdsc.placement_checks import servo_margin
-from pdsc.robot import REGISTRY, load_robot
-from pdsc.simulation import simulate
-from pdsc.study import POSITION_DOMAIN, StudyConfig, prepare, run_case, run_study
-from pdsc.trajectory import IKOptions
+from pdsc.motion.contours import paper_contour
+from pdsc.control.laws import CONTROLLERS, MasterRateFloor, make_controller
+from pdsc.model.dynamics import mass_matrix
+from pdsc.motion.placement.search import PlacementSearch, default_task_kind, place_contour
+from pdsc.motion.placement.checks import servo_margin
+from pdsc.model.robot import REGISTRY, load_robot
+from pdsc.sim.engine import simulate
+from pdsc.experiments.study import POSITION_DOMAIN, StudyConfig, prepare, run_case, run_study
+from pdsc.motion.trajectory import IKOptions
 
 # 201 IK nodes a segment keep the 6- and 7-joint trajectories quick to build (as in test_ndof).
 IK = IKOptions(nodes_per_segment=201)
@@ -81,7 +81,7 @@ def test_the_position_domain_runs_start_consistently(early_runs):
 @pytest.mark.timeout(3600)
 def test_so100s_diamond_runs_to_its_end_with_every_controller_on_both_engines(early_runs):
     """SO-100's master reaches the diamond's turn at t = 3 s 0.6 mrad short (friction); PDSC stalled
-    there, its solver run evaluating its closing instant in the next segment (pdsc.reference)."""
+    there, its solver run evaluating its closing instant in the next segment (pdsc.motion.reference)."""
     case = next(c for c in early_runs["so100"] if c.contour == "diamond")
     config = replace(EARLY, urdf="so100", t_end=None)
     prepared = prepare(config, case.geometry, placement=case.placement)

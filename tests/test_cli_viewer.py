@@ -16,8 +16,8 @@ import numpy as np
 import umsgpack
 
 from browser import processes_left
-from pdsc.kinematics import ee_positions
-from pdsc.robot import load_robot
+from pdsc.model.kinematics import ee_positions
+from pdsc.model.robot import load_robot
 
 
 def pdsc(*args, **kw):

@@ -1,11 +1,11 @@
-"""Contours (pdsc.contours): the quintic of Eq. (41), the paper's four contours, user contours,
+"""Contours (pdsc.motion.contours): the quintic of Eq. (41), the paper's four contours, user contours,
 bad input, and the contour-error geometry (distance to the desired path)."""
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pdsc.contours import (Contour, LineSegment, circle, diamond, epitrochoid, paper_contour,
+from pdsc.motion.contours import (Contour, LineSegment, circle, diamond, epitrochoid, paper_contour,
                            quintic, zigzag)
 from pdsc.errors import ContourError
 

@@ -9,13 +9,13 @@ position-domain lookup q_sd(q_m)).
 import numpy as np
 import pytest
 
-from pdsc.contours import paper_contour
-from pdsc.controllers import (CONTROLLERS, GAIN_PRESETS, Gains, MasterRateFloor, PositionDomainSynchronizationControl,
+from pdsc.motion.contours import paper_contour
+from pdsc.control.laws import (CONTROLLERS, GAIN_PRESETS, Gains, MasterRateFloor, PositionDomainSynchronizationControl,
                               PositionSynchronizationControl, TimeDomainPD, gain_preset, make_controller,
                               position_domain_pd, synchronization_matrix)
 from pdsc.errors import GainError
-from pdsc.reference import PositionDomainReference
-from pdsc.trajectory import JointTrajectory
+from pdsc.motion.reference import PositionDomainReference
+from pdsc.motion.trajectory import JointTrajectory
 
 T3 = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
 T2 = np.array([[1.0, -1.0], [-1.0, 1.0]])

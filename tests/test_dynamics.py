@@ -22,8 +22,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pdsc import dynamics
-from pdsc.robot import load_robot
+from pdsc.model import dynamics
+from pdsc.model.robot import load_robot
 
 # Table 1 of the paper.
 LENGTHS = np.array([0.5, 0.5, 0.3])
@@ -291,7 +291,7 @@ def test_position_domain_model_equals_slave_rows_of_rnea(name, master):
 @pytest.mark.parametrize("arm", [None, "ur5", "panda", "planar_10r"])
 def test_stacked_terms_are_pinocchios_per_state_calls(arm):
     """The compiled stacks (src/native/dynamics.cpp) equal Pinocchio's Python calls bit for bit."""
-    from pdsc.dynamics import stacked_accelerations, stacked_terms
+    from pdsc.model.dynamics import stacked_accelerations, stacked_terms
     assert dynamics._JointSpaceDynamics is not None, "pdsc._native without JointSpaceDynamics: run scripts/install"
     robot = load_robot(arm, None, 0)
     rng = np.random.default_rng(3)

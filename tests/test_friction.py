@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pdsc.errors import PdscError
-from pdsc.friction import NoFriction, StribeckFriction
+from pdsc.model.friction import NoFriction, StribeckFriction
 
 
 def eq42(v, f_c=3.0, f_s=5.0, f_t=100.0, b=1.5, d=2.0):

@@ -1,4 +1,4 @@
-"""The gain search (pdsc.gain_search): it improves on its start, it resumes without repeating, it is reproducible,
+"""The gain search (pdsc.experiments.tune.search): it improves on its start, it resumes without repeating, it is reproducible,
 and the committed tuned gains run the 1 kHz zigzag where the paper's diverge."""
 
 from __future__ import annotations
@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from pdsc.cli import main
-from pdsc.controllers import CONTROLLERS, Gains, gain_preset
+from pdsc.control.laws import CONTROLLERS, Gains, gain_preset
 from pdsc.errors import GainError, PdscError
-from pdsc.gain_search import ExecutionModel, Objective, SearchSpace, tune
-from pdsc.kinematics import ee_positions
-from pdsc.simulation import SolverOptions
-from pdsc.study import StudyConfig, run_case
-from pdsc.tuned_gains import TunedGains
+from pdsc.experiments.tune.search import ExecutionModel, Objective, SearchSpace, tune
+from pdsc.model.kinematics import ee_positions
+from pdsc.sim.engine import SolverOptions
+from pdsc.experiments.study import StudyConfig, run_case
+from pdsc.experiments.tune.files import TunedGains
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED_FILE = ROOT / "docs" / "tune" / "gains.json"
@@ -51,7 +51,7 @@ def test_tuning_lowers_the_objective_below_the_start_and_reports_the_runs_it_mad
 
 
 def _prepared_for(config, contour="zigzag"):
-    from pdsc.gain_search import _prepared as cached
+    from pdsc.experiments.tune.search import _prepared as cached
     return cached(config, contour)
 
 
@@ -94,7 +94,7 @@ def test_resume_with_other_settings_is_refused_naming_the_setting(tmp_path):
 
 
 def test_constraints_make_a_trial_infeasible_with_the_reason():
-    from pdsc.gain_search import PENALTY, TrialTask, evaluate
+    from pdsc.experiments.tune.search import PENALTY, TrialTask, evaluate
     start = _start()
     rec = evaluate(TrialTask(0, "TDC-PD", ("zigzag",), SHORT, start, None, ExecutionModel(),
                              Objective(torque_limit=1.0)))

@@ -1,4 +1,4 @@
-"""Kinematics (pdsc.kinematics, through pdsc.trajectory): FK of the IK along the paper's contours,
+"""Kinematics (pdsc.model.kinematics, through pdsc.motion.trajectory): FK of the IK along the paper's contours,
 closed form against DLS, task Jacobians and drifts against finite differences, continuity,
 unreachable contours, and DLS on a 6-DOF arm."""
 
@@ -10,12 +10,12 @@ import pinocchio as pin
 import pytest
 from scipy.optimize import brentq
 
-from pdsc.contours import Contour, TrochoidSegment, paper_contour, quintic
+from pdsc.motion.contours import Contour, TrochoidSegment, paper_contour, quintic
 from pdsc.errors import ContourError, RobotModelError
 from pdsc import _native
-from pdsc.kinematics import Placement, Planar3R, Task, ee_placement, ee_positions, ik_dls, ik_planar_3r
-from pdsc.robot import load_robot
-from pdsc.trajectory import IKOptions, JointTrajectory
+from pdsc.model.kinematics import Placement, Planar3R, Task, ee_placement, ee_positions, ik_dls, ik_planar_3r
+from pdsc.model.robot import load_robot
+from pdsc.motion.trajectory import IKOptions, JointTrajectory
 
 NAMES = ["zigzag", "diamond", "circle", "epitrochoid"]
 L1, L2, L3 = 0.50, 0.50, 0.30  # Table 1
@@ -320,7 +320,7 @@ def test_end_effector_positions_match_pinocchios_python_loop(name):
 def test_kept_model_text_is_the_serialization_of_the_model_as_it_is_now():
     # Each change in place, of what the plant and the kinematics depend on, gives the
     # model's new serialization, not the kept one.
-    from pdsc.kinematics import model_text
+    from pdsc.model.kinematics import model_text
     model = arm().copy().model
     changes = [lambda m: m.inertias[1].__setattr__("mass", m.inertias[1].mass + 0.5),
                lambda m: m.armature.__setitem__(0, 0.25),
@@ -357,7 +357,7 @@ def _placed_tasks(robot, rng):
 
 @pytest.mark.parametrize("name", ["ur5", "panda", "planar_10r"])
 def test_compiled_task_residual_and_jacobian_match_the_python_ones(name):
-    from pdsc.kinematics import _task_solver
+    from pdsc.model.kinematics import _task_solver
 
     robot = arm(name)
     rng = np.random.default_rng(5)
@@ -372,7 +372,7 @@ def test_compiled_task_residual_and_jacobian_match_the_python_ones(name):
 @pytest.mark.parametrize("name,kind", [("ur5", "pose"), ("panda", "pose"), ("panda", "position"),
                                        ("planar_10r", "planar")])
 def test_compiled_dls_matches_the_python_steps_and_solves_the_task(name, kind):
-    from pdsc.placement import master_plane
+    from pdsc.motion.placement.search import master_plane
 
     robot = arm(name)
     rng = np.random.default_rng(2)
@@ -404,9 +404,9 @@ def test_compiled_dls_matches_the_python_steps_and_solves_the_task(name, kind):
 
 @pytest.mark.parametrize("name,kind", [("panda", "pose"), ("planar_10r", "planar")])
 def test_compiled_min_norm_flow_matches_the_python_one_and_its_rate_is_the_pseudo_inverse(name, kind):
-    from pdsc.kinematics import min_norm_flow
-    from pdsc.placement import place_contour
-    from pdsc.trajectory import flow_rates
+    from pdsc.model.kinematics import min_norm_flow
+    from pdsc.motion.placement.search import place_contour
+    from pdsc.motion.trajectory import flow_rates
 
     robot = arm(name)
     placed = place_contour(robot, paper_contour("zigzag"), kind)
@@ -429,7 +429,7 @@ def test_compiled_min_norm_flow_matches_the_python_one_and_its_rate_is_the_pseud
 
 
 def test_compiled_task_kinematics_follow_a_model_edited_in_place():
-    from pdsc.kinematics import _task_solver
+    from pdsc.model.kinematics import _task_solver
 
     robot = arm("ur5").copy()
     task = Task("position", Placement(rotation=np.eye(3)))

@@ -79,8 +79,8 @@ def test_no_import_cycle_at_module_level():
 
 
 def test_generator_never_imports_the_robot_and_the_robot_not_the_generator_at_import():
-    assert not {"pdsc.robot"} & _graph(top_level_only=False)["pdsc.urdfgen"]
-    assert "pdsc.urdfgen" not in _graph()["pdsc.robot"]
-    code = ("import sys, pdsc.robot; assert 'pdsc.urdfgen' not in sys.modules and 'yourdfpy' not in sys.modules; "
-            "import pdsc.urdfgen")
+    assert not {"pdsc.model.robot"} & _graph(top_level_only=False)["pdsc.model.urdf_gen"]
+    assert "pdsc.model.urdf_gen" not in _graph()["pdsc.model.robot"]
+    code = ("import sys, pdsc.model.robot; assert 'pdsc.model.urdf_gen' not in sys.modules and 'yourdfpy' not in sys.modules; "
+            "import pdsc.model.urdf_gen")
     subprocess.run([sys.executable, "-c", code], check=True)

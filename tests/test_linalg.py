@@ -1,9 +1,9 @@
-"""pdsc.linalg.lstsq: bit for bit np.linalg.lstsq on each matrix of a stack."""
+"""pdsc.util.linalg.lstsq: bit for bit np.linalg.lstsq on each matrix of a stack."""
 
 import numpy as np
 import pytest
 
-from pdsc.linalg import lstsq
+from pdsc.util.linalg import lstsq
 
 
 @pytest.mark.parametrize("shape", [(3, 3), (2, 3), (3, 2), (6, 7), (1, 4)])

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from pdsc.controllers import gain_preset, make_controller
-from pdsc.kinematics import Task
-from pdsc.metrics import ErrorSeries, compute_metrics, master_sample_times
-from pdsc.simulation import SimulationResult, simulate
+from pdsc.control.laws import gain_preset, make_controller
+from pdsc.model.kinematics import Task
+from pdsc.sim.metrics import ErrorSeries, compute_metrics, master_sample_times
+from pdsc.sim.engine import SimulationResult, simulate
 from independent import ee_plane_points, polyline_distance
 
 ZIGZAG = [(0.50, 0.10), (0.60, 0.40), (0.70, 0.10), (0.80, 0.40), (0.90, 0.10)]

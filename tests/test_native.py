@@ -5,16 +5,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pdsc import native
-from pdsc.contours import paper_contour
-from pdsc.controllers import CONTROLLERS, Controller, gain_preset, make_controller
+from pdsc.sim import native
+from pdsc.motion.contours import paper_contour
+from pdsc.control.laws import CONTROLLERS, Controller, gain_preset, make_controller
 from pdsc.errors import SimulationError
-from pdsc.friction import NoFriction, StribeckFriction
-from pdsc.perturbations import (BandLimitedNoise, Measurement, ModelError, NoiseDisturbance, Perturbation,
+from pdsc.model.friction import NoFriction, StribeckFriction
+from pdsc.sim.perturbations import (BandLimitedNoise, Measurement, ModelError, NoiseDisturbance, Perturbation,
                                 Quantizer, SineDisturbance, StepDisturbance, TorqueLimit)
-from pdsc.reference import PositionDomainReference
-from pdsc.simulation import ClosedLoop, SolverOptions, simulate
-from pdsc.trajectory import JointTrajectory
+from pdsc.motion.reference import PositionDomainReference
+from pdsc.sim.engine import ClosedLoop, SolverOptions, simulate
+from pdsc.motion.trajectory import JointTrajectory
 
 PY = SolverOptions(engine="python")
 NATIVE = SolverOptions(engine="native")
@@ -309,7 +309,7 @@ def test_unknown_engine():
 @pytest.mark.slow
 def test_the_study_summary_agrees_between_engines():
     # All 16 runs (4 paper contours x 4 controllers): every statistic of summary.csv within 0.5 %.
-    from pdsc.study import StudyConfig, run_study, summary_rows
+    from pdsc.experiments.study import StudyConfig, run_study, summary_rows
     rows = {}
     for engine in ("native", "python"):
         config = StudyConfig(solver=SolverOptions(engine=engine), jobs=2)

@@ -12,19 +12,19 @@ import pinocchio as pin
 import pytest
 
 from pdsc.cli import main
-from pdsc.contours import Contour, paper_contour
-from pdsc.controllers import GAIN_PRESETS, gain_preset, make_controller
-from pdsc.dynamics import gravity, mass_matrix
+from pdsc.motion.contours import Contour, paper_contour
+from pdsc.control.laws import GAIN_PRESETS, gain_preset, make_controller
+from pdsc.model.dynamics import gravity, mass_matrix
 from pdsc.errors import ContourError, GainError, PlacementError, RobotModelError
-from pdsc.friction import StribeckFriction
-from pdsc.kinematics import Placement, Task
-from pdsc.placement import (PlacementSearch, ScaledSegment, contour_centre, effective_limits, place_contour,
+from pdsc.model.friction import StribeckFriction
+from pdsc.model.kinematics import Placement, Task
+from pdsc.motion.placement.search import (PlacementSearch, ScaledSegment, contour_centre, effective_limits, place_contour,
                             scale_contour)
-from pdsc.robot import Robot, example_robot_data_urdf, load_robot, planar_arm_robot
-from pdsc.study import StudyConfig, prepare, run_study, write_outputs
-from pdsc.trajectory import IKOptions, JointTrajectory
-from pdsc.tuning import GainRule, KS_RATIO, SYNC_GAIN, derive_gains, is_paper_arm, override_gains
-from pdsc.urdfgen import PlanarArmParameters, write_planar_arm_urdf
+from pdsc.model.robot import Robot, example_robot_data_urdf, load_robot, planar_arm_robot
+from pdsc.experiments.study import StudyConfig, prepare, run_study, write_outputs
+from pdsc.motion.trajectory import IKOptions, JointTrajectory
+from pdsc.control.gain_rule import GainRule, KS_RATIO, SYNC_GAIN, derive_gains, is_paper_arm, override_gains
+from pdsc.model.urdf_gen import PlanarArmParameters, write_planar_arm_urdf
 from test_urdfgen import closed_form   # the planar arm written from COM Jacobians
 
 CONTROLLERS = ("TDC-PD", "PSC", "PDC-PD", "PDSC")

@@ -1,11 +1,11 @@
-"""The paper's tables shipped in pdsc/data, against the shared copy; the claim checks on made-up summaries."""
+"""The paper's tables shipped in pdsc/paper/data, against the shared copy; the claim checks on made-up summaries."""
 
 import csv
 from pathlib import Path
 
 import pytest
 
-from pdsc.paper import CLAIMS, Claim, check_claims, claims_text, contour_error_table, data_file
+from pdsc.paper.claims import CLAIMS, Claim, check_claims, claims_text, contour_error_table, data_file
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -21,18 +21,18 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pdsc.contours import paper_contour
-from pdsc.controllers import MasterRateFloor, gain_preset, make_controller
-from pdsc.dynamics import gravity, mass_matrix
+from pdsc.motion.contours import paper_contour
+from pdsc.control.laws import MasterRateFloor, gain_preset, make_controller
+from pdsc.model.dynamics import gravity, mass_matrix
 from pdsc.errors import PdscError
-from pdsc.friction import NoFriction, StribeckFriction
-from pdsc.kinematics import ee_positions
-from pdsc.perturbations import (STREAMS, BandLimitedNoise, Measurement, ModelError, NoiseDisturbance, Perturbation,
+from pdsc.model.friction import NoFriction, StribeckFriction
+from pdsc.model.kinematics import ee_positions
+from pdsc.sim.perturbations import (STREAMS, BandLimitedNoise, Measurement, ModelError, NoiseDisturbance, Perturbation,
                                 PerturbedController, Quantizer, SineDisturbance, StepDisturbance, TorqueLimit)
-from pdsc.reference import PositionDomainReference
-from pdsc.robot import Robot, bundled_urdf
-from pdsc.simulation import SolverOptions, simulate
-from pdsc.trajectory import JointTrajectory
+from pdsc.motion.reference import PositionDomainReference
+from pdsc.model.robot import Robot, bundled_urdf
+from pdsc.sim.engine import SolverOptions, simulate
+from pdsc.motion.trajectory import JointTrajectory
 
 LENGTHS = np.array([0.5, 0.5, 0.3])       # Table 1
 INERTIAS = np.array([0.1, 0.1, 0.05])     # about each COM, normal to the plane

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from pdsc.contours import paper_contour
-from pdsc.placement import PlacementSearch, place_contour
-from pdsc.robot import load_robot
-from pdsc.trajectory import IKOptions
+from pdsc.motion.contours import paper_contour
+from pdsc.motion.placement.search import PlacementSearch, place_contour
+from pdsc.model.robot import load_robot
+from pdsc.motion.trajectory import IKOptions
 
 
 @pytest.mark.parametrize("name,contour", [("ur5", "epitrochoid"), ("planar_4r", "circle")])
@@ -30,7 +30,7 @@ def test_screening_on_the_compiled_ik_keeps_the_python_result_bit_for_bit(name, 
 def test_ik_engine_option_reaches_the_study_and_its_trajectory_matches_the_python_one(arm, contour):
     from pdsc.cli import build_parser
     from pdsc.cli.study import config_from_args
-    from pdsc.study import prepare
+    from pdsc.experiments.study import prepare
 
     native = config_from_args(build_parser().parse_args(["study", "--urdf", arm, "--ik-engine", "native"]))
     python = config_from_args(build_parser().parse_args(["study", "--urdf", arm]))

@@ -8,8 +8,8 @@ import pytest
 
 from pdsc import plotting
 from pdsc.plotting import FigureCache, error_figure, path_figure, save_png
-from pdsc.stability.run import plot_axes
-from pdsc.study import StudyConfig, run_study
+from pdsc.plotting import stability_axes
+from pdsc.experiments.study import StudyConfig, run_study
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ DRAWINGS = {
     "contour_error": (lambda cs, fig: error_figure(cs, "contour_error", "c", fig), lambda cs: plotting._error_axes(1)),
     "path": (lambda cs, fig: path_figure(cs, cs[0].geometry, ax=fig.axes[0]), lambda cs: plotting._path_axes()),
     "stability": (lambda cs, fig: next(c for c in cs if c.stability).stability["run"].plot("s", fig=fig),
-                  lambda cs: plot_axes(pyplot=False)),
+                  lambda cs: stability_axes(pyplot=False)),
 }
 
 

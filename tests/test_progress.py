@@ -1,11 +1,11 @@
-"""Progress bars (pdsc.progress) and --quiet on the commands that run many runs."""
+"""Progress bars (pdsc.util.progress) and --quiet on the commands that run many runs."""
 
 import io
 
 import pytest
 
 from pdsc.cli import main
-from pdsc.progress import progress_bar, study_callback
+from pdsc.util.progress import progress_bar, study_callback
 
 
 def test_bar_counts_and_draws_to_its_file():

@@ -1,4 +1,4 @@
-"""Properties P1-P3 (pdsc.properties and ``pdsc check``).
+"""Properties P1-P3 (pdsc.model.properties and ``pdsc check``).
 
 The checks hold on real arms, and fail where they should: a non-Christoffel C that
 gives the same C qd, the "C qd only" factorisation, an unsymmetric M, a massless link.
@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pdsc import dynamics
+from pdsc.model import dynamics
 from pdsc.cli import main
-from pdsc.properties import DEFAULT_TOL, check_properties, mass_matrix_derivative
-from pdsc.robot import Robot, load_robot
+from pdsc.model.properties import DEFAULT_TOL, check_properties, mass_matrix_derivative
+from pdsc.model.robot import Robot, load_robot
 from test_dynamics import closed_form_mass_derivative
 
 ROOT = Path(__file__).resolve().parent.parent

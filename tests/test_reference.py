@@ -1,4 +1,4 @@
-"""Position-domain references (pdsc.reference): the lookup against the time-domain trajectory
+"""Position-domain references (pdsc.motion.reference): the lookup against the time-domain trajectory
 (Eqs. 1-4), where the master is split, stalling/reversing masters, and the smooth saturation."""
 
 import functools
@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from pdsc.contours import Contour, FunctionSegment, paper_contour, quintic
+from pdsc.motion.contours import Contour, FunctionSegment, paper_contour, quintic
 from pdsc.errors import SegmentError
-from pdsc.kinematics import Planar3R, Task, ik_planar_3r
-from pdsc.reference import PositionDomainReference
-from pdsc.robot import load_robot
-from pdsc.trajectory import IKOptions, JointTrajectory
+from pdsc.model.kinematics import Planar3R, Task, ik_planar_3r
+from pdsc.motion.reference import PositionDomainReference
+from pdsc.model.robot import load_robot
+from pdsc.motion.trajectory import IKOptions, JointTrajectory
 
 NAMES = ["zigzag", "diamond", "circle", "epitrochoid"]
 L1, L2, L3 = 0.50, 0.50, 0.30  # Table 1

@@ -16,9 +16,9 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from pdsc.paper import CLAIMS, contour_error_table
-from pdsc.reproduce import COMPARISON_COLUMNS, alternative_readings, select_readings
-from pdsc.study import StudyConfig, run_case
+from pdsc.paper.claims import CLAIMS, contour_error_table
+from pdsc.paper.reproduce import COMPARISON_COLUMNS, alternative_readings, select_readings
+from pdsc.experiments.study import StudyConfig, run_case
 
 T_END = 1.6
 READINGS = ("psc=integral", "merge=off", "friction=off")
@@ -174,9 +174,9 @@ def test_unknown_reading_is_an_error_naming_the_choices(tmp_path):
 
 
 def test_skipped_contours_are_recorded_with_their_reason(monkeypatch):
-    from pdsc import reproduce as rp
+    from pdsc.paper.claims import reproduce as rp
     from pdsc.errors import PdscError
-    from pdsc.study import StudyResults
+    from pdsc.experiments.study import StudyResults
     monkeypatch.setattr(rp, "run_study", lambda config, step, stability, executor: StudyResults(
         [], {"zigzag": PdscError("no placement fits")}))
     steps = []

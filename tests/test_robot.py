@@ -1,13 +1,13 @@
-"""Loading arms (pdsc.robot): the registry, mesh resolution, joint angles, and bad input."""
+"""Loading arms (pdsc.model.robot): the registry, mesh resolution, joint angles, and bad input."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pdsc import dynamics
+from pdsc.model import dynamics
 from pdsc.errors import RobotModelError
-from pdsc.robot import REGISTRY, Robot, bundled_urdf, example_robot_data_urdf, load_robot
+from pdsc.model.robot import REGISTRY, Robot, bundled_urdf, example_robot_data_urdf, load_robot
 
 LIMIT = '<limit lower="-3" upper="3" effort="10" velocity="10"/>'
 INERTIAL = ('<inertial><origin xyz="0.1 0 0"/><mass value="1"/>'
@@ -273,7 +273,7 @@ def test_copy_is_independent():
 
 def test_a_model_error_plant_shares_the_visual_geometry_unloaded():
     """A payload plant (built per run in sweep workers) must not load the meshes that only the viewer draws."""
-    from pdsc.perturbations import ModelError
+    from pdsc.sim.perturbations import ModelError
 
     robot = load_robot("ur5")
     loads = []

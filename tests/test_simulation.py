@@ -9,15 +9,15 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
-from pdsc.contours import paper_contour
-from pdsc.controllers import CONTROLLERS, Controller, gain_preset, make_controller
+from pdsc.motion.contours import paper_contour
+from pdsc.control.laws import CONTROLLERS, Controller, gain_preset, make_controller
 from pdsc.errors import SimulationError
-from pdsc.friction import NoFriction, StribeckFriction
-from pdsc.reference import PositionDomainReference
-from pdsc.robot import load_robot
-from pdsc.simulation import ClosedLoop, SolverOptions, simulate
-from pdsc.study import StudyConfig, prepare, run_case
-from pdsc.trajectory import JointTrajectory
+from pdsc.model.friction import NoFriction, StribeckFriction
+from pdsc.motion.reference import PositionDomainReference
+from pdsc.model.robot import load_robot
+from pdsc.sim.engine import ClosedLoop, SolverOptions, simulate
+from pdsc.experiments.study import StudyConfig, prepare, run_case
+from pdsc.motion.trajectory import JointTrajectory
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The stability checker of pdsc.stability against closed forms, brute force and integration."""
+"""The stability checker of pdsc.control.stability against closed forms, brute force and integration."""
 
 import json
 
@@ -7,10 +7,10 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
-from pdsc import stability as st
-from pdsc.controllers import synchronization_matrix
+from pdsc.control import stability as st
+from pdsc.control.laws import synchronization_matrix
 from pdsc.errors import GainError, PdscError
-from pdsc.robot import load_robot
+from pdsc.model.robot import load_robot
 
 
 @pytest.fixture(scope="module")
@@ -473,8 +473,8 @@ def test_suggest_K_reports_when_none_exists():
 
 
 def test_suggest_K_on_a_paper_contour_beats_the_grid(arm):
-    from pdsc.contours import paper_contour
-    from pdsc.trajectory import JointTrajectory
+    from pdsc.motion.contours import paper_contour
+    from pdsc.motion.trajectory import JointTrajectory
 
     tr = JointTrajectory(arm, paper_contour("zigzag"))
     t = np.linspace(0.0, tr.duration, 401)
@@ -511,7 +511,7 @@ def _reference_suggest_K(samples, g, reading, k_range=(1e-3, 1e7), n_grid=101):
 def test_suggest_K_on_critical_samples_equals_the_full_scan(urdf, contour, reading):
     # The study's set-up (paper's gains on the paper's arm, the rule's on ur5, where no K works),
     # sampled at 200 Hz to keep the full scan short.
-    from pdsc.study import StudyConfig, prepare
+    from pdsc.experiments.study import StudyConfig, prepare
 
     p = prepare(StudyConfig(urdf=urdf), contour)
     robot, s = p.robot, p.robot.slaves
@@ -543,9 +543,9 @@ def test_k_objective_is_the_per_k_check_to_the_last_bit(arm, reading):
     """The batched objective of the K search: the numbers of theorem_margins called once per k
     (C2, C4, C5, smallest over the samples), bit for bit, with a sample of NaN data left out
     as theorem_margins leaves it out, and in chunks smaller than the grid."""
-    from pdsc.contours import paper_contour
-    from pdsc.stability.conditions import k_dependent_objective
-    from pdsc.trajectory import JointTrajectory
+    from pdsc.motion.contours import paper_contour
+    from pdsc.control.stability.conditions import k_dependent_objective
+    from pdsc.motion.trajectory import JointTrajectory
 
     tr = JointTrajectory(arm, paper_contour("circle"))
     t = np.linspace(0.0, tr.duration, 301)
@@ -621,8 +621,8 @@ def test_bad_samples_are_named(arm):
 # ------------------------------------------------------------------ pdsc stability
 def test_cli_uses_the_paper_slave_gains(arm, tmp_path, capsys):
     from pdsc.cli import main
-    from pdsc.contours import paper_contour
-    from pdsc.trajectory import JointTrajectory
+    from pdsc.motion.contours import paper_contour
+    from pdsc.motion.trajectory import JointTrajectory
 
     assert main(["stability", "--contour", "circle", "--K", "50", "--rate", "20", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

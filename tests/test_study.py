@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pdsc.controllers import gain_preset
-from pdsc.robot import load_robot
-from pdsc.study import StudyConfig, prepare, run_study, write_outputs
+from pdsc.control.laws import gain_preset
+from pdsc.model.robot import load_robot
+from pdsc.experiments.study import StudyConfig, prepare, run_study, write_outputs
 from independent import ee_plane_points, polyline_distance
 
 CONTOURS = ("zigzag", "diamond", "circle", "epitrochoid")
@@ -274,7 +274,7 @@ def test_cli_rejects_bad_input(tmp_path):
 def test_reading_flags_reach_the_config():
     from pdsc.cli import build_parser
     from pdsc.cli.study import config_from_args
-    from pdsc.friction import NoFriction
+    from pdsc.model.friction import NoFriction
     args = build_parser().parse_args(["study", "--lookup-margin", "1e-3", "--no-merge-segments", "--no-gravity",
                                       "--friction-smoothing", "1e-2", "--stribeck-form", "multiplier",
                                       "--reversal-blend", "0.02"])
@@ -291,9 +291,9 @@ def test_figures_drawn_by_a_worker_are_those_drawn_here(tmp_path):
     """The parallel study hands a contour's figures to an idle worker (forked after the figures
     were built here): its PNGs are byte for byte those this process draws, and a whole parallel
     study writes the serial one's figures."""
-    from pdsc import study as S
+    from pdsc.experiments import study as S
     from pdsc.plotting import figure_jobs, warm_up
-    from pdsc.study_pool import worker_pool
+    from pdsc.experiments.workers.pool import worker_pool
 
     config = StudyConfig(contours=("zigzag", "circle", "diamond"), controllers=("PSC", "PDSC"), t_end=0.3, jobs=1)
     serial = run_study(config, figures_dir=tmp_path / "serial")

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pdsc.controllers import gain_preset
-from pdsc.study import StudyConfig, prepare, run_study, write_outputs
+from pdsc.control.laws import gain_preset
+from pdsc.experiments.study import StudyConfig, prepare, run_study, write_outputs
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """Sweeps: spec expansion, the run record, the store, resuming, the local pool and Dask execution.
 
 Independent checks: a nominal sweep run gives exactly the metrics of the study runner
-(:func:`pdsc.study.run_case`, a separate code path); the tables of a run on the local
+(:func:`pdsc.experiments.study.run_case`, a separate code path); the tables of a run on the local
 process pool and on a real local Dask cluster (scheduler and two worker processes on
 loopback) equal the serial table; after a worker is killed mid-sweep, the driver is
 interrupted (Ctrl-C) or killed (SIGKILL), a resumed sweep completes, and the store's
@@ -25,9 +25,9 @@ import pytest
 
 from pdsc.cli import main
 from pdsc.errors import PdscError
-from pdsc.study import StudyConfig, run_case
-from pdsc.sweep import ResultStore, RunParams, SweepSpec, execute, in_cache_order, results_frame, run_sweep
-from pdsc.sweep_local import MAX_DEATHS, run_local
+from pdsc.experiments.study import StudyConfig, run_case
+from pdsc.experiments.sweep.driver import ResultStore, RunParams, SweepSpec, execute, in_cache_order, results_frame, run_sweep
+from pdsc.experiments.workers.local import MAX_DEATHS, run_local
 
 CONTROLLERS = ["TDC-PD", "PSC", "PDC-PD", "PDSC"]
 SPEC = {"name": "payload", "base": {"contour": "zigzag", "t_end": 0.3},
@@ -168,7 +168,7 @@ def test_failing_runs_are_recorded_and_do_not_stop_the_sweep(tmp_path):
 
 def test_a_run_sharing_a_plant_with_an_earlier_one_has_the_study_runners_metrics():
     # The second run finds the payload plant the first one built in this worker.
-    from pdsc.perturbations import ModelError, Perturbation
+    from pdsc.sim.perturbations import ModelError, Perturbation
     execute(RunParams(contour="zigzag", controller="PSC", t_end=0.3, payload_mass=1.5))
     record = execute(RunParams(contour="zigzag", controller="PDSC", t_end=0.3, payload_mass=1.5))
     case = run_case(StudyConfig(t_end=0.3), "zigzag", "PDSC",
@@ -311,8 +311,8 @@ def test_local_workers_run_one_blas_thread_each(spec):
 
 
 def test_workers_that_die_before_any_run_are_an_error(spec, monkeypatch):
-    import pdsc.sweep_local
-    monkeypatch.setattr(pdsc.sweep_local, "_worker_init", lambda state, driver: os._exit(1))
+    import pdsc.experiments.workers.local
+    monkeypatch.setattr(pdsc.experiments.workers.local, "_worker_init", lambda state, driver: os._exit(1))
     with pytest.raises(PdscError, match=r"the local worker processes died 3 times before starting a run \((fork|spawn) "
                                         r"start\); run with --serial to see why"):
         run_local(list(spec.runs), lambda records: None, execute, workers=2)

@@ -1,5 +1,5 @@
-"""Joint-space desired trajectories (pdsc.trajectory) and the quintic Hermite interpolant
-(pdsc.interpolation): derivatives against finite differences, the scalar and vectorised paths,
+"""Joint-space desired trajectories (pdsc.motion.trajectory) and the quintic Hermite interpolant
+(pdsc.motion.interpolation): derivatives against finite differences, the scalar and vectorised paths,
 and the interpolant against SciPy's BPoly."""
 
 import functools
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.interpolate import BPoly
 
-from pdsc.contours import Contour, TrochoidSegment, paper_contour
-from pdsc.interpolation import QuinticHermite
-from pdsc.kinematics import Placement, Planar3R, Task, ee_placement, ik_planar_3r
-from pdsc.robot import load_robot
-from pdsc.trajectory import IKOptions, JointTrajectory
+from pdsc.motion.contours import Contour, TrochoidSegment, paper_contour
+from pdsc.motion.interpolation import QuinticHermite
+from pdsc.model.kinematics import Placement, Planar3R, Task, ee_placement, ik_planar_3r
+from pdsc.model.robot import load_robot
+from pdsc.motion.trajectory import IKOptions, JointTrajectory
 
 NAMES = ["zigzag", "diamond", "circle", "epitrochoid"]
 

@@ -1,4 +1,4 @@
-"""Physical validation of URDFs (pdsc.urdfcheck): the corpus of broken files, the tolerance, the registry.
+"""Physical validation of URDFs (pdsc.model.urdf_check): the corpus of broken files, the tolerance, the registry.
 
 Each file of tests/data/broken_urdf/ is the bundled planar_3r arm with one rule
 broken (its first line says which). ``pdsc check`` must refuse it before any
@@ -15,8 +15,8 @@ import pytest
 
 from pdsc.cli import main
 from pdsc.errors import RobotModelError
-from pdsc.robot import REGISTRY, Robot, bundled_urdf, load_robot
-from pdsc.urdfcheck import URDFChecks, check_urdf, parse_quietly
+from pdsc.model.robot import REGISTRY, Robot, bundled_urdf, load_robot
+from pdsc.model.urdf_check import URDFChecks, check_urdf, parse_quietly
 
 CORPUS = Path(__file__).parent / "data" / "broken_urdf"
 

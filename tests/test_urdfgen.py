@@ -6,10 +6,10 @@ import pytest
 import yourdfpy
 
 from pdsc.cli import main
-from pdsc.dynamics import coriolis_matrix, gravity, mass_matrix
+from pdsc.model.dynamics import coriolis_matrix, gravity, mass_matrix
 from pdsc.errors import RobotModelError
-from pdsc.robot import load_robot, planar_arm_robot
-from pdsc.urdfgen import PAPER_LINKS, PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
+from pdsc.model.robot import load_robot, planar_arm_robot
+from pdsc.model.urdf_gen import PAPER_LINKS, PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
 
 G0 = 9.81
 

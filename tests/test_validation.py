@@ -1,4 +1,4 @@
-"""The shared value checks (pdsc.validation) and the argparse types built on them (pdsc.cli._args)."""
+"""The shared value checks (pdsc.util.validation) and the argparse types built on them (pdsc.cli._args)."""
 
 import argparse
 import math
@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from pdsc import validation
+from pdsc.util import validation
 from pdsc.cli import _args
 from pdsc.errors import GainError, PdscError
 

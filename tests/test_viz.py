@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from browser import TAG_VARIABLE, Chromium, processes_left, require_chromium, tagged_processes
 from pdsc.errors import PdscError
-from pdsc.robot import load_robot
+from pdsc.model.robot import load_robot
 from pdsc.viz import (CameraView, LiveDrawing, MeshcatScene, MeshcatServer, MeshcatServerError, MeshcatTrace,
                       SceneStyle, serve_until_interrupt, study_observers, tube_mesh)
 from pdsc.viz.geometry import parse_color
@@ -326,7 +326,7 @@ def test_a_missing_or_dead_server_is_a_clear_error(robot):
 
 def test_serve_until_interrupt_prints_the_url_and_stops_on_ctrl_c(no_leftover_processes):
     code = textwrap.dedent("""
-        from pdsc.robot import load_robot
+        from pdsc.model.robot import load_robot
         from pdsc.viz import MeshcatScene, serve_until_interrupt
         scene = MeshcatScene()
         scene.add_run(load_robot(), [[0.5, 0, 0.2], [0.6, 0, 0.3]], "PDSC")
@@ -671,7 +671,7 @@ def test_runs_get_their_own_colours_and_earlier_arms_are_hidden(robot):
 
 
 def test_a_study_draws_each_contour_as_a_group_with_one_colour_per_controller(robot):
-    from pdsc.study import StudyConfig, run_study
+    from pdsc.experiments.study import StudyConfig, run_study
 
     config = StudyConfig(contours=("zigzag", "circle"), controllers=("PDSC", "TDC-PD"), t_end=0.3, jobs=1)
     out = []

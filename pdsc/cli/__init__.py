@@ -17,7 +17,7 @@ import warnings
 
 import pdsc
 
-from ..errors import PdscError
+from pdsc.errors import PdscError
 
 
 class _Parser(argparse.ArgumentParser):

@@ -11,7 +11,7 @@ Use them as ``type=`` of ``add_argument``: ``positive_float``, ``nonnegative_flo
 ``float_in(low, high)``, ``int_in(low, high)``, ``creatable_dir`` (an output folder
 that exists or can be made; nothing is created at parse time), ``writable_file``
 (an output file whose folder exists or can be made) and ``existing_file``.
-The checks are those of :mod:`pdsc.validation`, which the configuration classes use.
+The checks are those of :mod:`pdsc.util.validation`, which the configuration classes use.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .. import validation
-from ..errors import PdscError
+from pdsc.util import validation
+from pdsc.errors import PdscError
 
 
 def master_joint(text):

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ..plotting import MAGNIFICATION
-from ._args import positive_float, writable_file
+from pdsc.plotting import MAGNIFICATION
+from pdsc.cli._args import positive_float, writable_file
 
 
 def add_viewer_arguments(p):
@@ -23,7 +23,7 @@ def add_viewer_arguments(p):
 
 def new_scene(args):
     """The Meshcat scene (with its own server) the viewer options ask for (:func:`pdsc.viz.viewer_scene`)."""
-    from ..viz import viewer_scene
+    from pdsc.viz import viewer_scene
     return viewer_scene(args.magnify, host=args.host)
 
 
@@ -31,7 +31,7 @@ def viewer(args):
     """The scene and ``observers_for`` the viewer options ask for; (None, None) without them."""
     if not (args.meshcat or args.html):
         return None, None
-    from ..viz import LiveDrawing, study_observers
+    from pdsc.viz import LiveDrawing, study_observers
     return study_observers(new_scene(args), live=LiveDrawing(realtime=args.realtime))
 
 
@@ -43,7 +43,7 @@ def close_viewer(args, scene):
         scene.save_html(args.html)
         print(f"static scene written to {args.html}", flush=True)
     if args.meshcat:
-        from ..viz import serve_until_interrupt
+        from pdsc.viz import serve_until_interrupt
         serve_until_interrupt(scene)
     else:
         scene.close()

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 
-from ..contours import PAPER_CONTOURS
-from ..controllers import CONTROLLERS
-from ..progress import add_quiet_argument, progress_bar
-from ..robot import REGISTRY
-from ..study import StudyConfig
-from ._args import positive_float, positive_int, writable_file
+from pdsc.motion.contours import PAPER_CONTOURS
+from pdsc.control.laws import CONTROLLERS
+from pdsc.util.progress import add_quiet_argument, progress_bar
+from pdsc.model.robot import REGISTRY
+from pdsc.experiments.study import StudyConfig
+from pdsc.cli._args import positive_float, positive_int, writable_file
 
 
 def register(sub):
@@ -31,7 +31,7 @@ def register(sub):
 
 
 def run(args):
-    from ..arms import registry_table
+    from pdsc.experiments.registry_table import registry_table
     total = len(args.arm) * len(args.contour) * len(args.controller)
     with progress_bar(total, "pdsc arms", enabled=not args.quiet) as bar:
         def progress(arm, done, n, case):

@@ -1,4 +1,4 @@
-"""``pdsc check``: properties P1-P3 of an arm's dynamics (see :mod:`pdsc.properties`).
+"""``pdsc check``: properties P1-P3 of an arm's dynamics (see :mod:`pdsc.model.properties`).
 
 Exit status 0 if every property holds within the tolerance, 1 if one fails;
 bad input (a missing or invalid URDF, an unknown frame or master) exits with 2
@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import json
 
-from ..errors import PdscError
-from ..properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
-from ..robot import REGISTRY, load_robot
-from ._args import master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
+from pdsc.errors import PdscError
+from pdsc.model.properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
+from pdsc.model.robot import REGISTRY, load_robot
+from pdsc.cli._args import master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
 
 
 def register(subparsers):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import shlex
 import time
 
-from ..progress import add_quiet_argument, progress_bar
-from ._args import creatable_dir, positive_float, positive_int
+from pdsc.util.progress import add_quiet_argument, progress_bar
+from pdsc.cli._args import creatable_dir, positive_float, positive_int
 
 
 def register(sub):
@@ -29,8 +29,8 @@ def register(sub):
 
 
 def run(args):
-    from ..reproduce import alternative_readings, reproduce, select_readings
-    from ..study import StudyConfig
+    from pdsc.paper.reproduce import alternative_readings, reproduce, select_readings
+    from pdsc.experiments.study import StudyConfig
     base = StudyConfig(jobs=args.jobs, t_end=args.t_end)
     every = alternative_readings(base)
     if args.list:

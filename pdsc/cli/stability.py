@@ -3,7 +3,7 @@
 For each contour, the desired joint trajectory is sampled in time, the slave
 gains are taken from the paper's presets (entries 2..n+1 of Kp, Kd and B) and
 every condition is evaluated at every sample, with K given or chosen by
-:func:`pdsc.stability.suggest_K`. See :mod:`pdsc.stability` for the forms checked.
+:func:`pdsc.control.stability.suggest_K`. See :mod:`pdsc.control.stability` for the forms checked.
 
 Exit status 0, or with ``--strict`` 1 if a condition fails somewhere; bad input
 exits with 2 through :func:`pdsc.cli.main`.
@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contours import PAPER_CONTOURS, paper_contour
-from ..controllers import GAIN_PRESETS, gain_preset
-from ..errors import GainError
-from ..robot import REGISTRY, load_robot
-from ..stability import CONDITIONS, READINGS, SHARP, conditions_along
-from ..trajectory import IKOptions, JointTrajectory
-from ..validation import make_dir
-from ._args import creatable_dir, positive_float
+from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
+from pdsc.control.laws import GAIN_PRESETS, gain_preset
+from pdsc.errors import GainError
+from pdsc.model.robot import REGISTRY, load_robot
+from pdsc.control.stability import CONDITIONS, READINGS, SHARP, conditions_along
+from pdsc.motion.trajectory import IKOptions, JointTrajectory
+from pdsc.util.validation import make_dir
+from pdsc.cli._args import creatable_dir, positive_float
 
 
 def _K_value(text):

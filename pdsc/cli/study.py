@@ -9,20 +9,20 @@ from pathlib import Path
 
 import numpy as np
 
-from ..contours import PAPER_CONTOURS
-from ..controllers import CONTROLLERS, MasterRateFloor
-from ..errors import PdscError
-from ..friction import NoFriction, StribeckFriction
-from ..kinematics import IK_ENGINES, TASKS, Placement, Task
-from ..placement import PlacementSearch
-from ..progress import add_quiet_argument, progress_bar, study_callback
-from ..simulation import ENGINES, SolverOptions
-from ..study import StudyConfig
-from ..trajectory import IKOptions
-from ..tuning import GainRule
-from ._args import (creatable_dir, finite_float, master_joint, nonnegative_float, positive_float,
+from pdsc.motion.contours import PAPER_CONTOURS
+from pdsc.control.laws import CONTROLLERS, MasterRateFloor
+from pdsc.errors import PdscError
+from pdsc.model.friction import NoFriction, StribeckFriction
+from pdsc.model.kinematics import IK_ENGINES, TASKS, Placement, Task
+from pdsc.motion.placement.search import PlacementSearch
+from pdsc.util.progress import add_quiet_argument, progress_bar, study_callback
+from pdsc.sim.engine import ENGINES, SolverOptions
+from pdsc.experiments.study import StudyConfig
+from pdsc.motion.trajectory import IKOptions
+from pdsc.control.gain_rule import GainRule
+from pdsc.cli._args import (creatable_dir, finite_float, master_joint, nonnegative_float, positive_float,
                     positive_int)
-from ._viewer import add_viewer_arguments, close_viewer, viewer
+from pdsc.cli._viewer import add_viewer_arguments, close_viewer, viewer
 
 
 EXIT_CODES = """exit status:
@@ -92,7 +92,7 @@ def add_run_arguments(p, contours):
 
 def add_arm_arguments(p):
     """Task, placement and gain options, shared with ``pdsc view``."""
-    place = p.add_argument_group("task and contour placement (pdsc.placement)")
+    place = p.add_argument_group("task and contour placement (pdsc.motion.placement.search)")
     place.add_argument("--task", choices=TASKS, default=None,
                        help="end-effector coordinates the contour prescribes (default: planar for a planar arm "
                             "with >= 3 joints, planar_position with 2, pose for a spatial arm with >= 6, "
@@ -111,7 +111,7 @@ def add_arm_arguments(p):
     place.add_argument("--min-scale", type=positive_float, default=PlacementSearch.min_scale)
     place.add_argument("--duration-power", type=finite_float, default=PlacementSearch.duration_power,
                        help="segment durations scale as scale**P (0 keeps them, 1 keeps the speeds)")
-    gains = p.add_argument_group("gains (pdsc.tuning)")
+    gains = p.add_argument_group("gains (pdsc.control.gain_rule)")
     gains.add_argument("--gains", dest="gain_source", type=gain_source, default="auto", metavar="SOURCE",
                        help="auto: the paper's on the paper's arm, the inertia rule on any other; paper; rule; "
                             f"tuned[:FILE]: per controller, from a file of pdsc tune (default {DEFAULT_TUNED})")
@@ -122,7 +122,7 @@ def add_arm_arguments(p):
     gains.add_argument("--sync-gain", type=nonnegative_float, default=None, help="rule: B of every joint")
     gains.add_argument("--ks-ratio", type=nonnegative_float, default=None, help="rule: Ks / Kp")
     for name in ("Kp", "Kd", "Ks", "B"):
-        # The PD gains must be > 0; Ks and B may be 0 (no coupling), as in pdsc.controllers.Gains.
+        # The PD gains must be > 0; Ks and B may be 0 (no coupling), as in pdsc.control.laws.Gains.
         gains.add_argument(f"--{name.lower()}", dest=f"override_{name}", nargs="+", default=None, metavar="V",
                            type=positive_float if name in ("Kp", "Kd") else nonnegative_float,
                            help=f"override {name}: one value for every joint or one per joint")
@@ -171,7 +171,7 @@ def config_from_args(args):
     search, task = _placement_options(args)
     tuned, source = None, args.gain_source
     if source.startswith("tuned"):
-        from ..gain_search import TunedGains
+        from pdsc.experiments.tune.search import TunedGains
         tuned, source = TunedGains.load(source[len("tuned:"):] if ":" in source else DEFAULT_TUNED), "auto"
     rule = GainRule(omega_n=args.omega_n, zeta=args.zeta,
                     max_static_error=args.max_static_error if args.max_static_error else None,
@@ -194,7 +194,7 @@ def config_from_args(args):
         gain_source=source, gain_rule=rule, gain_overrides=overrides or None, tuned=tuned,
         strict=getattr(args, "strict", False))
     if tuned is not None:  # every run's entry checked before the first run
-        from ..contours import paper_contour
+        from pdsc.motion.contours import paper_contour
         for controller in config.controllers:
             for kind in dict.fromkeys(paper_contour(c).kind for c in config.contours):
                 tuned.lookup(controller, kind, config.execution_name)
@@ -235,7 +235,7 @@ def _stability_table(path) -> str:
 
 
 def run(args):
-    from ..study import format_tables, run_study, write_outputs
+    from pdsc.experiments.study import format_tables, run_study, write_outputs
     config = config_from_args(args)
     n = len(config.contours) * len(config.controllers)
     print(f"pdsc study: {n} runs ({', '.join(config.contours)} x {', '.join(config.controllers)}), "

@@ -6,9 +6,9 @@ import os
 import sys
 from dataclasses import fields
 
-from .. import validation
-from ..progress import add_quiet_argument, progress_bar
-from ._args import creatable_dir, positive_int
+from pdsc.util import validation
+from pdsc.util.progress import add_quiet_argument, progress_bar
+from pdsc.cli._args import creatable_dir, positive_int
 
 
 def register(sub):
@@ -35,7 +35,7 @@ def register(sub):
 
 
 def parameter_table() -> str:
-    from ..sweep import RunParams
+    from pdsc.experiments.sweep.driver import RunParams
     lines = [f"{'parameter':<22} {'kind':<7} {'unit':<6} {'default':<14} description"]
     for f in fields(RunParams):
         choices = f.metadata["choices"]
@@ -45,8 +45,8 @@ def parameter_table() -> str:
 
 
 def run(args):
-    from ..errors import PdscError
-    from ..sweep import SweepSpec, run_sweep
+    from pdsc.errors import PdscError
+    from pdsc.experiments.sweep.driver import SweepSpec, run_sweep
     if args.params:
         print(parameter_table())
         return 0

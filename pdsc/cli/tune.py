@@ -6,11 +6,11 @@ import json
 import time
 from pathlib import Path
 
-from ..contours import PAPER_CONTOURS, paper_contour
-from ..controllers import CONTROLLERS
-from ..errors import PdscError
-from ..progress import add_quiet_argument, progress_bar
-from ._args import nonnegative_float, nonnegative_int, positive_float, positive_int
+from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
+from pdsc.control.laws import CONTROLLERS
+from pdsc.errors import PdscError
+from pdsc.util.progress import add_quiet_argument, progress_bar
+from pdsc.cli._args import nonnegative_float, nonnegative_int, positive_float, positive_int
 
 
 def register(sub):
@@ -36,7 +36,7 @@ def register(sub):
     p.add_argument("--executions", nargs="+", choices=["continuous", "sampled"], default=["continuous", "sampled"],
                    help="with --all: which execution models to tune (default both)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, metavar="RAD",
-                   help="RMS measurement noise on each joint angle (pdsc.perturbations)")
+                   help="RMS measurement noise on each joint angle (pdsc.sim.perturbations)")
     p.add_argument("--encoder-bits", type=positive_int, default=None, help="encoder quantisation (counts = 2**BITS)")
     p.add_argument("--objective", choices=["mean", "max", "weighted"], default="mean",
                    help="mean contour error over the contours (default), the largest, or mean + W * RMS torque")
@@ -63,7 +63,7 @@ def register(sub):
                    help="... and up to 10**D times them (default 0.5)")
     p.add_argument("--sampled-box", choices=["zoh", "start"], default="zoh",
                    help="at a sample rate, search Kp, Kd as fractions of each joint's zero-order-hold stability cap "
-                        "(zoh, default; pdsc.zoh_limits) or around the starting gains as in continuous time (start)")
+                        "(zoh, default; pdsc.control.zoh_limits) or around the starting gains as in continuous time (start)")
     p.add_argument("--zoh-decades", type=positive_float, nargs=2, default=(3.0, 2.0), metavar=("KP", "KD"),
                    help="with --sampled-box zoh: Kp and Kd searched down to 10**-D times their caps (default 3 2)")
     p.add_argument("--tune-v-min", type=positive_float, nargs=2, default=None, metavar=("LOW", "HIGH"),
@@ -80,8 +80,8 @@ def register(sub):
 def _settings(args):
     from dataclasses import replace
 
-    from ..gain_search import ExecutionModel, Objective, SearchSpace
-    from ..study import StudyConfig
+    from pdsc.experiments.tune.search import ExecutionModel, Objective, SearchSpace
+    from pdsc.experiments.study import StudyConfig
     if args.scheduler and args.workers > 1:
         raise PdscError("--workers sizes the local pool; it does not go with --scheduler")
     stability = None
@@ -115,14 +115,14 @@ def _jobs(args, execution):
 
 
 def run(args):
-    from ..gain_search import tune
-    from ..tuned_gains import TunedGains
+    from pdsc.experiments.tune.search import tune
+    from pdsc.experiments.tune.files import TunedGains
     config, objective, space, execution = _settings(args)
     jobs = _jobs(args, execution)
     out = Path(args.out)
     gains_file = out / "gains.json"
     if args.report:
-        from ..tuned_gains import comparison_table
+        from pdsc.experiments.tune.files import comparison_table
         if not args.all:
             raise PdscError("--report goes with --all")
         table = comparison_table(TunedGains.load(gains_file).entries, args.trials, args.seed, args.sampler)
@@ -150,7 +150,7 @@ def run(args):
         stored = TunedGains.load(gains_file) if gains_file.is_file() else TunedGains([])
         stored.merged(TunedGains([result.entry()])).save(gains_file)
     if args.all:
-        from ..tuned_gains import comparison_table
+        from pdsc.experiments.tune.files import comparison_table
         table = comparison_table([r.entry() for r in results], args.trials, args.seed, args.sampler)
         (out / "table.md").write_text(table)
         print("\n" + table)

@@ -1,8 +1,8 @@
-"""``pdsc urdf planar N``: the URDF of an N-link planar arm (see :mod:`pdsc.urdfgen`)."""
+"""``pdsc urdf planar N``: the URDF of an N-link planar arm (see :mod:`pdsc.model.urdf_gen`)."""
 
 from __future__ import annotations
 
-from ._args import int_in, writable_file
+from pdsc.cli._args import int_in, writable_file
 
 
 def register(subparsers):
@@ -23,7 +23,7 @@ def register(subparsers):
 
 def run(args) -> int:
     # urdfgen loads yourdfpy and lxml (1 s): only this command needs them, not every `pdsc` start.
-    from ..urdfgen import PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
+    from pdsc.model.urdf_gen import PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
     params = PlanarArmParameters.paper(args.n, rule=args.rule)
     if args.out:
         print(write_planar_arm_urdf(params, args.out, args.name))

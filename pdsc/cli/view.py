@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from ..progress import add_quiet_argument, progress_bar, study_callback
-from ._viewer import add_viewer_arguments, close_viewer, new_scene
-from .study import add_arm_arguments, add_run_arguments, config_from_args
+from pdsc.util.progress import add_quiet_argument, progress_bar, study_callback
+from pdsc.cli._viewer import add_viewer_arguments, close_viewer, new_scene
+from pdsc.cli.study import add_arm_arguments, add_run_arguments, config_from_args
 
 
 def register(sub):
@@ -22,8 +22,8 @@ def register(sub):
 
 
 def run(args):
-    from ..study import format_tables, run_study
-    from ..viz import LiveDrawing, study_observers
+    from pdsc.experiments.study import format_tables, run_study
+    from pdsc.viz import LiveDrawing, study_observers
     args.meshcat = not args.no_serve
     config = config_from_args(args)
     scene, observers_for = study_observers(new_scene(args), live=LiveDrawing(realtime=args.realtime))

@@ -7,7 +7,7 @@
   ``on_finish``) that draws a run while it is computed;
 - :func:`viewer_scene` is the scene the commands and ``pdsc.Run.show`` use: errors
   magnified (x50 by default, as in the path figures), a legend, the camera on the contour;
-- :func:`study_observers` gives :func:`pdsc.study.run_study` a live viewer;
+- :func:`study_observers` gives :func:`pdsc.experiments.study.run_study` a live viewer;
 - :func:`serve_until_interrupt` keeps the viewer up for the user until Ctrl-C.
 """
 
@@ -18,12 +18,12 @@ import time
 
 from dataclasses import replace
 
-from ..plotting import MAGNIFICATION
-from .camera import CameraFrame, CameraView
-from .geometry import magnify, tube_mesh
-from .scene import DEFAULT_PALETTE, MeshcatScene, RunTrace, SceneStyle
-from .server import MeshcatServer, MeshcatServerError
-from .trace import LiveDrawing, MeshcatTrace
+from pdsc.plotting import MAGNIFICATION
+from pdsc.viz.camera import CameraFrame, CameraView
+from pdsc.viz.geometry import magnify, tube_mesh
+from pdsc.viz.scene import DEFAULT_PALETTE, MeshcatScene, RunTrace, SceneStyle
+from pdsc.viz.server import MeshcatServer, MeshcatServerError
+from pdsc.viz.trace import LiveDrawing, MeshcatTrace
 
 __all__ = [
     "CameraFrame",

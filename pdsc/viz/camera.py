@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import PdscError
+from pdsc.errors import PdscError
 
 #: The world's z axis, which Meshcat keeps pointing up on the screen.
 WORLD_UP = np.array([0.0, 0.0, 1.0])

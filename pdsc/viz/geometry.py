@@ -11,7 +11,7 @@ import re
 
 import numpy as np
 
-from ..errors import PdscError
+from pdsc.errors import PdscError
 
 _HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
 

@@ -39,10 +39,10 @@ import zmq
 from meshcat.commands import CaptureImage
 from pinocchio.visualize import MeshcatVisualizer
 
-from ..errors import PdscError
-from .camera import CameraFrame, CameraView
-from .geometry import color_hex, color_rgb, magnify, parse_color, tube_mesh
-from .server import MeshcatServer, MeshcatServerError
+from pdsc.errors import PdscError
+from pdsc.viz.camera import CameraFrame, CameraView
+from pdsc.viz.geometry import color_hex, color_rgb, magnify, parse_color, tube_mesh
+from pdsc.viz.server import MeshcatServer, MeshcatServerError
 
 #: Trace colours, chosen apart from the bundled arm's blue, orange and green links
 #: and from the dark desired contour.
@@ -141,7 +141,7 @@ class RunTrace:
     group : str or None
     color : str
         ``"#rrggbb"`` of its trace.
-    robot : pdsc.robot.Robot
+    robot : pdsc.model.robot.Robot
     desired : (N, 3) array
         The desired contour, world frame.
     points : (n, 3) array
@@ -425,7 +425,7 @@ class MeshcatScene:
     def _draw_legend(self):
         if not self.style.legend or not self.runs:
             return
-        from .legend import legend_object, legend_png
+        from pdsc.viz.legend import legend_object, legend_png
         png, w, h = legend_png(self.legend(), self.style.desired_color, self.style.magnify)
         # Half way to the camera: in front of every arm and trace (the camera backs off 2 reach + 2 m).
         depth = 0.5 * self.frame.distance
@@ -459,7 +459,7 @@ class MeshcatScene:
 
         Parameters
         ----------
-        robot : pdsc.robot.Robot
+        robot : pdsc.model.robot.Robot
         desired_path_world : (N, 3) array
             Desired end-effector positions, world frame.
         label : str

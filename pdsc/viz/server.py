@@ -25,7 +25,7 @@ import time
 import warnings
 from pathlib import Path
 
-from ..errors import PdscError
+from pdsc.errors import PdscError
 
 #: Runs meshcat's own ZMQ/websocket bridge. Its ``main()`` cannot fix the web port,
 #: hence the direct use of ``ZMQWebSocketBridge``; the periodic check makes the

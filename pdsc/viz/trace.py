@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import PdscError
-from .scene import MeshcatScene
+from pdsc.errors import PdscError
+from pdsc.viz.scene import MeshcatScene
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""The controllers: the four laws, the gain rule for other arms, the sampled-PD stability limits, and the stability theorem."""

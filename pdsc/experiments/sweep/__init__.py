@@ -1,0 +1,1 @@
+"""Parameter sweeps over the closed loop: the spec, the store, the driver, and one run's execution."""

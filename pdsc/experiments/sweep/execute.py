@@ -1,0 +1,149 @@
+"""One run of a sweep, where it executes (a worker, or the driver): :func:`execute` and what it keeps.
+
+Each worker keeps what its runs share (arm, placement, trajectory, reference
+and, per model error, plants) between runs; :func:`in_cache_order` sends the
+runs that share them out together. Re-exported by :mod:`pdsc.experiments.sweep.driver`.
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+import os
+import platform
+import socket
+import threading
+import time
+import traceback
+from dataclasses import replace
+
+from pdsc.control.laws import MasterRateFloor, make_controller
+from pdsc.errors import SimulationError
+from pdsc.model.friction import StribeckFriction
+from pdsc.sim.metrics import compute_metrics
+from pdsc.sim.engine import simulate
+from pdsc.experiments.study import POSITION_DOMAIN, StudyConfig, prepare
+from pdsc.experiments.workers.pool import one_blas_thread
+from pdsc.motion.trajectory import IKOptions
+
+
+_local = threading.local()
+
+
+def _cached(kind, key, build, keep=32):
+    """What ``build()`` returns, kept per worker thread under ``key`` (what determines it).
+
+    The runs of a sweep share their arm, contour placement, trajectory and reference
+    (which cost as much as a short run) and, per model error, their plant. The
+    ``keep`` last used of each ``kind`` are kept.
+    """
+    cache = _local.__dict__.setdefault(kind, collections.OrderedDict())
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = cache[key] = build()
+    if len(cache) > keep:
+        cache.popitem(last=False)
+    return value
+
+
+def _prepared(urdf, contour, elbow):
+    """Robot, contour, trajectory and reference of a run (cached per worker thread)."""
+    return _cached("prepared", (urdf, contour, elbow),
+                   lambda: prepare(StudyConfig(urdf=urdf, ik=replace(IKOptions(), elbow=elbow)), contour))
+
+
+@functools.lru_cache(maxsize=1)
+def worker_info() -> dict:
+    """Where and with what a run executes (also a check that a worker can import pdsc)."""
+    import importlib.metadata as md
+    versions = {}
+    for pkg in ("pdsc", "pin", "numpy", "scipy"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    return {"worker": f"{socket.gethostname()}:{os.getpid()}", "python": platform.python_version(),
+            "versions": versions}
+
+
+# A forked worker is another worker than its parent.
+os.register_at_fork(after_in_child=worker_info.cache_clear)
+
+
+def execute(params) -> dict:
+    """Run one sweep run (a :class:`pdsc.experiments.sweep.driver.RunParams`); never raises for a failing run.
+
+    Returns
+    -------
+    dict
+        The store record: ``key``, ``params``, ``status`` ("ok", "diverged",
+        "stalled" or "error"), ``error``, ``rows`` ([quantity, joint, mean, sd,
+        max], joint None for the contour error), ``wall_time``, ``t_simulated``,
+        ``solver`` (the solver's counters), ``description`` (the controller's
+        readings and gains, the perturbations, the plant's friction) and
+        ``worker``. A diverged run keeps the metrics of what it simulated.
+    """
+    t0 = time.perf_counter()
+    status, error, rows, stats, t_sim, description = "ok", None, [], {}, 0.0, None
+    try:
+        prepared = _prepared(params.urdf, params.contour, params.elbow)
+        robot, _, trajectory, reference = prepared
+        controller = make_controller(params.controller, params.gains(prepared.gains), trajectory, reference,
+                                     MasterRateFloor(params.v_min, params.floor_form), params.psc_coupling)
+        perturbation = params.perturbation()
+        model_error = perturbation.model_error
+        plant = _cached("plant", (params.urdf, params.contour, params.elbow, model_error),
+                        lambda: model_error.plant(robot), keep=256)
+        plant, perturbed, friction = perturbation.apply(robot, controller, StribeckFriction(), plant)
+        description = {"controller": controller.describe(), "perturbation": perturbation.describe(),
+                       "plant_friction": friction.describe()}
+        try:
+            sim = simulate(plant, perturbed, trajectory, friction, params.solver(), t_end=params.t_end)
+        except SimulationError as exc:
+            sim, error = exc.result, str(exc)
+        status, stats = sim.status, sim.stats
+        t_sim = float(sim.t[-1]) if len(sim.t) else 0.0
+        if len(sim.t) > 1:
+            pd = params.controller in POSITION_DOMAIN
+            metrics = compute_metrics(sim, trajectory, trajectory.task, reference if pd else None,
+                                      controller.sync_over, params.pd_sampling, nearest=False)
+            rows = [[q, None if j == "" else int(j), mean, sd, mx] for _, _, q, j, mean, sd, mx in metrics.rows()]
+    except Exception as exc:  # a failing run is a result of the sweep, not its end
+        status = "error"
+        error = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exc(limit=-3))
+    return {"key": params.key, "params": params.to_dict(), "status": status, "error": error, "rows": rows,
+            "wall_time": time.perf_counter() - t0, "t_simulated": t_sim, "solver": stats,
+            "description": description, "worker": worker_info()["worker"], "finished": time.time()}
+
+
+def _shared_parts(params):
+    """What runs share in a worker's caches: the prepared arm and contour, and the plant."""
+    return params.urdf, params.contour, params.elbow, params.perturbation().model_error
+
+
+def in_cache_order(todo) -> list:
+    """``todo`` with the runs that share their prepared arm and plant next to each other
+    (in the order each such group first appears), so that a worker's chunk builds each
+    plant once and its caches keep what the next chunks need."""
+    groups = {}
+    for params in todo:
+        groups.setdefault(_shared_parts(params), []).append(params)
+    return [params for group in groups.values() for params in group]
+
+
+_blas_pinned = False
+
+
+def execute_chunk(chunk) -> list:
+    """Run a chunk of sweep runs one after another (one Dask task): their records, in order.
+
+    Many runs per task amortise the scheduler's cost of a task, which is of the
+    order of a 1 s run on the native engine. The worker's BLAS runs one thread: its
+    processes share the machine's cores already.
+    """
+    global _blas_pinned
+    if not _blas_pinned:
+        one_blas_thread()
+        _blas_pinned = True
+    return [execute(params) for params in chunk]

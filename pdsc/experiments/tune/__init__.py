@@ -1,0 +1,1 @@
+"""Gain tuning with Optuna: the search space, the search and the files of tuned gains."""

@@ -1,0 +1,146 @@
+"""Files of tuned gains, and the table comparing them with the starting (paper's) gains.
+
+A tuned-gains file is what :func:`pdsc.experiments.tune.search.tune` writes and
+``pdsc study --gains tuned:FILE`` (``StudyConfig.tuned``) reads: JSON
+``{"format": "pdsc-tuned-gains", "version": 1, "entries": [...]}``, one entry per
+tuning (controller, contour kinds, execution model), with the starting and best
+gains and the runs of both trials.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from pdsc.control.laws import CONTROLLERS, Gains
+from pdsc.errors import GainError, PdscError
+
+TUNED_FORMAT = "pdsc-tuned-gains"
+
+
+@dataclass
+class TunedGains:
+    """Tuned gains per controller, contour kind and execution model: what ``pdsc study --gains tuned:FILE`` reads.
+
+    The file is JSON: ``{"format": "pdsc-tuned-gains", "version": 1, "entries": [...]}``,
+    each entry as :meth:`TuneResult.entry` writes it.
+    """
+
+    entries: list
+    source: str = "<memory>"
+
+    @classmethod
+    def load(cls, path) -> "TunedGains":
+        path = Path(path)
+        if not path.is_file():
+            raise PdscError(f"tuned-gains file not found: {path} (write one with pdsc tune)")
+        try:
+            doc = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise PdscError(f"{path}: not valid JSON: {exc}") from None
+        if not isinstance(doc, dict) or doc.get("format") != TUNED_FORMAT:
+            raise PdscError(f"{path}: not a tuned-gains file (no \"format\": \"{TUNED_FORMAT}\")")
+        entries = doc.get("entries")
+        if not isinstance(entries, list):
+            raise PdscError(f"{path}: \"entries\" must be a list")
+        for i, e in enumerate(entries):
+            for key in ("controller", "kinds", "execution", "best"):
+                if key not in e:
+                    raise PdscError(f"{path}: entries[{i}] has no {key!r}")
+        return cls(entries, str(path))
+
+    def save(self, path):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps({"format": TUNED_FORMAT, "version": 1, "entries": self.entries},
+                                         indent=1, default=str))
+
+    def merged(self, other: "TunedGains") -> "TunedGains":
+        keys = {(e["controller"], tuple(e["kinds"]), e["execution"]["name"]) for e in other.entries}
+        kept = [e for e in self.entries
+                if (e["controller"], tuple(e["kinds"]), e["execution"]["name"]) not in keys]
+        return TunedGains(kept + list(other.entries), self.source)
+
+    def lookup(self, controller, kind, execution="continuous"):
+        """(Gains, v_min, entry) tuned for ``controller`` on ``kind`` contours in ``execution``.
+
+        Raises
+        ------
+        GainError
+            If the file has no such entry, or its tuning found no feasible gains.
+        """
+        for e in self.entries:
+            if e["controller"] == controller and kind in e["kinds"] and e["execution"]["name"] == execution:
+                if e["best"] is None:
+                    raise GainError(f"{self.source}: the tuning of {controller} on {kind} contours ({execution}) "
+                                    "found no feasible gains")
+                return Gains(**e["best"]["gains"]), e["best"].get("v_min"), e
+        have = sorted({f"{e['controller']}/{'+'.join(e['kinds'])}/{e['execution']['name']}" for e in self.entries})
+        raise GainError(f"{self.source} has no tuned gains for {controller} on {kind} contours ({execution}); "
+                        f"it has: {', '.join(have) or 'none'}")
+
+
+def _cell(runs, contour) -> str:
+    """A run's mean contour error (mm), or why it has none."""
+    run = (runs or {}).get(contour)
+    if run is None:
+        return "-"
+    if run.get("status") == "diverged":
+        return f"div. {run['t_reached']:.3f} s"
+    if run.get("status") not in ("ok", None):
+        return str(run["status"])
+    value = f"{run['contour_error_mean']:.4f}" if "contour_error_mean" in run else "-"
+    return value
+
+
+def comparison_table(entries, budget, seed, sampler) -> str:
+    """Markdown: mean contour error (mm) per contour and controller, starting vs tuned gains, per execution
+    model, with the lowest tuned value of each contour marked; then the gains themselves.
+
+    A tuned cell is the best feasible trial's run; a starting cell is trial 0 (the
+    starting gains), shown whether or not it was feasible.
+    """
+    executions = list(dict.fromkeys(e["execution"]["name"] for e in entries))
+    contours = list(dict.fromkeys(c for e in entries for c in e["contours"]))
+    by = {(e["controller"], c, e["execution"]["name"]): e for e in entries for c in e["contours"]}
+    lines = [f"Mean contour error (mm); each controller tuned with {sampler.upper()}, {budget} trials per "
+             f"(controller, contour kind, execution model), seed {seed}; **bold**: the lowest tuned value of the "
+             "contour in that execution model. start = the paper's gains (trial 0); div. = diverged at that time.",
+             "", "| contour | controller | " + " | ".join(f"{x}: start | {x}: tuned" for x in executions) + " |",
+             "|---|---|" + "---|---|" * len(executions)]
+    best = {}
+    for c in contours:
+        for x in executions:
+            vals = [(by[(k, c, x)]["best"]["runs"][c]["contour_error_mean"], k) for k in CONTROLLERS
+                    if (k, c, x) in by and by[(k, c, x)]["best"]]
+            best[(c, x)] = min(vals)[1] if vals else None
+    for c in contours:
+        for k in CONTROLLERS:
+            cells = []
+            for x in executions:
+                e = by.get((k, c, x))
+                if e is None:
+                    cells += ["-", "-"]
+                    continue
+                tuned = _cell(e["best"]["runs"], c) if e["best"] else "no feasible trial"
+                cells += [_cell(e["start"]["runs"], c), f"**{tuned}**" if best[(c, x)] == k else tuned]
+            lines.append(f"| {c} | {k} | " + " | ".join(cells) + " |")
+    lines += ["", "Lowest tuned contour error: " + "; ".join(
+        f"{x}: " + ", ".join(f"{c} {best[(c, x)] or 'none'}" for c in contours) for x in executions) + ".", ""]
+    lines += ["Gains: start (the paper's) -> tuned.", "",
+              "| controller | contours | execution | Kp | Kd | B | Ks | v_min |", "|---|---|---|---|---|---|---|---|"]
+
+    def vec(v):
+        return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+    for e in entries:
+        s, b = e["start"], e["best"]
+        cells = []
+        for name in ("Kp", "Kd", "B", "Ks"):
+            relevant = name in ("Kp", "Kd") or (name == "B" and e["controller"] in ("PSC", "PDSC")) or (
+                name == "Ks" and e["controller"] == "PSC")
+            cells.append(f"{vec(s['gains'][name])} -> {vec(b['gains'][name]) if b else '-'}" if relevant else "-")
+        v_min = (f"{s['v_min']:.3g} -> {b['v_min']:.3g}" if b and e["controller"] in ("PDC-PD", "PDSC")
+                 else "-")
+        lines.append(f"| {e['controller']} | {'+'.join(e['contours'])} | {e['execution']['name']} | "
+                     + " | ".join(cells) + f" | {v_min} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,1 @@
+"""Worker processes shared by the study, the sweeps and the tuner: the local pool and a Dask cluster."""

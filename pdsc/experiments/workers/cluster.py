@@ -1,0 +1,136 @@
+"""The Dask side of :func:`pdsc.experiments.sweep.driver.run_sweep`: the client, its checks, and runs sent out in chunks.
+
+A sweep's runs go to the workers many per task (``chunk_size``), so that the
+scheduler's cost of a task, which is of the order of a whole 1 s run on the
+native engine, is paid once per chunk; at most a window of chunks is out at a
+time, so that a long sweep does not flood the scheduler. A chunk comes back, and
+is stored, whole. A worker that dies takes its unfinished chunks with it; Dask
+runs them again elsewhere, and the runs of a chunk whose workers keep dying are
+returned as ``"lost"`` (rerun on resume).
+"""
+
+from __future__ import annotations
+
+import uuid
+
+from pdsc.errors import PdscError
+from pdsc.experiments.workers.local import chunks, lost
+
+
+def _connect(scheduler):
+    """A dask.distributed Client of the scheduler at ``scheduler``."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise PdscError("sweeps on a Dask cluster need dask.distributed: pip install 'dask[distributed]' "
+                        "(or run on local worker processes without --scheduler)") from None
+    try:
+        return Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise PdscError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+
+
+#: Dask settings of :func:`local_cluster`: without the dashboard's statistical
+#: profiler, work stealing (the scheduler hands out chunks as workers free up) and
+#: sub-second monitors, an idle cluster of 2 workers took 12 % of a core instead of 20 %,
+#: taken from the runs on a 2-core machine.
+LEAN_CLUSTER = {"distributed.worker.profile.enabled": False, "distributed.scheduler.work-stealing": False,
+                "distributed.admin.system-monitor.interval": "2s",
+                "distributed.worker.memory.monitor-interval": "1s",
+                "distributed.admin.event-loop-monitor-interval": "1s"}
+
+
+def local_cluster(workers):
+    """A ``LocalCluster`` of ``workers`` processes, one thread each, on loopback, with :data:`LEAN_CLUSTER`
+    (for ``run_sweep(..., client=Client(local_cluster(n)))``: a local sweep on Dask, e.g. for its dashboard)."""
+    import dask
+    from dask.distributed import LocalCluster
+    with dask.config.set(LEAN_CLUSTER):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address=None)
+
+
+def _check_workers(client, where, timeout, probe):
+    """Say what was observed when the cluster cannot run pdsc: no worker, or workers that cannot import it.
+
+    ``exec`` of an import is sent rather than a pdsc function, which a worker without
+    pdsc could not even unpickle; each worker's own error is reported.
+    """
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except TimeoutError:
+        hint = f" (start some with `dask worker {where}`)" if "://" in where else ""
+        raise PdscError(f"no Dask worker connected to the scheduler at {where} within {timeout:g} s{hint}") from None
+    answers = client.run(exec, "import pdsc.experiments.sweep.driver", on_error="return")
+    failed = {w: r for w, r in answers.items() if isinstance(r, BaseException)}
+    if failed:
+        worker, exc = next(iter(failed.items()))
+        raise PdscError(f"{len(failed)} of the {len(answers)} Dask worker(s) connected to {where} cannot import "
+                        f"pdsc; {worker} says {type(exc).__name__}: {exc} (install pdsc in the workers' "
+                        "environment)")
+    try:
+        client.submit(probe, pure=False).result(timeout=timeout)
+    except TimeoutError:
+        raise PdscError(f"the Dask workers at {where} import pdsc but ran no task within {timeout:g} s") from None
+    except Exception as exc:
+        raise PdscError(f"the Dask workers at {where} import pdsc but cannot run its tasks: "
+                        f"{type(exc).__name__}: {exc}") from None
+
+
+def run_distributed(todo, stored, task, probe, *, scheduler=None, client=None, max_in_flight=None,
+                    worker_timeout=60.0, chunk_size=None):
+    """Run ``todo`` (RunParams) on Dask in chunks of ``task(chunk) -> records``; ``stored(records)`` per chunk.
+
+    ``probe`` is a task the workers run first (:func:`pdsc.experiments.sweep.driver.worker_info`); the
+    other arguments are :func:`pdsc.experiments.sweep.driver.run_sweep`'s. Chunks are cut as for the
+    local pool (:func:`pdsc.experiments.workers.local.chunks`).
+    """
+    from dask.distributed import as_completed
+    owned = client is None
+    if owned:
+        client = _connect(scheduler)
+    try:
+        _check_workers(client, scheduler or "the client's cluster", worker_timeout, probe)
+        threads = sum(client.nthreads().values()) or 1
+        all_chunks = chunks(todo, threads, chunk_size)
+        size = len(all_chunks[0]) if all_chunks else 1
+        window = max(threads, max_in_flight // size) if max_in_flight else 4 * threads
+        pending = iter(all_chunks)
+        by_future = {}
+        # A fresh suffix per call: a resumed sweep must not collide with the
+        # cancelled keys of an interrupted one still known to the scheduler.
+        token = uuid.uuid4().hex[:8]
+
+        def submit_next():
+            chunk = next(pending, None)
+            if chunk is not None:
+                fut = client.submit(task, chunk, key=f"pdsc-runs-{chunk[0].key}-{len(chunk)}-{token}")
+                by_future[fut.key] = chunk
+                return fut
+            return None
+
+        futures = as_completed([f for f in (submit_next() for _ in range(window)) if f is not None], loop=client.loop)
+        try:
+            for fut in futures:
+                chunk = by_future.pop(fut.key)
+                try:
+                    # Waits where the chunk had finished on a worker that died before its
+                    # result was fetched: the scheduler computes it again (its status is
+                    # then no longer "finished", yet nothing is lost).
+                    records = fut.result()
+                except Exception as exc:
+                    # The runs themselves never raise (execute catches); this is the cluster
+                    # failing the task, e.g. a worker that kept dying (KilledWorker).
+                    records = [lost(params, f"{type(exc).__name__}: {exc}") for params in chunk]
+                fut.release()
+                # The next chunk goes out before this one is written: no worker waits on the disk.
+                nxt = submit_next()
+                if nxt is not None:
+                    futures.add(nxt)
+                stored(records)
+        except BaseException:
+            client.cancel(list(futures.futures))
+            raise
+    finally:
+        if owned:
+            client.close()

@@ -1,0 +1,1 @@
+"""The arm: URDF checks and generation, the Pinocchio robot, its kinematics, dynamics, friction and properties P1-P3."""

@@ -1,0 +1,1 @@
+"""The desired motion: contours, their placement in the arm's workspace, joint trajectories and position-domain references."""

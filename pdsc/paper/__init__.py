@@ -1,0 +1,1 @@
+"""The paper's reported results, the reproduction beside them, and its report."""

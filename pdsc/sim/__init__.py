@@ -1,0 +1,1 @@
+"""The closed loop: the plant with any controller, on the Python or the compiled engine, its perturbations and its error metrics."""

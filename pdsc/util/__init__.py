@@ -1,0 +1,1 @@
+"""Utilities every stage may use: the compiled module's loader, value checks, progress bars, stacked linear algebra."""
