@@ -10,7 +10,7 @@ desired trajectory (the inertia the joint's loop sees at worst), so that every
 joint gets the same closed-loop natural frequency omega_n and damping ratio
 zeta, whatever its size.
 
-**Reading** (the defaults): the paper's gains are not a critically damped
+**Reading** (the defaults; ``docs/readings.md#gain-rule``): the paper's gains are not a critically damped
 design. Kd is close to Kp on every joint, i.e. one closed-loop pole near
 Kp / Kd ~ 1 1/s and one near Kd / m ~ 1e4..1e5 1/s. Fitting omega_n and zeta
 to the paper's gains on the paper's arm (geometric means over the joints of
@@ -20,7 +20,7 @@ presets; the defaults are omega_n = 160 rad/s and zeta = 80, so that
 Kd_i / Kp_i = 2 zeta / omega_n = 1 s as in the paper.
 
 **Reading** (a disturbance floor): the controllers are model-free, so gravity
-and friction set the error budget (``psc-law.md``). A PD holds a constant
+and friction set the error budget (``docs/readings.md#diagnostics``). A PD holds a constant
 disturbance d_i with static error d_i / Kp_i; a light distal joint (a wrist)
 would get a Kp too small to hold the paper's 5 N m of static friction. With
 ``max_static_error`` set (default 1e-3 rad), m_i is raised to

@@ -174,7 +174,8 @@ PSC_COUPLINGS = ("proportional", "integral")
 class PositionSynchronizationControl(Controller):
     """PSC, the time-domain position synchronization controller (after Sun et al. 2007).
 
-    **Reading** (``psc-law.md``: the full law was not at hand), selected by ``coupling``:
+    **Reading** (``docs/readings.md#psc-coupling``: the paper cites the law without
+    printing it), selected by ``coupling``:
 
     - ``"proportional"`` (default)::
 
@@ -240,7 +241,8 @@ class PositionSynchronizationControl(Controller):
 class MasterRateFloor:
     """How the relative derivative is regularised where the master stops.
 
-    **Reading** (``psc-law.md``). Relative derivatives are divided by the
+    **Reading** (``docs/readings.md#master-rate-floor``,
+    ``docs/readings.md#relative-derivative-sign``). Relative derivatives are divided by the
     master's rate of *progress* along the current segment,
 
         w = max(sigma * qd_m, v_min),
@@ -291,7 +293,7 @@ class PositionDomainSynchronizationControl(Controller):
     exactly Eq. (13),
     ``tau_s = Kps e*_s + Kds ed*_s / qd_m``. The whole quotient ed_s / qd_m is
     regularised, not only qd_s / qd_m: the latter would leave a torque kick of
-    order Kds q_sd' wherever the master stands still (``psc-law.md``).
+    order Kds q_sd' wherever the master stands still (``docs/readings.md#master-rate-floor``).
     """
 
     name = "PDSC"

@@ -16,7 +16,7 @@ in continuous time) holds the stable gains only in a thin band at its bottom.
 :class:`ZohLimits` gives the caps per joint of the arm along the desired motion;
 the gain search, at a sample rate, searches each gain as a fraction of its cap.
 
-**Reading** (the caps of the full arm; these are bounds for one joint at a time,
+**Reading** (``docs/readings.md#zoh-caps``; the caps of the full arm; these are bounds for one joint at a time,
 not a proof of stability of the coupled arm):
 
 - m_j is the *effective* inertia 1 / (M^-1)_jj, the joint's acceleration per unit of

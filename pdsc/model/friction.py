@@ -2,12 +2,13 @@
 
     F(qd) = [ f_c + (f_s - f_c) exp(-(|qd| / f_t)^d) ] sgn(qd) + b qd        (42)
 
-**Reading** (``psc-law.md``): Table 2's values f_c = 3, f_t = 100, f_s = 5,
+**Reading** (``docs/readings.md#friction-values``): Table 2's values f_c = 3, f_t = 100, f_s = 5,
 b = 1.5, d = 2 are the default, with f_t read as the Stribeck *velocity*
 (rad/s); at the speeds of the study the Stribeck dip is then absent and F is
 close to 5 sgn(qd) + 1.5 qd.
 
-**Reading**: sgn is discontinuous, which an ODE solver cannot integrate
+**Reading** (``docs/readings.md#friction-sign-smoothing``): sgn is
+discontinuous, which an ODE solver cannot integrate
 through; it is replaced by ``tanh(qd / v_smooth)``, with ``v_smooth`` (rad/s) a
 parameter. The smoothed model has no true sticking: below ``v_smooth`` it acts
 as a steep viscous law.

@@ -286,7 +286,7 @@ def ik_planar_3r(geometry: Planar3R, poses, elbow=+1, times=None):
     elbow : {+1, -1}
         Sign of q2. **Reading**: the paper does not state the branch; q2 >= 0
         (+1) keeps the master monotonic inside every segment of the paper's
-        contours (``psc-law.md``), so it is the default.
+        contours (``docs/readings.md#elbow-branch``), so it is the default.
     times : array, optional
         Times of the poses, only to name the first unreachable one in the error.
 

@@ -20,7 +20,7 @@ attribute and the value:
 - every link and every joint is named, and named once; each joint's parent and
   child are links of the file.
 
-**Reading: massless links.** URDFs of real arms (example-robot-data's UR, Panda,
+**Reading: massless links** (``docs/readings.md#massless-links``). URDFs of real arms (example-robot-data's UR, Panda,
 Kinova, ASR arms) give frames such as ``tool0`` an ``<inertial>`` with
 ``mass="0"`` and a zero tensor. Such a link carries nothing and is accepted
 (``URDFChecks.allow_massless``); mass 0 with a non-zero tensor, or a negative

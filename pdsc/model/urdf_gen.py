@@ -146,7 +146,8 @@ class PlanarArmParameters:
         n : int
             Number of links, 2..10.
         rule : {"scaled", "repeat"}
-            **[reading]** The paper has only n = 3. ``"repeat"``: links 1..n-1
+            **[reading]** (``docs/readings.md#n-link-arms``) The paper has only
+            n = 3. ``"repeat"``: links 1..n-1
             are the paper's link 1 (= link 2), link n its link 3; the reach grows
             by 0.5 m a link. ``"scaled"`` (default): the same sequence, with all
             lengths and COM distances scaled so that the reach stays the paper's

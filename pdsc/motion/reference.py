@@ -15,8 +15,9 @@ a segment's ends):
 
 **Reading**: consecutive contour segments in which the master moves the same
 way form one position-domain segment (``merge_segments=True``; not merging them
-roughly doubles the errors, see ``psc-law.md``). With ``merge_segments=False``
-every contour segment is a position-domain segment of its own. The active segment is decided by time (the segment schedule);
+roughly doubles the errors, see ``docs/readings.md#segment-merging``). With ``merge_segments=False``
+every contour segment is a position-domain segment of its own. The active segment is decided
+by time (the segment schedule, ``docs/readings.md#segment-schedule``);
 the measured master position is saturated smoothly to the segment's range
 before the lookup. A simulation fixes the segment for each solver run, the one
 scheduled at the run's start (``segment`` of :meth:`PositionDomainReference.evaluate`): a
@@ -25,7 +26,7 @@ that segment, not in the next one (whose table differs there where the master
 has not reached the turning point: a right-hand side discontinuous at the very
 point the solver must land on, where its step underflowed).
 
-**Reading** (``reversal_blend``): at a master reversal the schedule hands the
+**Reading** (``reversal_blend``, ``docs/readings.md#reversal-blend``): at a master reversal the schedule hands the
 lookup over from one segment to the next, but the measured master may not have
 reached the turning point yet: friction and gravity hold it short, by 0.6 mrad
 (Kp_m e_m ~ f_s) on SO-100's diamond at t = 3 s and by 0.8 and 1.2 mrad at the
@@ -33,7 +34,7 @@ paper's zigzag's turns at t = 1 and 3 s. There the two segments' tables differ,
 q_sd by about (q_sd,new' - q_sd,old') times the shortfall (2.7 mrad on that
 diamond), and q_sd' changes sign. With the default, ``reversal_blend=0``, the
 lookup switches at the instant: the solver restarts there, and e_s jumps by that
-difference (the reading of the study so far and of the independent reproduction,
+difference (the reading of the independent reproduction too,
 ``tests/test_independent_reproduction.py``). With ``reversal_blend > 0`` the
 hand-over is blended over that many seconds after the segment's start, with the
 quintic law of Eq. (41), beta(t) from 0 to 1 with zero first and second
@@ -117,7 +118,7 @@ class PositionDomainReference:
     margin : float
         Width w (rad) of the smooth saturation of the measured master angle beyond
         the segment's range: ``x -> q_max + w * tanh((x - q_max) / w)`` (C2 at the
-        bound, identity inside). **Reading** (``psc-law.md``): beyond its range the
+        bound, identity inside). **Reading** (``docs/readings.md#lookup-saturation``): beyond its range the
         reference holds the segment's end values. A hard clamp (w -> 0) makes the
         right-hand side discontinuous and stiff solvers stall, so the band has a
         width; inside it the path's polynomial runs on past the segment's end by up
@@ -233,7 +234,7 @@ class PositionDomainReference:
         range it is the table itself, beyond it the slaves are held (within the band
         ``margin``) at the segment's end values. It returns r and its derivatives
         with respect to the measured q_m, chain rule through the saturation
-        included (``psc-law.md``), so that a law built on them, and its Jacobian,
+        included (``docs/readings.md#lookup-saturation``), so that a law built on them, and its Jacobian,
         are one function beyond the range as inside it. The hand-over at a
         reversal is :meth:`evaluate`'s.
 

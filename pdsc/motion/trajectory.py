@@ -39,7 +39,7 @@ class IKOptions:
         damped least squares otherwise.
     elbow : {+1, -1}
         Elbow branch of the closed form (sign of q2). **Reading**: +1 (q2 >= 0),
-        see :func:`pdsc.model.kinematics.ik_planar_3r`.
+        see :func:`pdsc.model.kinematics.ik_planar_3r` and ``docs/readings.md#elbow-branch``.
     theta0 : tuple or None
         Initial guess for DLS at the contour's start (default: the neutral angles).
     nodes_per_segment : int

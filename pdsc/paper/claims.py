@@ -9,7 +9,8 @@ be shown beside ours: nothing in pdsc chooses a default by them.
 
 :data:`CLAIMS` restates each statement of ``paper_claims.md``, and each contour
 ranking of the tables, as a check on a study's summary (:func:`check_claims`).
-**Reading**: "tracking error" without a joint is the mean over the joints of
+**Reading** (``docs/readings.md#claims-measures``): "tracking error" without a
+joint is the mean over the joints of
 mean |e_i(t)|, with e(t) = q_d(t) - q(t) for every controller (the same measure
 for the time- and the position-domain laws); "synchronization error" of joint j
 is mean |eps_j|, eps = T e, over all joints for PSC and over the slaves, on

@@ -1,7 +1,7 @@
 """The study beside the paper's tables, under the defaults and under each alternative reading.
 
-:func:`alternative_readings` lists the readings the project documents (README,
-"Readings taken"), each as a change of one :class:`pdsc.experiments.study.StudyConfig`
+:func:`alternative_readings` lists the readings the project documents
+(``docs/readings.md``), each as a change of one :class:`pdsc.experiments.study.StudyConfig`
 field, plus two diagnostics (a plant without gravity, one without friction) that
 no reading proposes but that show where the error budget comes from.
 :func:`reproduce` runs the study under the defaults and under each of them
@@ -70,7 +70,7 @@ def alternative_readings(base: StudyConfig = StudyConfig(), v_mins=(0.01, 0.02, 
 
     The elbow branch is switched with the paper's own placement (``placement="given"``):
     the automatic search would move and shrink a contour until the other branch
-    passes its checks, which is no longer the paper's set-up. Values equal to the
+    passes its checks, which would not be the paper's set-up. Values equal to the
     default's are left out of the sweeps.
     """
     f, floor = base.friction, base.floor

@@ -2,10 +2,10 @@
 
 Each is summarised by the mean and standard deviation of its absolute value
 and its maximum absolute value, over all samples of the whole contour
-(``psc-law.md``). The SD is the population one (ddof = 0): the samples are the
+(``docs/readings.md#error-statistics``). The SD is the population one (ddof = 0): the samples are the
 whole run, not a draw from it.
 
-**Reading** (Sec. 5 of the paper): the time-domain controllers are sampled at
+**Reading** (Sec. 5 of the paper; ``docs/readings.md#pd-sampling``): the time-domain controllers are sampled at
 the log rate (1 kHz); the position-domain controllers "sample the master
 position equidistantly, with the same total number of samples". With
 ``pd_sampling="master"`` (the default for them) each master segment gets as

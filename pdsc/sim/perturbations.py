@@ -71,7 +71,8 @@ class BandLimitedNoise:
     are close to Gaussian (a sum of many independent phases), and its mean
     square over one period ``N / B`` is exactly sigma^2.
 
-    **Reading**: a random-phase sum of sinusoids (Shinozuka's spectral method)
+    **Reading** (``docs/readings.md#measurement-model``): a random-phase sum of
+    sinusoids (Shinozuka's spectral method)
     stands in for sampled white noise, which an ODE solver cannot integrate.
     The signal repeats with period N / B (20.48 s with the defaults, longer
     than every paper contour).

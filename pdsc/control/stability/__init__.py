@@ -51,6 +51,7 @@ so the "master-motion term" of condition 5 is ``-qd_m^2``.
 
 The printed theorem (reading ``"printed"``)
 -------------------------------------------
+Both readings are described in ``docs/readings.md#stability-theorem``.
 Dropping ``(a^2)' = 2 a_dot`` (treating qd_m as constant when differentiating N)
 and taking Kp, Kd symmetric, the same steps give exactly the printed
 ``A = K + qd_m C^T - qdd_m M_ss`` and the e'^2 coefficient

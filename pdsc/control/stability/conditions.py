@@ -270,7 +270,8 @@ def theorem_margins(t, qd_m, qdd_m, M_ss, C_ss, gains: TheoremGains, reading="de
     gains : TheoremGains
     reading : {"derived", "printed"}
         Form of C2, C4, C5 (module docstring). **Reading**: ``"derived"`` is
-        derived here from Eqs. (26) and (28); ``"printed"`` is the paper's form.
+        derived here from Eqs. (26) and (28); ``"printed"`` is the paper's form
+        (``docs/readings.md#stability-theorem``).
 
     Returns
     -------
