@@ -21,9 +21,8 @@ checkout's compiled module, copied into its tree, so that changes to the Python 
 compared on one compiled closed loop. The cores of a shared machine differ in speed
 from one machine to the next and from one minute to the next: the ratio of two codes measured
 in turn in one invocation says more than either wall alone. For example ``--baseline cb648df``
-(the code when the issue "A compiled closed loop" was filed, whose ``./scripts/study`` printed
-28.5-32 s on its machine). Its studies run with ``--quiet`` where that code has it (cb648df
-does not); ``--study-args`` go to both codes.
+compares with a pure-Python closed loop. The baseline's studies run with ``--quiet`` where its
+code has the option (cb648df does not); ``--study-args`` go to both codes.
 
 Machine (printed first and last): what two processes gain on this machine's cores with
 nothing of pdsc's in the way: about the most a second worker can gain. A pure-Python loop (no
@@ -113,7 +112,7 @@ def worktree(rev):
                              "run scripts/install first")
                 shutil.copy2(spec.origin, os.path.join(path, "pdsc"))
             # Byte-compiled as scripts/install does this checkout: where PYTHONDONTWRITEBYTECODE is
-            # set, each of its studies would otherwise compile its modules again (0.2 s or more).
+            # set, each of its studies would otherwise compile its modules again, in its timed wall.
             subprocess.run([sys.executable, "-m", "compileall", "-q", os.path.join(path, "pdsc")], check=True,
                            stdout=subprocess.DEVNULL)
             yield path

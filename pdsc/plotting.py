@@ -169,7 +169,7 @@ def warm_up(n_joints, cache=None):
         fig = cache.figure(key, make)
         if key == "stability":
             # Its first two subplots are drawn on log scales (RunStability.plot): their tick
-            # labels are math text, whose parser matplotlib builds on the first one (0.1 s).
+            # labels are math text, whose parser matplotlib builds, at a cost, on the first one.
             for ax in fig.axes[:2]:
                 ax.set_yscale("log")
                 ax.set_ylim(1e-9, 1e3)
@@ -211,8 +211,8 @@ def error_figure(cases, quantity, title, fig=None):
         axes[i][0].set_ylabel(f"{'joint ' + str(j) if j else 'distance'} [{unit}]")
         axes[i][0].grid(alpha=0.3)
     # One legend, in the top subplot, for every controller of the figure (a subplot may miss
-    # some: joint 1 has no position-domain synchronization error); a legend per subplot said
-    # the same again and cost about a tenth of the figure's drawing each.
+    # some: joint 1 has no position-domain synchronization error); a legend per subplot would
+    # repeat it and add to the drawing time of every figure.
     handles = {}
     for ax in fig.axes:
         for line in ax.lines:

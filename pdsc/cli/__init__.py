@@ -89,7 +89,7 @@ def entry_point() -> int:
     """The ``pdsc`` executable (and ``python -m pdsc``): :func:`main`, then a quick exit.
 
     At exit the interpreter's last garbage collections walk every object the command
-    left (a study's figures, runs and arm: 0.3-0.5 s of the main job's wall time).
+    left (a study's figures, runs and arm), a noticeable part of a short command's wall time.
     The process ends right after, so they are left to the operating system to reclaim:
     frozen out of the collector (``gc.freeze``). Every output is written and closed by
     then, and exit handlers still run. :func:`main` itself, called in-process (tests,

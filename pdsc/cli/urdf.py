@@ -22,7 +22,8 @@ def register(subparsers):
 
 
 def run(args) -> int:
-    # urdfgen loads yourdfpy and lxml (1 s): only this command needs them, not every `pdsc` start.
+    # urdf_gen loads yourdfpy and lxml, which are slow to import: only this command needs them,
+    # not every `pdsc` start.
     from pdsc.model.urdf_gen import PlanarArmParameters, planar_arm_urdf, write_planar_arm_urdf
     params = PlanarArmParameters.paper(args.n, rule=args.rule)
     if args.out:

@@ -225,9 +225,9 @@ _TEXTS = {}
 def model_text(model) -> str:
     """``model.saveToString()`` (Pinocchio's serialization, for the compiled module), kept per model.
 
-    Serializing the 3R arm takes about 0.2 ms, as much as a fifth of a sweep run's
-    Python; comparing the model with a copy kept beside its text takes 1 us. A model
-    changed in place no longer equals its copy and is serialized again.
+    A sweep hands the same model to the compiled module for every run, and serializing
+    it costs far more than comparing it with a copy kept beside its text, so the text
+    is kept. A model changed in place does not equal its copy and is serialized again.
     """
     kept = _TEXTS.get(id(model))
     if kept is not None and kept[0] == model:
@@ -424,7 +424,7 @@ def _unreachable(robot, pose, time):
 
 
 def native_ik_available() -> bool:
-    """Whether the ``"native"`` IK engine is built (a module compiled before it has no TaskKinematics)."""
+    """Whether the ``"native"`` IK engine is built (a module compiled without it has no TaskKinematics)."""
     return hasattr(_native, "TaskKinematics")
 
 

@@ -142,8 +142,8 @@ class Robot:
     model : pinocchio.Model
     visual_model : pinocchio.GeometryModel, callable or None
         A callable returning it is called on first use of :attr:`visual_model`
-        (:meth:`from_urdf` passes one: loading the meshes took 0.4-0.6 s on the UR5 and
-        the panda, and only the viewer draws them). Not pickled: an arm sent to another
+        (:meth:`from_urdf` passes one: meshes such as the UR5's and the panda's are slow to
+        load, and only the viewer draws them). Not pickled: an arm sent to another
         process arrives without it (None).
     ee_frame : str, optional
         Name of the end-effector frame; default: the last body frame of the chain.
@@ -367,8 +367,8 @@ class Robot:
 
     def __getstate__(self):
         # A pickled arm (sent to a worker process) carries its kinematic and dynamic model
-        # but no visual geometry: the UR5's meshes pickled to 177 MB in 26 s, for each run
-        # sent to a worker, and only the viewer, in the parent, draws them.
+        # but no visual geometry: meshes such as the UR5's would make every run sent to a
+        # worker over a hundred megabytes, and only the viewer, in the parent, draws them.
         state = self.__dict__.copy()
         state["_visual"] = None
         del state["data"]

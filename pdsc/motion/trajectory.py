@@ -53,8 +53,9 @@ class IKOptions:
         and agrees with ``"python"`` to about 1e-14 rad at the nodes, but not bit
         for bit, and the closed loops' adaptive steps carry such differences into the
         third or fourth digit of the statistics (see the README's speed section);
-        ``"python"``, the default, keeps the results of the code before the compiled
-        IK. The placement search screens its candidates on ``"native"`` either way.
+        ``"python"``, the default, is the reference implementation; ``"native"`` is for
+        speed where those digits do not matter. The placement search screens its
+        candidates on ``"native"`` either way.
     """
 
     method: str = "auto"

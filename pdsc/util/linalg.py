@@ -2,8 +2,8 @@
 
 NumPy's ``linalg.lstsq`` takes one matrix. The joint path's node derivatives
 (:class:`pdsc.motion.trajectory.JointTrajectory`) solve two least-squares problems per node,
-about 6,600 on a contour of the paper's arm, and NumPy's Python around each call
-(about 15 us) cost more than LAPACK's work (0.1 s per contour). :func:`lstsq` hands
+thousands on a contour of the paper's arm, and NumPy's Python around each call
+costs more than LAPACK's work. :func:`lstsq` hands
 the whole stack to the LAPACK kernel that ``np.linalg.lstsq`` calls one matrix at a
 time (gelsd, NumPy's generalized ufunc), so each solution is bit for bit the one of
 ``np.linalg.lstsq`` (``tests/test_linalg.py`` checks it, rank-deficient and wide

@@ -160,7 +160,8 @@ def _maximise_margin(samples, gains, reading, grid, points=33, xtol=1e-10):
     on its best point, narrows it by (points - 1) / 2 per round, each round one
     batched evaluation, until it is narrower than ``xtol`` times its upper end
     (about 8 rounds; a bounded scalar search, as in the tests, finds the same k to
-    that tolerance, without SciPy's optimize, whose import costs a worker 0.35 s).
+    that tolerance, without importing SciPy's optimize, which every worker process
+    would pay for).
     """
 
     def objective(ks):
