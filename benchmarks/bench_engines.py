@@ -24,7 +24,8 @@ from dataclasses import replace
 from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.control.laws import CONTROLLERS
 from pdsc.sim.engine import SolverOptions
-from pdsc.experiments.study import StudyConfig, prepare, run_case
+from pdsc.experiments.case import prepare, run_case
+from pdsc.experiments.config import StudyConfig
 
 
 def run(config, contour, name, prepared):

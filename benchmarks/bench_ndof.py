@@ -16,7 +16,8 @@ import argparse
 import time
 
 from pdsc.sim.engine import SolverOptions
-from pdsc.experiments.study import StudyConfig, prepare, run_case
+from pdsc.experiments.case import prepare, run_case
+from pdsc.experiments.config import StudyConfig
 
 CONTROLLERS = ("TDC-PD", "PSC", "PDC-PD", "PDSC")
 PLANAR = tuple(f"planar_{n}r" for n in range(2, 11))

@@ -21,7 +21,7 @@ from pdsc.errors import PlacementError
 from pdsc.model.kinematics import IK_ENGINES
 from pdsc.motion.placement.search import PlacementSearch
 from pdsc.model.robot import load_robot
-from pdsc.experiments.study import StudyConfig
+from pdsc.experiments.config import StudyConfig
 
 
 def main():

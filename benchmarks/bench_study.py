@@ -8,7 +8,8 @@ wall time with N worker processes, all measured in this one invocation.
 import argparse
 import time
 
-from pdsc.experiments.study import StudyConfig, run_study
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.study import run_study
 
 
 def main():

@@ -44,7 +44,9 @@ import psutil
 
 import pdsc.sim.native
 import pdsc.experiments.sweep.execute as sweep
-from pdsc.experiments.sweep.driver import ResultStore, SweepSpec, run_sweep
+from pdsc.experiments.sweep.driver import run_sweep
+from pdsc.experiments.sweep.spec import SweepSpec
+from pdsc.experiments.sweep.store import ResultStore
 from pdsc.experiments.workers.cluster import local_cluster
 
 

@@ -15,7 +15,7 @@ import tempfile
 import time
 
 from pdsc.experiments.tune.search import ExecutionModel, tune
-from pdsc.experiments.study import StudyConfig
+from pdsc.experiments.config import StudyConfig
 
 
 def main():

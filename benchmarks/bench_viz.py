@@ -17,7 +17,8 @@ import argparse
 import time
 
 from pdsc.motion.contours import PAPER_CONTOURS
-from pdsc.experiments.study import StudyConfig, run_study
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.study import run_study
 from pdsc.viz import MeshcatScene, MeshcatTrace, study_observers
 
 

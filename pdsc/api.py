@@ -13,7 +13,7 @@ Each choice can be replaced by a keyword:
     A :class:`pdsc.control.laws.Gains` used as it is, or a dict of replacements
     ``{"Kp": ..., "Kd": ..., "Ks": ..., "B": ...}`` (one value, or one per joint)
     applied to the preset or rule (:func:`pdsc.control.gain_rule.override_gains`).
-any field of :class:`pdsc.experiments.study.StudyConfig`
+any field of :class:`pdsc.experiments.config.StudyConfig`
     ``t_end``, ``floor``, ``friction``, ``solver``, ``psc_coupling``, ``placement``,
     ``task``, ``task_kind``, ``placement_search``, ``gain_source``, ``gain_rule``,
     ``pd_sampling``, ``jobs``, ...
@@ -35,7 +35,10 @@ from pdsc.plotting import MAGNIFICATION
 from pdsc.util.progress import progress_bar, study_callback
 from pdsc.model.robot import PLANAR_NAME, REGISTRY, Robot
 from pdsc.model.robot import load_robot as _load_robot
-from pdsc.experiments.study import StudyConfig, format_tables, prepare, run_case, run_study, summary_rows, write_outputs
+from pdsc.experiments.case import prepare, run_case
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.outputs import format_tables, summary_rows, write_outputs
+from pdsc.experiments.study import run_study
 from pdsc.motion.trajectory import IKOptions
 
 __all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
@@ -139,7 +142,7 @@ def run(arm=None, contour="zigzag", controller="PDSC", **options) -> Run:
     controller : str
         ``"TDC-PD"``, ``"PSC"``, ``"PDC-PD"`` or ``"PDSC"``.
     **options
-        ``elbow``, ``gains`` and the fields of :class:`pdsc.experiments.study.StudyConfig`
+        ``elbow``, ``gains`` and the fields of :class:`pdsc.experiments.config.StudyConfig`
         (see :mod:`pdsc.api`); e.g. ``t_end=0.5`` cuts the run at 0.5 s.
 
     Returns
@@ -271,7 +274,7 @@ class Run:
         Where the gains came from (the paper's preset, or the rule's derivation:
         ``rule``, ``inertia``, ``effective_inertia``, ``disturbance``).
     placement : pdsc.motion.placement.search.PlacementResult
-    config : pdsc.experiments.study.StudyConfig
+    config : pdsc.experiments.config.StudyConfig
         Every reading and setting of the run.
     error : str or None
         Why the run stopped early (diverged or stalled), else None.
@@ -396,7 +399,7 @@ class Study:
     Attributes
     ----------
     runs : list of Run
-    config : pdsc.experiments.study.StudyConfig
+    config : pdsc.experiments.config.StudyConfig
 
     Examples
     --------

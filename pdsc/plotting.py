@@ -15,6 +15,30 @@ from __future__ import annotations
 
 from pathlib import Path
 
+__all__ = [
+    "COLORS",
+    "MAGNIFICATION",
+    "DPI",
+    "PNG_OPTIONS",
+    "set_margins",
+    "clear_data",
+    "FigureCache",
+    "CACHE",
+    "save_png",
+    "PngWriter",
+    "warm_up",
+    "error_figure",
+    "path_figure",
+    "STUDY_FIGURES",
+    "study_figures",
+    "study_figure",
+    "contour_figures",
+    "figure_jobs",
+    "draw_figure",
+    "stability_figure",
+    "stability_axes",
+]
+
 
 COLORS = {"TDC-PD": "tab:blue", "PSC": "tab:orange", "PDC-PD": "tab:green", "PDSC": "tab:red"}
 
@@ -292,7 +316,7 @@ def study_figure(cases, kind, out_dir, writer=None):
 
 
 def contour_figures(cases, figures_dir, writer=None) -> list:
-    """The figures of one contour's runs (:class:`pdsc.experiments.study.CaseResult`): the stability
+    """The figures of one contour's runs (:class:`pdsc.experiments.case.CaseResult`): the stability
     figure of its PDSC run (when analysed) and the :data:`STUDY_FIGURES`; returns the
     paths written.
 
@@ -315,7 +339,7 @@ def draw_figure(cases, kind, figures_dir, writer=None):
 
 def stability_figure(case, figures_dir, writer=None):
     """``<contour>_PDSC_stability.png``: the theorem along a PDSC run (``case.stability``, as
-    :func:`pdsc.experiments.study.case_stability` found it); returns its path."""
+    :func:`pdsc.experiments.case.case_stability` found it); returns its path."""
     found = case.stability
     fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
                                   f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: stability_axes(False)))

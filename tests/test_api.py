@@ -17,7 +17,8 @@ import pdsc.api
 import pdsc.util.progress
 from pdsc.control.laws import gain_preset
 from pdsc.errors import PdscError
-from pdsc.experiments.study import StudyConfig, run_case
+from pdsc.experiments.case import run_case
+from pdsc.experiments.config import StudyConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 

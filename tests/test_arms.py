@@ -18,7 +18,9 @@ from pdsc.motion.placement.search import PlacementSearch, default_task_kind, pla
 from pdsc.motion.placement.checks import servo_margin
 from pdsc.model.robot import REGISTRY, load_robot
 from pdsc.sim.engine import simulate
-from pdsc.experiments.study import POSITION_DOMAIN, StudyConfig, prepare, run_case, run_study
+from pdsc.experiments.case import prepare, run_case
+from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig
+from pdsc.experiments.study import run_study
 from pdsc.motion.trajectory import IKOptions
 
 # 201 IK nodes a segment keep the 6- and 7-joint trajectories quick to build (as in test_ndof).

@@ -16,7 +16,8 @@ from pdsc.errors import GainError, PdscError
 from pdsc.experiments.tune.search import ExecutionModel, Objective, SearchSpace, tune
 from pdsc.model.kinematics import ee_positions
 from pdsc.sim.engine import SolverOptions
-from pdsc.experiments.study import StudyConfig, run_case
+from pdsc.experiments.case import run_case
+from pdsc.experiments.config import StudyConfig
 from pdsc.experiments.tune.files import TunedGains
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +52,7 @@ def test_tuning_lowers_the_objective_below_the_start_and_reports_the_runs_it_mad
 
 
 def _prepared_for(config, contour="zigzag"):
-    from pdsc.experiments.tune.search import _prepared as cached
+    from pdsc.experiments.case import prepared_case as cached
     return cached(config, contour)
 
 

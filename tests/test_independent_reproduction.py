@@ -12,7 +12,8 @@ and not tighter. Before the chain-rule fix of the lookup, pdsc gave 0.214 / 2.12
 
 import pytest
 
-from pdsc.experiments.study import StudyConfig, run_study
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.study import run_study
 
 #: (contour, controller) -> (mean, max) contour error in mm, from issue 12.
 INDEPENDENT = {

@@ -372,7 +372,7 @@ def test_compiled_task_residual_and_jacobian_match_the_python_ones(name):
 @pytest.mark.parametrize("name,kind", [("ur5", "pose"), ("panda", "pose"), ("panda", "position"),
                                        ("planar_10r", "planar")])
 def test_compiled_dls_matches_the_python_steps_and_solves_the_task(name, kind):
-    from pdsc.motion.placement.search import master_plane
+    from pdsc.motion.placement.workspace import master_plane
 
     robot = arm(name)
     rng = np.random.default_rng(2)

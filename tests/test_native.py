@@ -309,7 +309,9 @@ def test_unknown_engine():
 @pytest.mark.slow
 def test_the_study_summary_agrees_between_engines():
     # All 16 runs (4 paper contours x 4 controllers): every statistic of summary.csv within 0.5 %.
-    from pdsc.experiments.study import StudyConfig, run_study, summary_rows
+    from pdsc.experiments.config import StudyConfig
+    from pdsc.experiments.outputs import summary_rows
+    from pdsc.experiments.study import run_study
     rows = {}
     for engine in ("native", "python"):
         config = StudyConfig(solver=SolverOptions(engine=engine), jobs=2)

@@ -18,10 +18,14 @@ from pdsc.model.dynamics import gravity, mass_matrix
 from pdsc.errors import ContourError, GainError, PlacementError, RobotModelError
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import Placement, Task
-from pdsc.motion.placement.search import (PlacementSearch, ScaledSegment, contour_centre, effective_limits, place_contour,
-                            scale_contour)
+from pdsc.motion.placement.scaling import ScaledSegment, contour_centre, scale_contour
+from pdsc.motion.placement.search import PlacementSearch, place_contour
+from pdsc.motion.placement.workspace import effective_limits
 from pdsc.model.robot import Robot, example_robot_data_urdf, load_robot, planar_arm_robot
-from pdsc.experiments.study import StudyConfig, prepare, run_study, write_outputs
+from pdsc.experiments.case import prepare
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.outputs import write_outputs
+from pdsc.experiments.study import run_study
 from pdsc.motion.trajectory import IKOptions, JointTrajectory
 from pdsc.control.gain_rule import GainRule, KS_RATIO, SYNC_GAIN, derive_gains, is_paper_arm, override_gains
 from pdsc.model.urdf_gen import PlanarArmParameters, write_planar_arm_urdf

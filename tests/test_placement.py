@@ -30,7 +30,7 @@ def test_screening_on_the_compiled_ik_keeps_the_python_result_bit_for_bit(name, 
 def test_ik_engine_option_reaches_the_study_and_its_trajectory_matches_the_python_one(arm, contour):
     from pdsc.cli import build_parser
     from pdsc.cli.study import config_from_args
-    from pdsc.experiments.study import prepare
+    from pdsc.experiments.case import prepare
 
     native = config_from_args(build_parser().parse_args(["study", "--urdf", arm, "--ik-engine", "native"]))
     python = config_from_args(build_parser().parse_args(["study", "--urdf", arm]))

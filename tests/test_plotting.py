@@ -9,7 +9,8 @@ import pytest
 from pdsc import plotting
 from pdsc.plotting import FigureCache, error_figure, path_figure, save_png
 from pdsc.plotting import stability_axes
-from pdsc.experiments.study import StudyConfig, run_study
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.study import run_study
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,8 @@ import pytest
 
 from pdsc.paper.claims import CLAIMS, contour_error_table
 from pdsc.paper.reproduce import COMPARISON_COLUMNS, alternative_readings, select_readings
-from pdsc.experiments.study import StudyConfig, run_case
+from pdsc.experiments.case import run_case
+from pdsc.experiments.config import StudyConfig
 
 T_END = 1.6
 READINGS = ("psc=integral", "merge=off", "friction=off")

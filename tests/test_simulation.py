@@ -16,7 +16,8 @@ from pdsc.model.friction import NoFriction, StribeckFriction
 from pdsc.motion.reference import PositionDomainReference
 from pdsc.model.robot import load_robot
 from pdsc.sim.engine import ClosedLoop, SolverOptions, simulate
-from pdsc.experiments.study import StudyConfig, prepare, run_case
+from pdsc.experiments.case import prepare, run_case
+from pdsc.experiments.config import StudyConfig
 from pdsc.motion.trajectory import JointTrajectory
 
 

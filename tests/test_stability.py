@@ -511,7 +511,8 @@ def _reference_suggest_K(samples, g, reading, k_range=(1e-3, 1e7), n_grid=101):
 def test_suggest_K_on_critical_samples_equals_the_full_scan(urdf, contour, reading):
     # The study's set-up (paper's gains on the paper's arm, the rule's on ur5, where no K works),
     # sampled at 200 Hz to keep the full scan short.
-    from pdsc.experiments.study import StudyConfig, prepare
+    from pdsc.experiments.case import prepare
+    from pdsc.experiments.config import StudyConfig
 
     p = prepare(StudyConfig(urdf=urdf), contour)
     robot, s = p.robot, p.robot.slaves

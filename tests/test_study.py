@@ -14,7 +14,10 @@ import pytest
 
 from pdsc.control.laws import gain_preset
 from pdsc.model.robot import load_robot
-from pdsc.experiments.study import StudyConfig, prepare, run_study, write_outputs
+from pdsc.experiments.case import prepare
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.outputs import write_outputs
+from pdsc.experiments.study import run_study
 from independent import ee_plane_points, polyline_distance
 
 CONTOURS = ("zigzag", "diamond", "circle", "epitrochoid")

@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 
 from pdsc.control.laws import gain_preset
-from pdsc.experiments.study import StudyConfig, prepare, run_study, write_outputs
+from pdsc.experiments.case import prepare
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.outputs import write_outputs
+from pdsc.experiments.study import run_study
 
 
 @pytest.fixture(scope="module")

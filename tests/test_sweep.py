@@ -1,7 +1,7 @@
 """Sweeps: spec expansion, the run record, the store, resuming, the local pool and Dask execution.
 
 Independent checks: a nominal sweep run gives exactly the metrics of the study runner
-(:func:`pdsc.experiments.study.run_case`, a separate code path); the tables of a run on the local
+(:func:`pdsc.experiments.case.run_case`, a separate code path); the tables of a run on the local
 process pool and on a real local Dask cluster (scheduler and two worker processes on
 loopback) equal the serial table; after a worker is killed mid-sweep, the driver is
 interrupted (Ctrl-C) or killed (SIGKILL), a resumed sweep completes, and the store's
@@ -25,8 +25,13 @@ import pytest
 
 from pdsc.cli import main
 from pdsc.errors import PdscError
-from pdsc.experiments.study import StudyConfig, run_case
-from pdsc.experiments.sweep.driver import ResultStore, RunParams, SweepSpec, execute, in_cache_order, results_frame, run_sweep
+from pdsc.experiments.case import run_case
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.sweep.driver import run_sweep
+from pdsc.experiments.sweep.execute import execute, in_cache_order
+from pdsc.experiments.sweep.results import results_frame
+from pdsc.experiments.sweep.spec import RunParams, SweepSpec
+from pdsc.experiments.sweep.store import ResultStore
 from pdsc.experiments.workers.local import MAX_DEATHS, run_local
 
 CONTROLLERS = ["TDC-PD", "PSC", "PDC-PD", "PDSC"]

@@ -671,7 +671,8 @@ def test_runs_get_their_own_colours_and_earlier_arms_are_hidden(robot):
 
 
 def test_a_study_draws_each_contour_as_a_group_with_one_colour_per_controller(robot):
-    from pdsc.experiments.study import StudyConfig, run_study
+    from pdsc.experiments.config import StudyConfig
+    from pdsc.experiments.study import run_study
 
     config = StudyConfig(contours=("zigzag", "circle"), controllers=("PDSC", "TDC-PD"), t_end=0.3, jobs=1)
     out = []

@@ -11,7 +11,7 @@ from pdsc.control.laws import Gains, gain_preset
 from pdsc.errors import PdscError
 from pdsc.experiments.tune.search import ExecutionModel, Objective, SearchSpace, TrialTask, evaluate, tune
 from pdsc.experiments.tune.space import gains_from_params, params_from_gains
-from pdsc.experiments.study import StudyConfig
+from pdsc.experiments.config import StudyConfig
 from pdsc.control.zoh_limits import ZohLimits, effective_inertias
 
 H = 1e-3
@@ -40,7 +40,7 @@ def test_the_caps_are_the_stability_limits_of_a_held_pd_loop(m):
 
 def test_effective_inertias_match_the_articulated_body_algorithm():
     """1 / (M^-1)_jj from pdsc's mass matrix (CRBA) against Pinocchio's ABA: a joint's acceleration per unit torque."""
-    from pdsc.experiments.tune.search import _prepared
+    from pdsc.experiments.case import prepared_case as _prepared
     p = _prepared(StudyConfig(), "zigzag")
     model, data = p.robot.model, p.robot.model.createData()
     theta, _, _ = p.trajectory.sample(np.linspace(0.0, p.trajectory.duration, 50))
@@ -56,7 +56,7 @@ def test_effective_inertias_match_the_articulated_body_algorithm():
 
 
 def test_coupling_and_the_master_rate_floor_scale_the_caps():
-    from pdsc.experiments.tune.search import _prepared
+    from pdsc.experiments.case import prepared_case as _prepared
     p = _prepared(StudyConfig(), "zigzag")
     m = effective_inertias(p.robot, [p.trajectory])
     B = np.array([0.0, 2.0, 0.5])
@@ -76,7 +76,7 @@ def test_coupling_and_the_master_rate_floor_scale_the_caps():
 
 def test_on_the_arm_gains_inside_the_caps_finish_the_1khz_zigzag_and_beyond_them_diverge():
     """The caps are a one-joint bound; on the full arm at 1 kHz they separate completing gains from diverging ones."""
-    from pdsc.experiments.tune.search import _prepared
+    from pdsc.experiments.case import prepared_case as _prepared
     config = StudyConfig(t_end=1.5)
     p = _prepared(config, "zigzag")
     zoh = ZohLimits.along(1000.0, "TDC-PD", p.robot, [p.trajectory], v_min=0.05)

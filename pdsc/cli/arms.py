@@ -8,8 +8,10 @@ from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.control.laws import CONTROLLERS
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.model.robot import REGISTRY
-from pdsc.experiments.study import StudyConfig
+from pdsc.experiments.config import StudyConfig
 from pdsc.cli._args import positive_float, positive_int, writable_file
+
+__all__ = ["register", "run"]
 
 
 def register(sub):

@@ -8,6 +8,8 @@ import time
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.cli._args import creatable_dir, positive_float, positive_int
 
+__all__ = ["register", "run"]
+
 
 def register(sub):
     p = sub.add_parser("reproduce", help="the study under the defaults and each alternative reading, beside the "
@@ -30,7 +32,7 @@ def register(sub):
 
 def run(args):
     from pdsc.paper.reproduce import alternative_readings, reproduce, select_readings
-    from pdsc.experiments.study import StudyConfig
+    from pdsc.experiments.config import StudyConfig
     base = StudyConfig(jobs=args.jobs, t_end=args.t_end)
     every = alternative_readings(base)
     if args.list:

@@ -17,12 +17,23 @@ from pdsc.model.kinematics import IK_ENGINES, TASKS, Placement, Task
 from pdsc.motion.placement.search import PlacementSearch
 from pdsc.util.progress import add_quiet_argument, progress_bar, study_callback
 from pdsc.sim.engine import ENGINES, SolverOptions
-from pdsc.experiments.study import StudyConfig
+from pdsc.experiments.config import StudyConfig
 from pdsc.motion.trajectory import IKOptions
 from pdsc.control.gain_rule import GainRule
 from pdsc.cli._args import (creatable_dir, finite_float, master_joint, nonnegative_float, positive_float,
                     positive_int)
 from pdsc.cli._viewer import add_viewer_arguments, close_viewer, viewer
+
+__all__ = [
+    "EXIT_CODES",
+    "register",
+    "add_run_arguments",
+    "add_arm_arguments",
+    "DEFAULT_TUNED",
+    "gain_source",
+    "config_from_args",
+    "run",
+]
 
 
 EXIT_CODES = """exit status:
@@ -235,7 +246,8 @@ def _stability_table(path) -> str:
 
 
 def run(args):
-    from pdsc.experiments.study import format_tables, run_study, write_outputs
+    from pdsc.experiments.outputs import format_tables, write_outputs
+    from pdsc.experiments.study import run_study
     config = config_from_args(args)
     n = len(config.contours) * len(config.controllers)
     print(f"pdsc study: {n} runs ({', '.join(config.contours)} x {', '.join(config.controllers)}), "

@@ -10,6 +10,8 @@ from pdsc.util import validation
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.cli._args import creatable_dir, positive_int
 
+__all__ = ["register", "parameter_table", "run"]
+
 
 def register(sub):
     p = sub.add_parser(
@@ -35,7 +37,7 @@ def register(sub):
 
 
 def parameter_table() -> str:
-    from pdsc.experiments.sweep.driver import RunParams
+    from pdsc.experiments.sweep.spec import RunParams
     lines = [f"{'parameter':<22} {'kind':<7} {'unit':<6} {'default':<14} description"]
     for f in fields(RunParams):
         choices = f.metadata["choices"]
@@ -46,7 +48,8 @@ def parameter_table() -> str:
 
 def run(args):
     from pdsc.errors import PdscError
-    from pdsc.experiments.sweep.driver import SweepSpec, run_sweep
+    from pdsc.experiments.sweep.driver import run_sweep
+    from pdsc.experiments.sweep.spec import SweepSpec
     if args.params:
         print(parameter_table())
         return 0

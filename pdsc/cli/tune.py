@@ -12,6 +12,8 @@ from pdsc.errors import PdscError
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.cli._args import nonnegative_float, nonnegative_int, positive_float, positive_int
 
+__all__ = ["register", "run"]
+
 
 def register(sub):
     p = sub.add_parser(
@@ -81,7 +83,7 @@ def _settings(args):
     from dataclasses import replace
 
     from pdsc.experiments.tune.search import ExecutionModel, Objective, SearchSpace
-    from pdsc.experiments.study import StudyConfig
+    from pdsc.experiments.config import StudyConfig
     if args.scheduler and args.workers > 1:
         raise PdscError("--workers sizes the local pool; it does not go with --scheduler")
     stability = None

@@ -6,6 +6,8 @@ from pdsc.util.progress import add_quiet_argument, progress_bar, study_callback
 from pdsc.cli._viewer import add_viewer_arguments, close_viewer, new_scene
 from pdsc.cli.study import add_arm_arguments, add_run_arguments, config_from_args
 
+__all__ = ["register", "run"]
+
 
 def register(sub):
     p = sub.add_parser("view", help="watch runs live in Meshcat: the arm, the desired contour and the traces",
@@ -22,7 +24,8 @@ def register(sub):
 
 
 def run(args):
-    from pdsc.experiments.study import format_tables, run_study
+    from pdsc.experiments.outputs import format_tables
+    from pdsc.experiments.study import run_study
     from pdsc.viz import LiveDrawing, study_observers
     args.meshcat = not args.no_serve
     config = config_from_args(args)

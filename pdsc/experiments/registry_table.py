@@ -17,7 +17,10 @@ import numpy as np
 from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.control.laws import CONTROLLERS
 from pdsc.model.robot import REGISTRY, load_robot
-from pdsc.experiments.study import StudyConfig, run_study
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.study import run_study
+
+__all__ = ["ArmRow", "RegistryTable", "arm_row", "summarize", "registry_table"]
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The study beside the paper's tables, under the defaults and under each alternative reading.
 
 :func:`alternative_readings` lists the readings the project documents
-(``docs/readings.md``), each as a change of one :class:`pdsc.experiments.study.StudyConfig`
+(``docs/readings.md``), each as a change of one :class:`pdsc.experiments.config.StudyConfig`
 field, plus two diagnostics (a plant without gravity, one without friction) that
 no reading proposes but that show where the error budget comes from.
 :func:`reproduce` runs the study under the defaults and under each of them
@@ -32,8 +32,25 @@ import numpy as np
 from pdsc.errors import PdscError
 from pdsc.model.friction import NoFriction
 from pdsc.paper.claims import CLAIMS, check_claims, contour_error_table
-from pdsc.experiments.study import StudyConfig, run_study, versions, write_summary
+from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.outputs import versions, write_summary
+from pdsc.experiments.study import run_study
 from pdsc.experiments.workers.pool import worker_pool
+
+__all__ = [
+    "COMPARISON_COLUMNS",
+    "SENSITIVITY_COLUMNS",
+    "Reading",
+    "alternative_readings",
+    "select_readings",
+    "StudyRun",
+    "run_one",
+    "write_comparison",
+    "write_sensitivity",
+    "read_summary",
+    "write_claims",
+    "reproduce",
+]
 
 COMPARISON_COLUMNS = ["contour", "controller", "paper_mean", "paper_sd", "ours_mean", "ours_sd", "ratio"]
 SENSITIVITY_COLUMNS = ["reading", "kind", "point", "setting", "contour", "controller", "mean_m", "sd_m", "max_m",

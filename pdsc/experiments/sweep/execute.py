@@ -1,56 +1,24 @@
 """One run of a sweep, where it executes (a worker, or the driver): :func:`execute` and what it keeps.
 
-Each worker keeps what its runs share (arm, placement, trajectory, reference
-and, per model error, plants) between runs; :func:`in_cache_order` sends the
-runs that share them out together. Re-exported by :mod:`pdsc.experiments.sweep.driver`.
+Each worker keeps what its runs share (the prepared case of
+:func:`pdsc.experiments.case.prepared_case` and, per model error, plants) between
+runs; :func:`in_cache_order` sends the runs that share them out together.
 """
 
 from __future__ import annotations
 
-import collections
 import functools
 import os
 import platform
 import socket
-import threading
 import time
 import traceback
 from dataclasses import replace
 
-from pdsc.control.laws import MasterRateFloor, make_controller
-from pdsc.errors import SimulationError
-from pdsc.model.friction import StribeckFriction
-from pdsc.sim.metrics import compute_metrics
-from pdsc.sim.engine import simulate
-from pdsc.experiments.study import POSITION_DOMAIN, StudyConfig, prepare
+from pdsc.experiments.case import cached, prepared_case, run_case
 from pdsc.experiments.workers.pool import one_blas_thread
-from pdsc.motion.trajectory import IKOptions
 
-
-_local = threading.local()
-
-
-def _cached(kind, key, build, keep=32):
-    """What ``build()`` returns, kept per worker thread under ``key`` (what determines it).
-
-    The runs of a sweep share their arm, contour placement, trajectory and reference
-    (which cost as much as a short run) and, per model error, their plant. The
-    ``keep`` last used of each ``kind`` are kept.
-    """
-    cache = _local.__dict__.setdefault(kind, collections.OrderedDict())
-    if key in cache:
-        cache.move_to_end(key)
-        return cache[key]
-    value = cache[key] = build()
-    if len(cache) > keep:
-        cache.popitem(last=False)
-    return value
-
-
-def _prepared(urdf, contour, elbow):
-    """Robot, contour, trajectory and reference of a run (cached per worker thread)."""
-    return _cached("prepared", (urdf, contour, elbow),
-                   lambda: prepare(StudyConfig(urdf=urdf, ik=replace(IKOptions(), elbow=elbow)), contour))
+__all__ = ["worker_info", "execute", "in_cache_order", "execute_chunk"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -72,7 +40,10 @@ os.register_at_fork(after_in_child=worker_info.cache_clear)
 
 
 def execute(params) -> dict:
-    """Run one sweep run (a :class:`pdsc.experiments.sweep.driver.RunParams`); never raises for a failing run.
+    """Run one sweep run (a :class:`pdsc.experiments.sweep.spec.RunParams`); never raises for a failing run.
+
+    The run goes through :func:`pdsc.experiments.case.run_case`, as a study's do, on
+    the prepared case and perturbed plant this worker keeps for the runs that share them.
 
     Returns
     -------
@@ -87,28 +58,22 @@ def execute(params) -> dict:
     t0 = time.perf_counter()
     status, error, rows, stats, t_sim, description = "ok", None, [], {}, 0.0, None
     try:
-        prepared = _prepared(params.urdf, params.contour, params.elbow)
-        robot, _, trajectory, reference = prepared
-        controller = make_controller(params.controller, params.gains(prepared.gains), trajectory, reference,
-                                     MasterRateFloor(params.v_min, params.floor_form), params.psc_coupling)
+        config = params.study_config()
+        prepared = prepared_case(config, params.contour)
+        prepared = replace(prepared, gains=params.gains(prepared.gains))
         perturbation = params.perturbation()
         model_error = perturbation.model_error
-        plant = _cached("plant", (params.urdf, params.contour, params.elbow, model_error),
-                        lambda: model_error.plant(robot), keep=256)
-        plant, perturbed, friction = perturbation.apply(robot, controller, StribeckFriction(), plant)
-        description = {"controller": controller.describe(), "perturbation": perturbation.describe(),
-                       "plant_friction": friction.describe()}
-        try:
-            sim = simulate(plant, perturbed, trajectory, friction, params.solver(), t_end=params.t_end)
-        except SimulationError as exc:
-            sim, error = exc.result, str(exc)
+        plant = cached("plant", (params.urdf, params.contour, params.elbow, model_error),
+                       lambda: model_error.plant(prepared.robot), keep=256)
+        case = run_case(config, params.contour, params.controller, prepared=prepared, perturbation=perturbation,
+                        plant=plant, keep_nearest=False)
+        sim, error = case.simulation, case.error
+        description = {"controller": case.description, "perturbation": perturbation.describe(),
+                       "plant_friction": model_error.plant_friction(config.friction).describe()}
         status, stats = sim.status, sim.stats
         t_sim = float(sim.t[-1]) if len(sim.t) else 0.0
-        if len(sim.t) > 1:
-            pd = params.controller in POSITION_DOMAIN
-            metrics = compute_metrics(sim, trajectory, trajectory.task, reference if pd else None,
-                                      controller.sync_over, params.pd_sampling, nearest=False)
-            rows = [[q, None if j == "" else int(j), mean, sd, mx] for _, _, q, j, mean, sd, mx in metrics.rows()]
+        if case.metrics is not None:
+            rows = [[q, None if j == "" else int(j), mean, sd, mx] for _, _, q, j, mean, sd, mx in case.metrics.rows()]
     except Exception as exc:  # a failing run is a result of the sweep, not its end
         status = "error"
         error = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exc(limit=-3))

@@ -6,7 +6,7 @@ coupled joint for PSC and PDSC; Ks per joint for PSC; optionally the floor
 over one or more contours, in one :class:`ExecutionModel` (continuous time, or
 a controller sampled at ``rate`` Hz behind a zero-order hold, optionally with
 measurement noise and encoder quantisation from :mod:`pdsc.sim.perturbations`).
-Each trial is a set of closed-loop runs through :func:`pdsc.experiments.study.run_case`,
+Each trial is a set of closed-loop runs through :func:`pdsc.experiments.case.run_case`,
 so it uses whatever engine :func:`pdsc.sim.engine.simulate` runs.
 
 Not to be confused with :mod:`pdsc.control.gain_rule`, the inertia-based rule that gives
@@ -52,24 +52,36 @@ tuning would: no finished trial is repeated, and the result is the same.
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from pdsc.motion.contours import paper_contour
 from pdsc.control.laws import CONTROLLERS, Gains
-from pdsc.errors import PdscError
-from pdsc.model.kinematics import ee_positions
-from pdsc.sim.perturbations import BandLimitedNoise, Measurement, Perturbation, Quantizer
-from pdsc.experiments.tune.space import STABILITY_CONTROLLERS, SearchSpace, gains_from_params, params_from_gains
-from pdsc.experiments.tune.files import TunedGains
 from pdsc.control.zoh_limits import ZohLimits
+from pdsc.errors import PdscError
+from pdsc.experiments.case import prepared_case, run_case
+from pdsc.experiments.tune.files import TunedGains
+from pdsc.experiments.tune.space import STABILITY_CONTROLLERS, SearchSpace, gains_from_params, params_from_gains
+from pdsc.experiments.workers.pool import worker_pool
+from pdsc.model.kinematics import ee_positions
+from pdsc.motion.contours import paper_contour
+from pdsc.sim.perturbations import BandLimitedNoise, Measurement, Perturbation, Quantizer
+
+__all__ = [
+    "PENALTY",
+    "OBJECTIVES",
+    "SAMPLERS",
+    "ExecutionModel",
+    "Objective",
+    "TrialTask",
+    "evaluate",
+    "tune",
+    "TuneResult",
+]
 
 PENALTY = 1000.0
 OBJECTIVES = ("mean", "max", "weighted")
@@ -199,23 +211,11 @@ class TrialTask:
     number: int
     controller: str
     contours: tuple
-    config: object  # pdsc.experiments.study.StudyConfig
+    config: object  # pdsc.experiments.config.StudyConfig
     gains: Gains
     v_min: float | None
     execution: ExecutionModel
     objective: Objective
-
-
-_PREPARED = {}
-
-
-def _prepared(config, contour):
-    """The contour's placement, trajectory and reference, cached per process (one IK per contour)."""
-    from pdsc.experiments.study import prepare
-    key = repr((replace(config, solver=None, floor=None, t_end=None, jobs=1, tuned=None), contour))
-    if key not in _PREPARED:
-        _PREPARED[key] = prepare(config, contour)
-    return _PREPARED[key]
 
 
 def _stability_violation(task, prepared):
@@ -254,7 +254,6 @@ def evaluate(task: TrialTask) -> dict:
 
 
 def _evaluate(task: TrialTask) -> dict:
-    from pdsc.experiments.study import run_case
     t0 = time.perf_counter()
     obj = task.objective
     config = replace(task.config, solver=task.execution.solver(task.config.solver))
@@ -264,7 +263,7 @@ def _evaluate(task: TrialTask) -> dict:
     runs, reasons, violation, taus = {}, [], 0.0, []
     stability_k = None
     for contour in task.contours:
-        prepared = replace(_prepared(config, contour), gains=task.gains)
+        prepared = replace(prepared_case(config, contour), gains=task.gains)
         if obj.stability and task.controller in STABILITY_CONTROLLERS:
             failing, stability_k = _stability_violation(task, prepared)
             if failing:
@@ -338,10 +337,8 @@ class _Runner:
             from pdsc.experiments.workers.cluster import _connect
             self.client = _connect(scheduler)
         elif workers > 1:
-            # Spawned with one BLAS thread each, as in pdsc.experiments.study.run_study.
-            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-                os.environ.setdefault(var, "1")
-            self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+            # Spawned, not forked: a forked worker would inherit the Optuna storage's connections.
+            self.pool = worker_pool(workers, start_method="spawn")
 
     def run(self, tasks):
         """Yield each task's record as it finishes."""
@@ -437,7 +434,7 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
         One of :data:`pdsc.control.laws.CONTROLLERS`.
     contours : sequence of str
         Paper contours run in each trial (their runs are cut at ``config.t_end``).
-    config : pdsc.experiments.study.StudyConfig, optional
+    config : pdsc.experiments.config.StudyConfig, optional
         Arm, readings and solver of the runs (default: the paper's set-up).
     execution : ExecutionModel
         Continuous time (default) or sampled at ``execution.rate`` Hz.
@@ -474,9 +471,38 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     -------
     TuneResult
     """
-    import optuna
-    from pdsc.experiments.study import StudyConfig
+    from pdsc.experiments.config import StudyConfig
 
+    contours = _checked_arguments(controller, contours, sampler, n_trials, batch_size, workers, resume, out)
+    config = config or StudyConfig()
+    first = prepared_case(config, contours[0])
+    start = start or first.gains
+    start.check_size(first.robot.nv)
+    start_v_min = config.floor.v_min
+    zoh = None
+    if execution.rate is not None and space.sampled_box == "zoh":
+        zoh = ZohLimits.along(execution.rate, controller, first.robot,
+                              [prepared_case(config, c).trajectory for c in contours], start_v_min)
+    dists = space.distributions(controller, start, first.robot.slaves, zoh)
+    startup_trials = startup_trials or 10
+    settings = _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
+                         startup_trials, start, start_v_min, zoh)
+    name = f"{controller} on {'+'.join(contours)}, {execution.name}"
+    study = _open_study(name, out, resume, settings, params_from_gains(start, dists, start_v_min, zoh))
+
+    def task_of(trial_number, params):
+        gains = gains_from_params(params, start, zoh)
+        return TrialTask(trial_number, controller, contours, config, gains, params.get("v_min"), execution,
+                         objective)
+
+    t0 = time.perf_counter()
+    _search(study, settings, dists, task_of, int(n_trials), seed, batch_size, _Runner(int(workers), scheduler),
+            progress)
+    return TuneResult.from_study(study, start, time.perf_counter() - t0)
+
+
+def _checked_arguments(controller, contours, sampler, n_trials, batch_size, workers, resume, out) -> tuple:
+    """The contours of a tuning as a tuple, once every argument of :func:`tune` is checked."""
     if controller not in CONTROLLERS:
         raise PdscError(f"unknown controller {controller!r}; choose from {', '.join(CONTROLLERS)}")
     if sampler not in SAMPLERS:
@@ -490,26 +516,18 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
         raise PdscError(f"n_trials ({n_trials}), batch_size ({batch_size}) and workers ({workers}) must be >= 1")
     if resume and out is None:
         raise PdscError("resume needs the output folder that holds the tuning's storage (out=...)")
-    config = config or StudyConfig()
-    first = _prepared(config, contours[0])
-    start = start or first.gains
-    start.check_size(first.robot.nv)
-    start_v_min = config.floor.v_min
-    zoh = None
-    if execution.rate is not None and space.sampled_box == "zoh":
-        zoh = ZohLimits.along(execution.rate, controller, first.robot,
-                              [_prepared(config, c).trajectory for c in contours], start_v_min)
-    dists = space.distributions(controller, start, first.robot.slaves, zoh)
-    startup_trials = startup_trials or 10
-    settings = _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
-                         startup_trials, start, start_v_min, zoh)
+    return contours
 
+
+def _open_study(name, out, resume, settings, start_params):
+    """The Optuna study ``name``: new (its first trial the starting gains, ``start_params``), or
+    the one stored in ``out/optuna.db`` when resuming, whose settings must be ``settings``."""
+    import optuna
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = None
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
         storage = f"sqlite:///{Path(out).resolve() / 'optuna.db'}"
-    name = f"{controller} on {'+'.join(contours)}, {execution.name}"
     existing = ([s.study_name for s in optuna.get_all_study_summaries(storage)]
                 if storage and (Path(out) / "optuna.db").exists() else [])
     if name in existing and not resume:
@@ -522,21 +540,18 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
             raise PdscError(f"cannot resume {name!r} in {out}: its settings differ ({diff})")
     else:
         study.set_user_attr("settings", settings)
-        study.enqueue_trial(params_from_gains(start, dists, start_v_min, zoh), user_attrs={"start": True})
+        study.enqueue_trial(start_params, user_attrs={"start": True})
+    return study
 
+
+def _search(study, settings, dists, task_of, total, seed, batch_size, runner, progress):
+    """Ask, evaluate (on ``runner``) and tell batches of trials until ``total`` are complete."""
+    import optuna
     from optuna.trial import TrialState
-    total = int(n_trials)
-
-    def task_of(trial_number, params):
-        gains = gains_from_params(params, start, zoh)
-        return TrialTask(trial_number, controller, contours, config, gains, params.get("v_min"), execution,
-                         objective)
 
     def n_complete():
         return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
 
-    runner = _Runner(int(workers), scheduler)
-    t0 = time.perf_counter()
     try:
         # Trials an interrupted tuning left running: evaluated with their stored parameters.
         pending = [(t.number, t.params) for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))]
@@ -554,13 +569,12 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
                     asked = [study.ask(dists) for _ in range(min(int(batch_size), remaining))]
                 pending = [(t.number, t.params) for t in asked]
             for record in runner.run([task_of(n, p) for n, p in pending]):
-                _store(study, record["number"], record, constrained=sampler == "tpe")
+                _store(study, record["number"], record, constrained=settings["sampler"] == "tpe")
                 if progress:
                     progress(n_complete(), total, record)
             pending = []
     finally:
         runner.close()
-    return TuneResult.from_study(study, start, time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------------ the result

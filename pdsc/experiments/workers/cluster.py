@@ -16,6 +16,8 @@ import uuid
 from pdsc.errors import PdscError
 from pdsc.experiments.workers.local import chunks, lost
 
+__all__ = ["LEAN_CLUSTER", "local_cluster", "run_distributed"]
+
 
 def _connect(scheduler):
     """A dask.distributed Client of the scheduler at ``scheduler``."""
@@ -81,7 +83,7 @@ def run_distributed(todo, stored, task, probe, *, scheduler=None, client=None, m
                     worker_timeout=60.0, chunk_size=None):
     """Run ``todo`` (RunParams) on Dask in chunks of ``task(chunk) -> records``; ``stored(records)`` per chunk.
 
-    ``probe`` is a task the workers run first (:func:`pdsc.experiments.sweep.driver.worker_info`); the
+    ``probe`` is a task the workers run first (:func:`pdsc.experiments.sweep.execute.worker_info`); the
     other arguments are :func:`pdsc.experiments.sweep.driver.run_sweep`'s. Chunks are cut as for the
     local pool (:func:`pdsc.experiments.workers.local.chunks`).
     """

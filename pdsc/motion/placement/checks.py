@@ -3,9 +3,10 @@
 Along the joint path: inverse kinematics succeeds, the joints stay inside their
 limits, the task Jacobian stays away from singularities, the master moves
 monotonically inside every segment, no slave races the master (bounded
-|dq_s/dq_m|), and the slaves' velocity servo is stable (:func:`servo_margin`). :func:`coarse_check` runs them on a few nodes
-a segment (a candidate of the search), :func:`full_check` on the study's own
-trajectory and position-domain reference.
+|dq_s/dq_m|), and the slaves' velocity servo is stable (:func:`servo_margin`).
+:func:`coarse_check` runs them on a few nodes a segment (a candidate of the
+search), :func:`full_check` on the study's own trajectory and position-domain
+reference. A check that fails raises :class:`Failure`.
 """
 
 from __future__ import annotations
@@ -21,6 +22,9 @@ from pdsc.model.kinematics import Planar3R, Task, ik_dls, ik_planar_3r, min_norm
 from pdsc.motion.reference import PositionDomainReference
 from pdsc.motion.trajectory import JointTrajectory, flow_rates
 
+__all__ = ["Failure", "coarse_check", "full_check", "ik_method", "limit_clearance", "relative_rate", "servo_check",
+           "servo_margin"]
+
 
 class Failure(Exception):
     """A candidate that fails a check; ``reason`` is the tally key."""
@@ -33,6 +37,7 @@ class Failure(Exception):
 
 
 def ik_method(robot, task, ik):
+    """The IK method ``ik`` gives on ``task``: ``ik.method``; ``"auto"``: the closed form where it applies, else DLS."""
     if ik.method != "auto":
         return ik.method
     try:

@@ -1,217 +1,47 @@
-"""Putting a contour into an arm's workspace: scaling, a plane, an automatic search.
+"""The placement search: the largest scale, plane, height and centre at which a contour passes every check.
 
-The paper's contours are given in the plane of its 3R arm, in metres, relative
-to the arm's base. Another arm needs them
+A contour is put into an arm's workspace in three steps. It is
 
-- **scaled** (:func:`scale_contour`): a new :class:`~pdsc.motion.contours.Contour`
-  whose geometry is shrunk or grown about its centre, durations kept or scaled;
+- **scaled** (:func:`~pdsc.motion.placement.scaling.scale_contour`) about its centre;
 - **placed** (:class:`~pdsc.model.kinematics.Placement`): the contour's plane put in
   the world by an origin and an orientation, with the end-effector orientation
-  the task holds (the ``tool`` of the placement);
+  the task holds (the ``tool`` of the placement); the default plane is
+  :func:`~pdsc.motion.placement.workspace.master_plane`;
 - **checked** (:func:`check_placement`): inverse kinematics along the whole
   path succeeds, the joints stay inside their limits, the task Jacobian stays
   away from singularities, the master joint moves monotonically inside every
   contour segment (else :class:`~pdsc.motion.reference.PositionDomainReference` would
   raise :class:`~pdsc.errors.SegmentError`), and no slave races the master
-  (bounded |dq_s/dq_m|).
+  (bounded |dq_s/dq_m|) (:mod:`pdsc.motion.placement.checks`).
 
-:func:`place_contour` searches candidate planes, heights, centres and scales for
-the largest scale at which a placement passes every check, and raises
-:class:`~pdsc.errors.ContourError` listing why the candidates failed when none
-does.
-
-**Reading**: the default plane is the one *normal to the master joint's axis*,
-through that axis, with its x axis pointing from the axis towards the end
-effector at the home configuration. For the paper's arm this is its own plane
-(world x-z, normal -y), so the paper's placement comes out unchanged; for a
-spatial arm with a vertical base axis it is a horizontal plane. In that plane a
-straight segment that avoids the axis always turns the master monotonically,
-and the paper's closed contours (circle, epitrochoid) wind once around it: the
-two properties the position domain needs.
+:func:`place_contour` searches candidate planes, heights, centres and scales
+(:mod:`pdsc.motion.placement.candidates`) for the largest scale at which a
+placement passes every check, and raises :class:`~pdsc.errors.ContourError`
+listing why the candidates failed when none does
+(:mod:`pdsc.motion.placement.report`). :class:`PlacementSearch` holds its
+settings, :class:`PlacementResult` its result, and :func:`default_task_kind`
+the task it places a contour for unless told otherwise.
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
 
-from pdsc.motion.contours import Contour, LineSegment, PathSample, Segment, TrochoidSegment
-from pdsc.errors import ContourError, PlacementError, SegmentError
+from pdsc.errors import ContourError, SegmentError
 from pdsc.model import kinematics
 from pdsc.model.kinematics import IK_ENGINES, TASKS, Placement, Task, ik_dls
+from pdsc.motion.contours import Contour
+from pdsc.motion.placement.candidates import TOOL_AXES, Option, centre_rules, extra_options, plane_heights
 from pdsc.motion.placement.checks import Failure, coarse_check, full_check, ik_method
+from pdsc.motion.placement.report import placement_error
+from pdsc.motion.placement.scaling import contour_centre, scale_contour
+from pdsc.motion.placement.workspace import effective_limits, home_angles, master_plane, moves_in_plane, reach
 from pdsc.motion.trajectory import IKOptions
 
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-WORLD = pin.ReferenceFrame.WORLD
-
-
-# ------------------------------------------------------------------------ scaling
-def contour_centre(contour: Contour, n_per_segment: int = 2001) -> np.ndarray:
-    """Centre of a contour: the middle of the bounding box of its (x, y) path.
-
-    Sampled densely; 2001 samples a segment include u = 1/4, 1/2, 3/4, so the
-    bounding box of a circle is exact.
-    """
-    p = contour.sample_path(n_per_segment)[:, :2]
-    return 0.5 * (p.min(axis=0) + p.max(axis=0))
-
-
-@dataclass(frozen=True)
-class ScaledSegment(Segment):
-    """Any segment with its (x, y) scaled by ``scale`` about ``centre``; phi unchanged."""
-
-    base: Segment
-    scale: float
-    centre: tuple
-    duration: float
-
-    def path(self, u):
-        s = self.base.path(u)
-        k = np.array([self.scale, self.scale, 1.0])
-        c = np.array([self.centre[0], self.centre[1], 0.0])
-        return PathSample(c + (s.p - c) * k, s.dp * k, s.ddp * k)
-
-
-def _scale_segment(seg, scale, c, time_factor):
-    duration = seg.duration * time_factor
-    if isinstance(seg, LineSegment):
-        def moved(pose):
-            return (c[0] + scale * (pose[0] - c[0]), c[1] + scale * (pose[1] - c[1]), *pose[2:])
-        return LineSegment(moved(seg.start), moved(seg.end), duration)
-    if isinstance(seg, TrochoidSegment):
-        # (R1 + R2) / R2 is scale-free, so the scaled curve is the same trochoid.
-        return TrochoidSegment(seg.R1 * scale, seg.R2 * scale, seg.d * scale, c[0] + scale * (seg.a - c[0]),
-                               c[1] + scale * (seg.b - c[1]), seg.phi, duration)
-    return ScaledSegment(seg, float(scale), (float(c[0]), float(c[1])), duration)
-
-
-def scale_contour(contour: Contour, scale: float, centre=None, duration_power: float = 0.0, name=None) -> Contour:
-    """A contour with its geometry scaled by ``scale`` about its centre.
-
-    Parameters
-    ----------
-    contour : Contour
-    scale : float
-        > 0; 1 returns an equal contour.
-    centre : (2,) array_like, optional
-        The fixed point of the scaling; default :func:`contour_centre`.
-    duration_power : float
-        Segment durations are multiplied by ``scale ** duration_power``: 0 (default)
-        keeps them, so speeds scale with the contour and accelerations too; 1 keeps
-        the speeds; 0.5 keeps the accelerations.
-    name : str, optional
-        Default: the contour's own name (the results stay keyed by it).
-
-    Line segments stay :class:`LineSegment` and trochoids :class:`TrochoidSegment`
-    (so their exact distance functions are kept); other segments are wrapped in
-    :class:`ScaledSegment`.
-    """
-    scale = float(scale)
-    if not (np.isfinite(scale) and scale > 0):
-        raise ContourError(f"contour {contour.name!r}: scale must be finite and > 0, got {scale!r}")
-    c = contour_centre(contour) if centre is None else np.asarray(centre, dtype=float)
-    factor = scale ** float(duration_power)
-    return Contour(name or contour.name, tuple(_scale_segment(s, scale, c, factor) for s in contour.segments),
-                   contour.kind)
-
-
-# ------------------------------------------------------------------------ the arm's geometry
-def home_angles(robot) -> np.ndarray:
-    """Joint angles zero, clipped into the joint limits (the reference configuration)."""
-    lo, hi = robot.angle_limits
-    return np.clip(np.zeros(robot.nv), lo, hi)
-
-
-def _joint_id(robot, v_index):
-    return next(j for j in range(1, robot.model.njoints) if robot.model.joints[j].idx_v == v_index)
-
-
-def joint_axis(robot, v_index, theta=None):
-    """World point on, and unit direction of, the axis of joint ``v_index`` at ``theta`` (default home)."""
-    theta = home_angles(robot) if theta is None else np.asarray(theta, dtype=float)
-    jid = _joint_id(robot, v_index)
-    pin.computeJointJacobians(robot.model, robot.data, robot.configuration(theta))
-    J = pin.getJointJacobian(robot.model, robot.data, jid, WORLD)
-    axis = J[3:, v_index]
-    return robot.data.oMi[jid].translation.copy(), axis / np.linalg.norm(axis)
-
-
-def master_plane(robot, theta=None):
-    """The default contour plane (see the module docstring): (point on the master axis, 3x3 rotation).
-
-    The rotation's columns are e1 (from the axis towards the end effector), e2 = n x e1
-    and n, the master's axis direction.
-    """
-    theta = home_angles(robot) if theta is None else theta
-    point, n = joint_axis(robot, robot.master, theta)
-    pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(theta))
-    d = robot.data.oMf[robot.ee_frame_id].translation - point
-    e1 = d - (d @ n) * n
-    if np.linalg.norm(e1) < 1e-6:
-        # End effector on the axis (an arm standing upright): any perpendicular will do.
-        ref = np.eye(3)[int(np.argmin(np.abs(n)))]
-        e1 = ref - (ref @ n) * n
-    e1 = e1 / np.linalg.norm(e1)
-    return point, np.column_stack([e1, np.cross(n, e1), n])
-
-
-def reach(robot, theta=None) -> float:
-    """An upper bound of the end effector's distance from the first joint: the sum of the link lengths."""
-    theta = home_angles(robot) if theta is None else theta
-    pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(theta))
-    pts = [robot.data.oMi[j].translation for j in range(1, robot.model.njoints)]
-    pts.append(robot.data.oMf[robot.ee_frame_id].translation)
-    return float(sum(np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:])))
-
-
-def moves_in_plane(robot, rotation, n_samples=4, seed=0) -> bool:
-    """Whether the end effector can only move in planes with this orientation (a planar arm)."""
-    R = np.asarray(rotation, dtype=float)
-    rng = np.random.default_rng(seed)
-    for k in range(n_samples):
-        th = home_angles(robot) if k == 0 else robot.random_angles(rng)
-        J = pin.computeFrameJacobian(robot.model, robot.data, robot.configuration(th), robot.ee_frame_id, LWA)
-        # Out-of-plane velocity and rotation about in-plane axes.
-        if max(np.abs(R[:, 2] @ J[:3]).max(), np.abs(R[:, :2].T @ J[3:]).max()) > 1e-9:
-            return False
-    return True
-
-
-def default_task_kind(robot) -> str:
-    """The task a study uses on ``robot`` unless told otherwise.
-
-    A planar arm: ``"planar"`` (position and angle in its plane, the paper's task)
-    with 3 or more joints, ``"planar_position"`` with 2. A spatial arm: ``"pose"``
-    with 6 or more joints, ``"position"`` with fewer.
-    """
-    if moves_in_plane(robot, master_plane(robot)[1]):
-        return "planar" if robot.nv >= 3 else "planar_position"
-    return "pose" if robot.nv >= 6 else "position"
-
-
-def effective_limits(robot, full_turn_unlimited=True):
-    """Joint limits for the placement check.
-
-    **Reading**: a revolute joint whose URDF range is a full turn or more
-    (``upper - lower >= 2 pi - 0.01``, so that the common +-3.14 counts) is read as unlimited when
-    ``full_turn_unlimited``: such limits (the bundled arm's +-pi, UR's +-2 pi) say
-    that the joint turns freely, and the paper's own circle turns the bundled arm's
-    joint 1 through 6.3 rad.
-    """
-    lo, hi = (a.copy() for a in robot.angle_limits)
-    if full_turn_unlimited:
-        free = (hi - lo) >= 2 * np.pi - 0.01
-        lo[free], hi[free] = -np.inf, np.inf
-    return lo, hi
-
-
-# ------------------------------------------------------------------------ the search
-_AXES = {"x": (1.0, 0, 0), "-x": (-1.0, 0, 0), "y": (0, 1.0, 0), "-y": (0, -1.0, 0), "z": (0, 0, 1.0),
-         "-z": (0, 0, -1.0)}
+__all__ = ["PlacementResult", "PlacementSearch", "check_placement", "default_task_kind", "place_contour"]
 
 
 @dataclass(frozen=True)
@@ -222,7 +52,7 @@ class PlacementSearch:
     ----------
     rotation : 3x3 nested tuple or None
         Orientation of the contour's plane (columns e1, e2, normal); default
-        :func:`master_plane`.
+        :func:`~pdsc.motion.placement.workspace.master_plane`.
     origin : (3,) tuple or None
         Point of the plane from which contour coordinates are measured and about
         which the search scales; default: on the master's axis.
@@ -243,7 +73,7 @@ class PlacementSearch:
         Bisection steps between the largest passing scale of the grid and the next
         larger one.
     duration_power : float
-        How durations follow the scale (:func:`scale_contour`).
+        How durations follow the scale (:func:`~pdsc.motion.placement.scaling.scale_contour`).
     ring_radius : float
         Extra centres tried: on a circle of this radius (times the in-plane reach)
         about the axis, in ``ring_directions`` directions.
@@ -268,7 +98,7 @@ class PlacementSearch:
         389 diverges at its first corner). The paper's contours on the paper's arm
         reach 12.3 (the epitrochoid).
     full_turn_unlimited : bool
-        See :func:`effective_limits`.
+        See :func:`~pdsc.motion.placement.workspace.effective_limits`.
     tool : 3x3 nested tuple or None
         End-effector orientation relative to the in-plane frame, imposed on the
         ``"planar"`` and ``"pose"`` tasks; default: found by the search (see
@@ -336,9 +166,9 @@ class PlacementSearch:
         if self.screen_engine not in IK_ENGINES:
             raise ContourError(f"placement search: unknown screen_engine {self.screen_engine!r}; choose "
                                f"{' or '.join(IK_ENGINES)}")
-        bad = [a for a in self.tool_axes if a not in _AXES]
+        bad = [a for a in self.tool_axes if a not in TOOL_AXES]
         if bad:
-            raise ContourError(f"placement search: unknown tool axis {bad[0]!r}; choose from {', '.join(_AXES)}")
+            raise ContourError(f"placement search: unknown tool axis {bad[0]!r}; choose from {', '.join(TOOL_AXES)}")
         if self.coarse_nodes < 3 or self.seeds < 1:
             raise ContourError("placement search: coarse_nodes must be >= 3 and seeds >= 1")
 
@@ -427,6 +257,18 @@ def check_placement(robot, contour: Contour, task: Task, ik: IKOptions = IKOptio
     return PlacementResult(placed, task, scale, tuple(float(x) for x in start), "given", sv, clearance, 1, traj)
 
 
+def default_task_kind(robot) -> str:
+    """The task a study uses on ``robot`` unless told otherwise.
+
+    A planar arm: ``"planar"`` (position and angle in its plane, the paper's task)
+    with 3 or more joints, ``"planar_position"`` with 2. A spatial arm: ``"pose"``
+    with 6 or more joints, ``"position"`` with fewer.
+    """
+    if moves_in_plane(robot, master_plane(robot)[1]):
+        return "planar" if robot.nv >= 3 else "planar_position"
+    return "pose" if robot.nv >= 6 else "position"
+
+
 def _nested(R):
     """A 3x3 array as the nested tuple of floats a :class:`Placement` holds."""
     return tuple(tuple(float(x) for x in row) for row in np.asarray(R, dtype=float))
@@ -444,8 +286,8 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     """The largest scale, and a plane, height and centre, at which ``contour`` passes every check.
 
     Candidates, in order: heights x centres in the plane (``search.rotation`` or
-    :func:`master_plane`), the centres being (1) the contour's coordinates scaled
-    about the plane origin (a homothety about the master axis: the paper's contours
+    :func:`~pdsc.motion.placement.workspace.master_plane`), the centres being (1) the
+    contour's coordinates scaled about the plane origin (a homothety about the master axis: the paper's contours
     keep their relation to the base), (2) its coordinates as given, scaled about
     its own centre, (3) its centre on the axis, (4) a ring about the axis. Each
     candidate is tried at the scales of ``search`` from the largest down, skipping
@@ -488,13 +330,31 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
         If no candidate passes: a short report of the checks that failed most
         often, the candidates that came closest and what to try.
     """
-    kind = kind or default_task_kind(robot)
+    kind = _checked_kind(robot, kind or default_task_kind(robot))
+    attempts = _Attempts(_context(robot, contour, kind, search, ik, lookup_margin))
+    attempts.search_grid()
+    if attempts.best is None:
+        raise placement_error(robot, contour, kind, attempts.tried, attempts.failures, attempts.scales_tried)
+    return replace(attempts.refine(), candidates=attempts.tried)
+
+
+def _checked_kind(robot, kind):
+    """``kind``, if it names a task that ``robot`` has the joints for; else raises ContourError."""
     if kind not in TASKS:
         raise ContourError(f"unknown task {kind!r}; choose one of {', '.join(TASKS)}")
     dim = Task(kind).dim
     if dim > robot.nv:
         raise ContourError(f"the {kind!r} task prescribes {dim} coordinates; {robot.name} has {robot.nv} joints "
                            f"(use a task with at most {robot.nv}, e.g. 'planar_position' for a 2-joint arm)")
+    return kind
+
+
+def _plane_rotation(robot, kind, search):
+    """The search's plane: (point on the master axis, rotation, whether the arm moves only in such planes).
+
+    The rotation is ``search.rotation`` or :func:`~pdsc.motion.placement.workspace.master_plane`'s;
+    raises ContourError for a rotation :class:`Placement` refuses or a 3-D task on a planar arm.
+    """
     axis_point, R_master = master_plane(robot)
     R = R_master if search.rotation is None else np.asarray(search.rotation, dtype=float)
     default = Placement()
@@ -507,10 +367,74 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
         raise ContourError(f"{robot.name} moves only in its plane, where the {kind!r} task (3-D position"
                            f"{' and orientation' if kind == 'pose' else ''}) is singular; use 'planar' or "
                            "'planar_position'")
+    return axis_point, R, planar
+
+
+@dataclass(frozen=True, eq=False)
+class _Context:
+    """What every candidate of one search shares (:func:`_context` computes it).
+
+    Attributes
+    ----------
+    robot, contour, kind, search, ik, lookup_margin
+        The arguments of :func:`place_contour`.
+    R : (3, 3) ndarray
+        The plane's orientation (columns e1, e2, normal).
+    origin : (3,) ndarray
+        The point of the plane from which contour coordinates are measured.
+    planar : bool
+        Whether the arm moves only in planes of orientation ``R``.
+    r_max : float
+        The arm's reach (:func:`~pdsc.motion.placement.workspace.reach`).
+    heights : tuple of float
+        The plane heights of the first candidates.
+    c : (2,) ndarray
+        The contour's centre (:func:`~pdsc.motion.placement.scaling.contour_centre`).
+    base_tool : (3, 3) ndarray
+        The tool orientation of a candidate that imposes none.
+    lo, hi : ndarray
+        The effective joint limits; ``free`` marks the joints unlimited both ways.
+    free : ndarray of bool
+    seeds : list of ndarray
+        The IK start guesses: the home angles, then random ones.
+    base_point : (3,) ndarray
+        The first joint's position, from which the reach is measured.
+    screen : str
+        The IK engine on which candidates are checked first.
+    """
+
+    robot: object
+    contour: Contour
+    kind: str
+    search: PlacementSearch
+    ik: IKOptions
+    lookup_margin: float
+    R: np.ndarray
+    origin: np.ndarray
+    planar: bool
+    r_max: float
+    heights: tuple
+    c: np.ndarray
+    base_tool: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    free: np.ndarray
+    seeds: list
+    base_point: np.ndarray
+    screen: str
+
+    @property
+    def n(self):
+        """The plane's normal."""
+        return self.R[:, 2]
+
+
+def _context(robot, contour, kind, search, ik, lookup_margin) -> _Context:
+    """The :class:`_Context` of a search of ``kind`` (a checked task kind)."""
+    axis_point, R, planar = _plane_rotation(robot, kind, search)
     origin = axis_point if search.origin is None else np.asarray(search.origin, dtype=float)
-    n = R[:, 2]
     r_max = reach(robot)
-    heights = _heights(robot, search, origin, n, r_max, planar)
+    heights = plane_heights(robot, search, origin, R[:, 2], r_max, planar)
     c = contour_centre(contour)
     base_tool = np.eye(3) if search.tool is None else np.asarray(search.tool, dtype=float)
     lo, hi = effective_limits(robot, search.full_turn_unlimited)
@@ -518,263 +442,232 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     rng = np.random.default_rng(search.rng_seed)
     seeds = [home_angles(robot)] + [robot.random_angles(rng) for _ in range(search.seeds - 1)]
     base_point = robot.model.jointPlacements[1].translation
-    failures, scales_tried = [], set()
-    tried = 0
-
     # Most candidates fail: the compiled IK rejects them faster. One that passes the
     # coarse check is checked again on the study's own engine, whose start, tool and
     # trajectory the result keeps.
     screen = search.screen_engine if kinematics.native_ik_available() else ik.engine
+    return _Context(robot, contour, kind, search, ik, lookup_margin, R, origin, planar, r_max, heights, c, base_tool,
+                    lo, hi, free, seeds, base_point, screen)
 
-    @functools.lru_cache(maxsize=None)
-    def at_scale(s):
-        """The contour at scale ``s``, its path's (x, y) for the reach test and its start pose."""
-        scaled = scale_contour(contour, s, c, search.duration_power) if s != 1.0 else contour
-        return scaled, scaled.sample_path(50)[:, :2], scaled.pose(np.array([0.0])).p[0]
 
-    def attempt(opt: _Option, s, full):
-        nonlocal tried
-        tried += 1
-        scales_tried.add(s)
-        label = opt.label(s)
-        scaled, path, start = at_scale(s)
-        o = origin + opt.height * n + R[:, :2] @ (opt.centre_of(s) - c)
-        plane = Placement(tuple(float(x) for x in o), _nested(R), _nested(base_tool if opt.tool is None else opt.tool))
-        pts = plane.to_world(path)
-        far = np.linalg.norm(pts - base_point, axis=1).max()
-        if far > r_max * (1 - 1e-3):
-            raise Failure("beyond the reach", f"a point {far:.3f} m from the base, reach {r_max:.3f} m",
-                          option=label)
-        task = Task(kind, plane)
-        ik_k = ik if opt.elbow is None else replace(ik, elbow=opt.elbow)
-        method = ik_method(robot, task, ik_k)
-        derive_tool = (method == "dls" and not planar and kind in ("planar", "pose") and search.tool is None
-                       and opt.tool is None)
+#: What :meth:`_Candidate.check` returns for an IK start guess that lands on a start already checked.
+_SEEN = object()
 
-        def start_on(engine, guess):
-            try:
-                return ik_dls(robot, Task("position", plane) if derive_tool else task, start[None], guess,
-                              engine=engine)[0]
-            except ContourError:
-                raise Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
-                                                        f"({start[0]:.4f}, {start[1]:.4f})") from None
 
-        def task_at(at_start):
-            if not derive_tool:
-                return task
-            return Task(kind, replace(plane, tool=_nested(_tool_at(robot, plane, at_start, start[2]))))
+@dataclass(frozen=True, eq=False)
+class _Candidate:
+    """One option at one scale: its contour, plane, task and IK settings (:func:`_candidate` builds it).
 
-        closest, starts = None, []
-        for g, guess in enumerate(seeds if method == "dls" else seeds[:1]):
-            coarse_passed = False
-            try:
-                task_k, at_start = task, guess
-                if method == "dls":
-                    at_start = start_on(screen, guess)
-                    # Guesses that land on a start already checked (up to turns of unlimited
-                    # joints, which no check sees) would fail the same way.
-                    key = np.where(free, np.mod(at_start, 2 * np.pi), at_start)
-                    if starts and (np.abs(np.asarray(starts) - key) <= 1e-7).all(axis=1).any():
-                        continue
-                    starts.append(key)
-                    task_k = task_at(at_start)
-                theta0 = coarse_check(robot, scaled, task_k, at_start, method, replace(ik_k, engine=screen), search,
-                                      lo, hi)
+    Attributes
+    ----------
+    ctx : _Context
+    scaled : Contour
+        The contour at ``scale``.
+    scale : float
+    number : int
+        How many candidates the search has checked, this one included.
+    start : (3,) ndarray
+        The contour's start pose (x, y, phi) in the plane.
+    plane : Placement
+    task : Task
+    ik : IKOptions
+        The study's, with the option's elbow.
+    method : {"closed_form", "dls"}
+        The IK method (:func:`~pdsc.motion.placement.checks.ik_method`).
+    derive_tool : bool
+        Whether the tool orientation is the one the arm has at the IK of the start position (see
+        :func:`place_contour`).
+    """
+
+    ctx: _Context
+    scaled: Contour
+    scale: float
+    number: int
+    start: np.ndarray
+    plane: Placement
+    task: Task
+    ik: IKOptions
+    method: str
+    derive_tool: bool
+
+    def start_on(self, engine, guess):
+        """The IK of the contour's start (its position alone when the tool is derived) on ``engine`` from ``guess``."""
+        try:
+            return ik_dls(self.ctx.robot, Task("position", self.plane) if self.derive_tool else self.task,
+                          self.start[None], guess, engine=engine)[0]
+        except ContourError:
+            raise Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
+                                                    f"({self.start[0]:.4f}, {self.start[1]:.4f})") from None
+
+    def task_at(self, at_start):
+        """The task checked from start angles ``at_start``: with the tool the arm has there when it is derived."""
+        if not self.derive_tool:
+            return self.task
+        tool = _tool_at(self.ctx.robot, self.plane, at_start, self.start[2])
+        return Task(self.ctx.kind, replace(self.plane, tool=_nested(tool)))
+
+    def check(self, guess, starts, full):
+        """Check the candidate from IK start guess ``guess``.
+
+        A DLS start already in ``starts`` (up to turns of unlimited joints) returns
+        :data:`_SEEN`; a new one is appended. Returns None when ``full`` is false
+        and the coarse check passes on the screening engine, else the
+        :class:`PlacementResult` of the study's engine. Raises Failure, with
+        ``progress`` 1 when the coarse checks passed and the full check failed.
+        """
+        ctx, robot, search = self.ctx, self.ctx.robot, self.ctx.search
+        coarse_passed = False
+        try:
+            task_k, at_start = self.task, guess
+            if self.method == "dls":
+                at_start = self.start_on(ctx.screen, guess)
+                # Guesses that land on a start already checked (up to turns of unlimited
+                # joints, which no check sees) would fail the same way.
+                key = np.where(ctx.free, np.mod(at_start, 2 * np.pi), at_start)
+                if starts and (np.abs(np.asarray(starts) - key) <= 1e-7).all(axis=1).any():
+                    return _SEEN
+                starts.append(key)
+                task_k = self.task_at(at_start)
+            theta0 = coarse_check(robot, self.scaled, task_k, at_start, self.method,
+                                  replace(self.ik, engine=ctx.screen), search, ctx.lo, ctx.hi)
+            coarse_passed = True
+            if not full:
+                return None
+            if self.method == "dls" and ctx.screen != ctx.ik.engine:
+                coarse_passed = False
+                at_start = self.start_on(ctx.ik.engine, guess)
+                task_k = self.task_at(at_start)
+                theta0 = coarse_check(robot, self.scaled, task_k, at_start, self.method, self.ik, search, ctx.lo,
+                                      ctx.hi)
                 coarse_passed = True
-                if not full:
-                    return None
-                if method == "dls" and screen != ik.engine:
-                    coarse_passed = False
-                    at_start = start_on(ik.engine, guess)
-                    task_k = task_at(at_start)
-                    theta0 = coarse_check(robot, scaled, task_k, at_start, method, ik_k, search, lo, hi)
-                    coarse_passed = True
-                traj, sv, clearance = full_check(robot, scaled, task_k, theta0, ik_k, search, lo, hi,
-                                                 lookup_margin, search.min_singular_value)
-                return PlacementResult(scaled, task_k, float(s), tuple(float(x) for x in theta0), "auto", sv,
-                                       clearance, tried, traj, ik_k.elbow if method == "closed_form" else None)
-            except Failure as exc:
-                fail = exc
-            except SegmentError as exc:
-                fail = Failure("master reverses in a segment", str(exc))
-            except ContourError as exc:
-                fail = Failure("full trajectory check", str(exc))
-            if coarse_passed:
-                fail.progress = 1.0
-            fail.option = label + (f", IK start guess {g + 1}" if method == "dls" else "")
-            if closest is None or fail.progress > closest.progress:
-                closest = fail
+            traj, sv, clearance = full_check(robot, self.scaled, task_k, theta0, self.ik, search, ctx.lo, ctx.hi,
+                                             ctx.lookup_margin, search.min_singular_value)
+            return PlacementResult(self.scaled, task_k, float(self.scale), tuple(float(x) for x in theta0), "auto",
+                                   sv, clearance, self.number, traj,
+                                   self.ik.elbow if self.method == "closed_form" else None)
+        except Failure as exc:
+            fail = exc
+        except SegmentError as exc:
+            fail = Failure("master reverses in a segment", str(exc))
+        except ContourError as exc:
+            fail = Failure("full trajectory check", str(exc))
+        if coarse_passed:
+            fail.progress = 1.0
+        raise fail
+
+
+def _candidate(ctx, opt, s, number, label, scaled, path, start) -> _Candidate:
+    """Option ``opt`` at scale ``s`` (contour ``scaled``, its (x, y) ``path``); raises Failure beyond the reach."""
+    R = ctx.R
+    o = ctx.origin + opt.height * ctx.n + R[:, :2] @ (opt.centre_of(s) - ctx.c)
+    plane = Placement(tuple(float(x) for x in o), _nested(R), _nested(ctx.base_tool if opt.tool is None else opt.tool))
+    pts = plane.to_world(path)
+    far = np.linalg.norm(pts - ctx.base_point, axis=1).max()
+    if far > ctx.r_max * (1 - 1e-3):
+        raise Failure("beyond the reach", f"a point {far:.3f} m from the base, reach {ctx.r_max:.3f} m",
+                      option=label)
+    task = Task(ctx.kind, plane)
+    ik = ctx.ik if opt.elbow is None else replace(ctx.ik, elbow=opt.elbow)
+    method = ik_method(ctx.robot, task, ik)
+    derive_tool = (method == "dls" and not ctx.planar and ctx.kind in ("planar", "pose") and ctx.search.tool is None
+                   and opt.tool is None)
+    return _Candidate(ctx, scaled, s, number, start, plane, task, ik, method, derive_tool)
+
+
+class _Attempts:
+    """The candidates one search checks: how many, at which scales, their failures and the best result so far."""
+
+    def __init__(self, ctx: _Context):
+        self.ctx = ctx
+        self.tried = 0
+        self.scales_tried = set()
+        self.failures = []
+        self.best = None
+        self.best_opt = None
+        self._scaled = {}
+
+    def at_scale(self, s):
+        """The contour at scale ``s``, its path's (x, y) for the reach test and its start pose (cached by scale)."""
+        if s not in self._scaled:
+            ctx = self.ctx
+            scaled = scale_contour(ctx.contour, s, ctx.c, ctx.search.duration_power) if s != 1.0 else ctx.contour
+            self._scaled[s] = scaled, scaled.sample_path(50)[:, :2], scaled.pose(np.array([0.0])).p[0]
+        return self._scaled[s]
+
+    def attempt(self, opt: Option, s, full):
+        """Check option ``opt`` at scale ``s`` from each IK start guess in turn (a closed form: the first only).
+
+        Returns what the first guess that passes gives (:meth:`_Candidate.check`);
+        raises the Failure of the guess that came closest when none passes.
+        """
+        self.tried += 1
+        self.scales_tried.add(s)
+        label = opt.label(s)
+        scaled, path, start = self.at_scale(s)
+        cand = _candidate(self.ctx, opt, s, self.tried, label, scaled, path, start)
+        closest, starts = None, []
+        for g, guess in enumerate(self.ctx.seeds if cand.method == "dls" else self.ctx.seeds[:1]):
+            try:
+                outcome = cand.check(guess, starts, full)
+            except Failure as fail:
+                fail.option = label + (f", IK start guess {g + 1}" if cand.method == "dls" else "")
+                if closest is None or fail.progress > closest.progress:
+                    closest = fail
+                continue
+            if outcome is not _SEEN:
+                return outcome
         raise closest  # at least the first guess was checked
 
-    best, best_opt = None, None
+    def run(self, options, scales, until=None):
+        """Try each option at ``scales``, largest first, down to the best scale found so far.
 
-    def run(options, scales, until=None):
-        nonlocal best, best_opt
+        Stops with an option at its first passing scale, and altogether once a
+        result has the first of ``scales`` or ``until`` candidates have been checked.
+        """
         for opt in options:
             for s in scales:
-                if best is not None and s <= best.scale * (1 + 1e-9):
+                if self.best is not None and s <= self.best.scale * (1 + 1e-9):
                     break
-                if until is not None and tried >= until:
+                if until is not None and self.tried >= until:
                     return
                 try:
-                    best, best_opt = attempt(opt, s, full=True), opt
+                    self.best, self.best_opt = self.attempt(opt, s, full=True), opt
                     break
                 except Failure as exc:
-                    failures.append(exc)
-            if best is not None and best.scale >= scales[0]:
+                    self.failures.append(exc)
+            if self.best is not None and self.best.scale >= scales[0]:
                 return
 
-    rules = [_centre_rules(c, search, r_max, h, n, origin, base_point) for h in heights]
-    first = [_Option(h, name, rule) for h, hr in zip(heights, rules) for name, rule in hr]
-    grid = search.scales()
-    floor = max(search.first_min_scale, search.min_scale) * (1 - 1e-12)
-    run(first, [s for s in grid if s >= floor])
-    if best is None and search.extend and search.scale is None:
-        more = _extra_options(robot, search, kind, ik, planar, heights, r_max, c, n, origin, base_point)
-        run(more, grid, until=tried + search.max_extra_candidates)
-        if best is None:
-            run(first, [s for s in grid if s < floor])
-    if best is None:
-        raise _placement_error(robot, contour, kind, tried, failures, scales_tried)
-    if search.scale is None and best.scale < search.max_scale:
-        lo_s, hi_s = best.scale, min(best.scale / search.scale_factor, search.max_scale)
-        for _ in range(search.refine_steps):
-            mid = 0.5 * (lo_s + hi_s)
-            try:
-                attempt(best_opt, mid, full=False)
-                lo_s = mid
-            except Failure:
-                hi_s = mid
-        if lo_s > best.scale:
-            try:
-                best = attempt(best_opt, lo_s, full=True)
-            except Failure:
-                pass
-    return replace(best, candidates=tried)
+    def search_grid(self):
+        """The first candidates at the grid's scales down to ``first_min_scale``, then the extended search."""
+        ctx, search = self.ctx, self.ctx.search
+        rules = [centre_rules(ctx.c, search, ctx.r_max, h, ctx.n, ctx.origin, ctx.base_point) for h in ctx.heights]
+        first = [Option(h, name, rule) for h, hr in zip(ctx.heights, rules) for name, rule in hr]
+        grid = search.scales()
+        floor = max(search.first_min_scale, search.min_scale) * (1 - 1e-12)
+        self.run(first, [s for s in grid if s >= floor])
+        if self.best is None and search.extend and search.scale is None:
+            more = extra_options(ctx.robot, search, ctx.kind, ctx.ik, ctx.planar, ctx.heights, ctx.r_max, ctx.c,
+                                 ctx.n, ctx.origin, ctx.base_point)
+            self.run(more, grid, until=self.tried + search.max_extra_candidates)
+            if self.best is None:
+                self.run(first, [s for s in grid if s < floor])
 
-
-def _heights(robot, search, origin, n, r_max, planar):
-    if search.heights is not None:
-        return tuple(float(h) for h in search.heights)
-    th = home_angles(robot)
-    pin.framesForwardKinematics(robot.model, robot.data, robot.configuration(th))
-    if planar or search.origin is not None:
-        # The arm's own plane: where its end effector is.
-        return (float((robot.data.oMf[robot.ee_frame_id].translation - origin) @ n),) if planar else (0.0,)
-    shoulder = origin
-    for j in range(robot.nv):
-        if j == robot.master:
-            continue
-        p, a = joint_axis(robot, j, th)
-        if abs(a @ n) < 1 - 1e-6:
-            shoulder = p
-            break
-    h0 = float((shoulder - origin) @ n)
-    return (h0, h0 - 0.3 * r_max, h0 + 0.3 * r_max)
-
-
-def _centre_rules(c, search, r_max, h, n, origin, base_point):
-    """(name, function scale -> where the contour's centre goes, in plane coordinates about the origin)."""
-    # With its centre on the axis a closed contour winds once around it (about its
-    # own centre the epitrochoid's polar angle grows monotonically).
-    rules = [("scaled about the axis", lambda s: s * c), ("as given", lambda s: c),
-             ("on the axis", lambda s: np.zeros(2))]
-    # In-plane reach at this height, from the base.
-    off = (origin + h * n - base_point) @ n
-    r_plane = np.sqrt(max(r_max**2 - off**2, 0.0))
-    angle0 = np.arctan2(c[1], c[0]) if np.linalg.norm(c) > 1e-9 else 0.0
-    for k in range(search.ring_directions):
-        a = angle0 + 2 * np.pi * k / search.ring_directions
-        p = search.ring_radius * r_plane * np.array([np.cos(a), np.sin(a)])
-        rules.append((f"at ({p[0]:.2f}, {p[1]:.2f}) m", lambda s, p=p: p))
-    return rules
-
-
-@dataclass(frozen=True)
-class _Option:
-    """One way of placing a contour, but for its scale."""
-
-    height: float
-    centre: str
-    centre_of: object
-    tool: np.ndarray | None = None
-    tool_name: str = ""
-    elbow: int | None = None
-
-    def label(self, scale):
-        out = f"scale {scale:.3g}, plane height {self.height:+.3f} m, centre {self.centre}"
-        if self.tool_name:
-            out += f", tool {self.tool_name}"
-        if self.elbow is not None:
-            out += f", elbow {self.elbow:+d}"
-        return out
-
-
-def _tool_with_axis_along_normal(axis):
-    """A tool orientation (plane frame <- end-effector frame) taking end-effector ``axis`` to the plane's -normal."""
-    return pin.Quaternion.FromTwoVectors(np.asarray(_AXES[axis], dtype=float),
-                                         np.array([0.0, 0.0, -1.0])).matrix()
-
-
-def _extra_options(robot, search, kind, ik, planar, heights, r_max, c, n, origin, base_point):
-    """What a user would try next: the other elbow, tools along the normal, other heights."""
-    rules = {h: _centre_rules(c, search, r_max, h, n, origin, base_point)[:3] for h in heights}
-    out = []
-    if ik.method in ("auto", "closed_form") and kind == "planar" and robot.nv == 3:
-        out += [_Option(h, name, rule, elbow=-ik.elbow) for h in heights
-                for name, rule in _centre_rules(c, search, r_max, h, n, origin, base_point)]
-    if not planar and kind in ("pose", "planar") and search.tool is None:
-        h = heights[0]
-        out += [_Option(h, name, rule, _tool_with_axis_along_normal(a), f"{a} along -normal")
-                for a in search.tool_axes for name, rule in rules[h]]
-    if not planar and search.heights is None and search.origin is None:
-        for k in search.extra_heights:
-            h = heights[0] + k * r_max
-            out += [_Option(h, name, rule) for name, rule in _centre_rules(c, search, r_max, h, n, origin,
-                                                                           base_point)[:3]]
-    return out
-
-
-_FEWER = {"pose": "position", "planar": "planar_position"}
-
-
-def _hint(reason, kind):
-    """What to try when the check ``reason`` fails."""
-    fewer = f"the {_FEWER[kind]!r} task (--task {_FEWER[kind]})" if kind in _FEWER else None
-    if reason.startswith(("beyond the reach", "full trajectory")):
-        return "a smaller contour (--max-scale)"
-    if reason.startswith("IK failed"):
-        return "a plane of your own (--placement given --origin X Y Z --plane-x ... --plane-y ...)"
-    if reason.startswith("joint limit"):
-        return fewer or "a plane of your own (--placement given --origin X Y Z ...)"
-    if reason.startswith("near a singularity"):
-        return fewer or "another plane (--plane-x ... --plane-y ...)"
-    return "another master joint (--master)"
-
-
-def _placement_error(robot, contour, kind, tried, failures, scales) -> PlacementError:
-    """The report of a search that found nothing: checks most often failed, closest candidates, what to try."""
-    tally = {}
-    for f in failures:
-        tally.setdefault(f.reason, []).append(f)
-    ranked = sorted(tally.items(), key=lambda kv: -len(kv[1]))
-    table = [{"reason": r, "count": len(fs), "example": str(fs[0]), "example_option": fs[0].option}
-             for r, fs in ranked]
-    closest, seen = [], set()
-    for f in sorted(failures, key=lambda f: -f.progress):
-        if f.reason not in seen and len(closest) < 3 and f.progress > 0:
-            seen.add(f.reason)
-            closest.append({"progress": round(float(f.progress), 3), "option": f.option, "reason": f.reason,
-                            "message": str(f)})
-    tips = list(dict.fromkeys(_hint(r, kind) for r in [c["reason"] for c in closest] + [t["reason"] for t in table]))
-    lines = [f"no placement of contour {contour.name!r} on {robot.name} ({kind} task, master "
-             f"{robot.joint_names[robot.master]!r}): {tried} candidates failed, scales {min(scales):.3g}.."
-             f"{max(scales):.3g}", "checks failed most often (candidates), with an example:"]
-    lines += [f"  {t['reason']} ({t['count']}): {t['example']}" for t in table[:4]]
-    if len(table) > 4:
-        lines.append("  also " + ", ".join(f"{t['reason']} ({t['count']})" for t in table[4:]))
-    if closest:
-        lines.append("closest candidates (share of the path that passed the checks):")
-        lines += [f"  {c['progress']:.0%}: {c['option']} -> {c['message']}" for c in closest]
-    lines.append("try " + "; or ".join(tips))
-    return PlacementError("\n".join(lines), contour.name, robot.name, tried, table, closest, tips)
+    def refine(self) -> PlacementResult:
+        """The best result, its scale bisected towards the next larger grid scale (``search.refine_steps`` steps)."""
+        best, search = self.best, self.ctx.search
+        if search.scale is None and best.scale < search.max_scale:
+            lo_s, hi_s = best.scale, min(best.scale / search.scale_factor, search.max_scale)
+            for _ in range(search.refine_steps):
+                mid = 0.5 * (lo_s + hi_s)
+                try:
+                    self.attempt(self.best_opt, mid, full=False)
+                    lo_s = mid
+                except Failure:
+                    hi_s = mid
+            if lo_s > best.scale:
+                try:
+                    best = self.attempt(self.best_opt, lo_s, full=True)
+                except Failure:
+                    pass
+        return best

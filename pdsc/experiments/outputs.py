@@ -1,0 +1,132 @@
+"""What a study writes and prints: ``summary.csv``, ``metadata.json``, ``stability.json``,
+``runs/*.npz``, the figures, and the tables in the paper's layout."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+from dataclasses import replace
+from pathlib import Path
+
+from pdsc import plotting
+from pdsc.control.laws import gain_preset
+from pdsc.experiments.case import case_stability, has_stability, prepare, save_run
+from pdsc.experiments.config import StudyConfig
+
+__all__ = ["summary_rows", "format_tables", "versions", "write_summary", "write_outputs", "stability_section"]
+
+
+def summary_rows(results):
+    rows = []
+    for case in results:
+        if case.metrics is not None:
+            rows.extend(case.metrics.rows())
+    return rows
+
+
+def format_tables(results) -> str:
+    """One table per contour, like the paper's: contour error and joint errors per controller."""
+    out = []
+    for contour in dict.fromkeys(c.contour for c in results):
+        cases = [c for c in results if c.contour == contour and c.metrics is not None]
+        if not cases:
+            continue
+        nv = cases[0].metrics.tracking_error.values.shape[1]
+        head = f"{'controller':<8} {'contour mean':>12} {'contour SD':>11} {'contour max':>11}"
+        head += "".join(f" {'|e' + str(j + 1) + '| mean':>12}" for j in range(nv))
+        head += "  sync |eps| mean (joints)"
+        lines = [f"\n{contour} (contour error in mm, joint errors in mrad)", head, "-" * len(head)]
+        for c in cases:
+            m = c.metrics
+            ce = m.contour_error
+            line = f"{c.controller:<8} {ce.mean[0] * 1e3:12.4f} {ce.sd[0] * 1e3:11.4f} {ce.max[0] * 1e3:11.4f}"
+            line += "".join(f" {v * 1e3:12.4f}" for v in m.tracking_error.mean)
+            line += "  " + ", ".join(f"{v * 1e3:.4f}" for v in m.sync_error.mean)
+            line += f" ({','.join(str(j) for j in m.sync_error.joints)})"
+            if c.error:
+                line += "  [DIVERGED]"
+            lines.append(line)
+        out.append("\n".join(lines))
+    return "\n".join(out)
+
+
+def versions():
+    """Versions of Python and of pdsc's main dependencies (for metadata)."""
+    import importlib.metadata as md
+    out = {"python": platform.python_version()}
+    for pkg in ("pdsc", "pin", "numpy", "scipy", "example-robot-data", "matplotlib"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def write_summary(results, path) -> Path:
+    """``summary.csv``: columns contour,controller,quantity,joint,mean,sd,max (SI units)."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["contour", "controller", "quantity", "joint", "mean", "sd", "max"])
+        for row in summary_rows(results):
+            w.writerow(list(row[:4]) + [f"{v:.9e}" for v in row[4:]])
+    return Path(path)
+
+
+def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True) -> Path:
+    """Write summary.csv, metadata.json, runs/*.npz (unless ``runs`` is False: written
+    by :func:`run_study`'s ``runs_dir``) and figures/*.png to ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_summary(results, out / "summary.csv")
+    for case in results if runs else ():
+        save_run(case, out / "runs")
+    meta = {
+        "study": "Ouyang & Pano (2014), Sec. 5",
+        "versions": versions(),
+        "readings": config.readings(),
+        "runs": [{"contour": c.contour, "controller": c.controller, "wall_time_s": round(c.wall_time, 3),
+                  "status": c.simulation.status, "error": c.error, "solver_stats": c.simulation.stats,
+                  "controller_description": c.description,
+                  "metrics_sampling": c.metrics.sampling if c.metrics else None,
+                  "placement": c.placement.to_dict() if c.placement else None,
+                  "gain_derivation": c.gain_info} for c in results],
+        # The presets (or the user's gains) when every run used them; the rule's are per run.
+        "gains": ({kind: (config.gains or {}).get(kind, gain_preset(kind)).to_dict()
+                   for kind in ("linear", "nonlinear")}
+                  if all((c.gain_info or {"source": "paper"})["source"] in ("paper", "given") for c in results)
+                  else "per run: runs[].gain_derivation"),
+        "skipped": [exc.to_dict() for exc in getattr(results, "skipped", {}).values()],
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+    }
+    (out / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
+    if figures:
+        plotting.study_figures(results, config, out / "figures")
+    stability_section(config, results, out, figures)
+    return out
+
+
+def stability_section(config: StudyConfig, results, out_dir, figures=True):
+    """``stability.json`` (and a figure per run): the theorem along each PDSC run.
+
+    For each PDSC run: the conditions of Eq. (15) along the desired trajectory
+    with the K = k I that :func:`pdsc.control.stability.suggest_K` picks, and along the
+    run V (Eq. 28), dV/dq_m, rho and the ultimate bounds (Eq. 39) beside the
+    measured errors (:func:`pdsc.control.stability.analyse_simulation`).
+    """
+    out = Path(out_dir)
+    entries = []
+    for case in results:
+        if not has_stability(case):
+            continue
+        found = case.stability
+        if found is None:
+            found = case_stability(config, case, prepare(config, case.geometry, placement=case.placement))
+        entries.append(found["entry"])
+        if figures:
+            plotting.stability_figure(replace(case, stability=found), out / "figures")
+    if entries:
+        doc = {"theorem": "Ouyang & Pano (2014), Sec. 4, Eq. (15); forms checked: see pdsc.control.stability",
+               "reading": "derived", "positive_definiteness": "checked on symmetric parts", "runs": entries}
+        (out / "stability.json").write_text(json.dumps(doc, indent=1, default=str))
