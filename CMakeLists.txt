@@ -26,15 +26,17 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
 find_package(nanobind CONFIG REQUIRED)
 
 nanobind_add_module(_native NB_STATIC
-  src/native/bindings.cpp
-  src/native/closed_loop.cpp
-  src/native/dynamics.cpp
-  src/native/kinematics.cpp
-  src/native/model.cpp
-  src/native/radau.cpp
-  src/native/rosenbrock.cpp
-  src/native/simulation.cpp)
-target_include_directories(_native PRIVATE src/native)
+  src/pdsc/bindings/module.cpp
+  src/pdsc/model/dynamics.cpp
+  src/pdsc/model/kinematics.cpp
+  src/pdsc/model/robot.cpp
+  src/pdsc/sim/closed_loop.cpp
+  src/pdsc/sim/engine.cpp
+  src/pdsc/sim/integrators/radau.cpp
+  src/pdsc/sim/integrators/rosenbrock.cpp)
+# src/pdsc/ mirrors the Python package path for path (src/pdsc/model/robot.cpp is the C++ of
+# pdsc/model/robot.py); the files include each other by that path, "pdsc/model/robot.hpp".
+target_include_directories(_native PRIVATE src)
 target_link_libraries(_native PRIVATE pinocchio::pinocchio_default Boost::headers Boost::serialization)
 target_compile_options(_native PRIVATE -O2)
 

@@ -1,5 +1,5 @@
-// Joint-space dynamics along sampled states (pdsc/dynamics.py: stacked_terms, and the
-// accelerations of a logged run in pdsc/stability/run.py): M (CRBA), C (the Christoffel
+// Joint-space dynamics along sampled states (stacked_terms, and the accelerations of a
+// logged run in pdsc/control/stability/run.py): M (CRBA), C (the Christoffel
 // form), G and the forward dynamics (ABA) at every row, in one call, so that the stability
 // section does not pay a Python round trip per sample. The same Pinocchio algorithms the
 // Python calls, at the same configurations (integrate from the neutral one). Pinocchio is
@@ -10,7 +10,7 @@
 #include <memory>
 #include <string>
 
-#include "kinematics.hpp"  // RowMatrixXd
+#include "pdsc/model/kinematics.hpp"  // RowMatrixXd
 
 namespace pdsc {
 

@@ -1,4 +1,4 @@
-// Stribeck friction, Eq. (42), with the tanh-smoothed sign (pdsc/friction.py).
+// Stribeck friction, Eq. (42), with the tanh-smoothed sign, and its derivative.
 #pragma once
 
 #include <Eigen/Core>

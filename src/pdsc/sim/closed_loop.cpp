@@ -1,13 +1,13 @@
 // The plant on Pinocchio's C++ API and the controller (see closed_loop.hpp).
-#include "closed_loop.hpp"
+#include "pdsc/sim/closed_loop.hpp"
 
 #include <stdexcept>
 
 #include <pinocchio/algorithm/aba-derivatives.hpp>
 #include <pinocchio/algorithm/aba.hpp>
 
-#include "model.hpp"
-#include "perturbations.hpp"
+#include "pdsc/model/robot.hpp"
+#include "pdsc/sim/perturbations.hpp"
 
 namespace pdsc {
 

@@ -1,5 +1,5 @@
-// The event loop of a run (see simulation.hpp), the same as pdsc/simulation.py's.
-#include "simulation.hpp"
+// The event loop of a run (see engine.hpp), the same as the Python engine's.
+#include "pdsc/sim/engine.hpp"
 
 #include <algorithm>
 #include <boost/math/tools/roots.hpp>
@@ -7,7 +7,7 @@
 #include <stdexcept>
 #include <cmath>
 
-#include "closed_loop.hpp"
+#include "pdsc/sim/closed_loop.hpp"
 
 namespace pdsc {
 namespace {

@@ -1,7 +1,8 @@
-// A Pinocchio model loaded from its serialization (the model Python built, see
-// pdsc.kinematics.model_text) or copied from one loaded before, its data, and joint angles
-// made a configuration as Robot.configuration makes them. For the .cpp files on Pinocchio (closed_loop.cpp,
-// kinematics.cpp, dynamics.cpp); the headers the bindings include do not include Pinocchio.
+// A Pinocchio model loaded from its serialization (the model text of
+// pdsc/model/kinematics.py, model_text) or copied from one loaded before, its data, and
+// joint angles made a configuration as Robot.configuration makes them. For the .cpp
+// files on Pinocchio (kinematics.cpp, dynamics.cpp, sim/closed_loop.cpp); the headers
+// the bindings include do not include Pinocchio.
 #pragma once
 
 #include <Eigen/Core>
@@ -13,9 +14,9 @@
 
 namespace pdsc {
 
-// pinocchio::Model::loadFromString, compiled once, in model.cpp: Boost.Serialization of
-// every joint type is the heaviest code to compile here, and each file that called it
-// compiled it again (minutes each on a 2-core machine).
+// pinocchio::Model::loadFromString, compiled in robot.cpp only: Boost.Serialization of
+// every joint type is the heaviest code to compile here, and every file that called
+// loadFromString would compile it again.
 void load_model(const std::string& text, pinocchio::Model& model);
 
 // Vectors as the compiled algorithms of Pinocchio's library take them. Its headers declare each

@@ -1,10 +1,10 @@
-// Desired joint motion q_d(t) (pdsc/trajectory.py, JointTrajectory.at): per contour
+// Desired joint motion q_d(t) (JointTrajectory.at): per contour
 // segment a quintic Hermite theta(u) and the quintic timing law u = r((t - t_k) / T_k).
 #pragma once
 
 #include <vector>
 
-#include "interpolation.hpp"
+#include "pdsc/motion/interpolation.hpp"
 
 namespace pdsc {
 

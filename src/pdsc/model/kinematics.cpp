@@ -1,6 +1,6 @@
 // Forward kinematics, task kinematics and inverse kinematics on Pinocchio's C++ API (see kinematics.hpp).
-#include "kinematics.hpp"
-#include "model.hpp"
+#include "pdsc/model/kinematics.hpp"
+#include "pdsc/model/robot.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
@@ -178,7 +178,7 @@ struct TaskKinematics::Impl : FrameModel {
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity(), tool = Eigen::Matrix3d::Identity();
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
   Eigen::Matrix<double, 6, 1> full;
-  pinocchio::Data::Matrix6x J6;  // the type the library's frame Jacobians take (see model.hpp)
+  pinocchio::Data::Matrix6x J6;  // the type the library's frame Jacobians take (see robot.hpp)
   Eigen::MatrixXd Jp, J, A;
   Eigen::VectorXd e, e_new, trial, k1, k2, k3, k4, tmp, guess, th, v1, v2, zero_a, rhs;
   Eigen::MatrixXd dJ;

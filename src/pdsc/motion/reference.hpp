@@ -1,15 +1,15 @@
-// Position-domain lookup (pdsc/reference.py, PositionDomainReference.lookup):
+// Position-domain lookup (PositionDomainReference.lookup):
 // r(q_m) = q_sd(sat(q_m)) and its first two q_m-derivatives by the chain rule through
 // the smooth tanh saturation of the measured master angle to the segment's range; the
 // weight of the hand-over between segments at a reversal (blend_weight, the quintic law
-// of Eq. 41 over `blend` seconds), which the law applies (controllers.hpp).
+// of Eq. 41 over `blend` seconds), which the law applies (control/laws.hpp).
 #pragma once
 
 #include <algorithm>
 #include <cmath>
 #include <vector>
 
-#include "interpolation.hpp"
+#include "pdsc/motion/interpolation.hpp"
 
 namespace pdsc {
 

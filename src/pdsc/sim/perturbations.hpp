@@ -1,4 +1,4 @@
-// Perturbations of a run (pdsc/perturbations.py, PerturbedController): the law sees
+// Perturbations of a run (PerturbedController): the law sees
 // measured states (band-limited noise, smoothed encoder quantisation, direct or filtered
 // velocity), its torque is limited, and disturbances are added. With the defaults
 // (nothing set) the chain is the identity and the law sees the true state.
@@ -9,7 +9,7 @@
 #include <complex>
 #include <vector>
 
-#include "controllers.hpp"
+#include "pdsc/control/laws.hpp"
 
 namespace pdsc {
 

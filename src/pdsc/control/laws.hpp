@@ -1,4 +1,4 @@
-// The study's four laws (pdsc/controllers.py) and their partial derivatives.
+// The study's four laws and their partial derivatives.
 //
 // TDC-PD and PSC (both couplings) are linear time-domain laws
 //     tau = Ge e + Ged ed (+ Gz z),   dz/dt = TT e (PSC's integral coupling),
@@ -10,8 +10,8 @@
 #include <cmath>
 #include <vector>
 
-#include "reference.hpp"
-#include "trajectory.hpp"
+#include "pdsc/motion/reference.hpp"
+#include "pdsc/motion/trajectory.hpp"
 
 namespace pdsc {
 
@@ -52,7 +52,7 @@ class Law {
     std::fill(pieces_.begin(), pieces_.end(), 0);
     segment_ = -1;
   }
-  // A solver run starts at t: the segment scheduled then is held to the run's end (pdsc/reference.py).
+  // A solver run starts at t: the segment scheduled then is held to the run's end (as in pdsc/motion/reference.py).
   void start(double t) {
     if (ref_) segment_ = static_cast<long>(ref_->segment_at(t));
   }

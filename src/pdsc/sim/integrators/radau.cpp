@@ -7,7 +7,7 @@
 #include <complex>
 #include <limits>
 
-#include "integrators.hpp"
+#include "pdsc/sim/integrators/integrator.hpp"
 
 namespace pdsc {
 namespace {

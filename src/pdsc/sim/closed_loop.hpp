@@ -1,12 +1,12 @@
-// The closed loop as a first-order system x = [theta, theta_dot, z] (pdsc/simulation.py,
-// ClosedLoop): plant (Pinocchio ABA + friction) driven by the controller. Pinocchio is
-// included only by closed_loop.cpp.
+// The closed loop as a first-order system x = [theta, theta_dot, z] (ClosedLoop): plant
+// (Pinocchio ABA + friction) driven by the controller. Pinocchio is included only by
+// closed_loop.cpp.
 #pragma once
 
 #include <memory>
 
-#include "integrators.hpp"
-#include "simulation.hpp"
+#include "pdsc/sim/engine.hpp"
+#include "pdsc/sim/integrators/integrator.hpp"
 
 namespace pdsc {
 

@@ -1,5 +1,5 @@
-// See model.hpp: the one file that compiles Pinocchio's model deserialization.
-#include "model.hpp"
+// The one file that compiles Pinocchio's model deserialization (see robot.hpp).
+#include "pdsc/model/robot.hpp"
 
 #include <pinocchio/serialization/model.hpp>
 

@@ -1,6 +1,6 @@
-// Piecewise quintic Hermite evaluation (pdsc/interpolation.py): the coefficients are
-// built in Python (QuinticHermite.coef) and evaluated here, value and two derivatives
-// at one abscissa, without allocation.
+// Piecewise quintic Hermite evaluation: the coefficients are built in Python
+// (QuinticHermite.coef) and evaluated here, value and two derivatives at one abscissa,
+// without allocation.
 #pragma once
 
 #include <Eigen/Core>

@@ -1,11 +1,12 @@
-#include "dynamics.hpp"
+// The joint-space dynamics on Pinocchio's C++ API (see dynamics.hpp).
+#include "pdsc/model/dynamics.hpp"
 
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <stdexcept>
 
-#include "model.hpp"
+#include "pdsc/model/robot.hpp"
 
 namespace pdsc {
 

@@ -1,5 +1,5 @@
 // Integrators of the compiled closed loop, behind one interface so that the event loop
-// (simulation.cpp) does not depend on which one runs:
+// (sim/engine.cpp) does not depend on which one runs:
 // - radau5: a port of scipy's Radau (Hairer & Wanner's RADAU5: 3-stage Radau IIA of
 //   order 5, simplified Newton on the real and complex systems, third-order embedded
 //   error estimate filtered by the Jacobian, Gustafsson step control, collocation

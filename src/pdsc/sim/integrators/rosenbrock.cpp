@@ -2,7 +2,7 @@
 #include <boost/numeric/odeint.hpp>
 #include <cmath>
 
-#include "integrators.hpp"
+#include "pdsc/sim/integrators/integrator.hpp"
 
 namespace pdsc {
 namespace {

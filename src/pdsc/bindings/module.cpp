@@ -4,9 +4,9 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
-#include "dynamics.hpp"
-#include "kinematics.hpp"
-#include "simulation.hpp"
+#include "pdsc/model/dynamics.hpp"
+#include "pdsc/model/kinematics.hpp"
+#include "pdsc/sim/engine.hpp"
 
 namespace nb = nanobind;
 using namespace nb::literals;

@@ -1,7 +1,7 @@
-// Forward kinematics along a sampled motion (pdsc/kinematics.py, ee_positions): the
-// world position of one frame at every row of joint angles, in one call, so that the
-// metrics of a run do not pay a Python round trip per sample. Pinocchio is included
-// only by kinematics.cpp.
+// Forward kinematics along a sampled motion (ee_positions): the world position of one
+// frame at every row of joint angles, in one call, so that the metrics of a run do not
+// pay a Python round trip per sample; and the task and inverse kinematics below.
+// Pinocchio is included only by kinematics.cpp.
 #pragma once
 
 #include <Eigen/Core>
@@ -29,7 +29,7 @@ class FramePositions {
   std::unique_ptr<Impl> impl_;
 };
 
-// The task kinematics of pdsc/kinematics.py (Task.residual, Task.jacobian) and the
+// The task kinematics (Task.residual, Task.jacobian) and the
 // inverse kinematics on them (ik_dls's damped least squares, the minimum-norm flow of
 // a redundant arm in JointTrajectory and the placement checks), step for step as the
 // Python does them, so that the placement search and the joint paths do not pay a

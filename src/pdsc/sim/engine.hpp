@@ -1,5 +1,5 @@
-// A run of the closed loop (pdsc/simulation.py, simulate): integrated by RADAU5 (or
-// Boost.Odeint's rosenbrock4) with the analytic Jacobian, the 1 kHz log, junction
+// A run of the closed loop (simulate): integrated by RADAU5 (or Boost.Odeint's
+// rosenbrock4) with the analytic Jacobian, logged at the spec's times, junction
 // crossings as events, restarts at segment boundaries, divergence and stall detection,
 // and the zero-order-hold mode.
 #pragma once
@@ -8,10 +8,10 @@
 #include <string>
 #include <vector>
 
-#include "friction.hpp"
-#include "perturbations.hpp"
-#include "reference.hpp"
-#include "trajectory.hpp"
+#include "pdsc/model/friction.hpp"
+#include "pdsc/motion/reference.hpp"
+#include "pdsc/motion/trajectory.hpp"
+#include "pdsc/sim/perturbations.hpp"
 
 namespace pdsc {
 
