@@ -5,8 +5,8 @@
 
 #include <memory>
 
-#include "pdsc/sim/engine.hpp"
 #include "pdsc/sim/integrators/integrator.hpp"
+#include "pdsc/sim/run_spec.hpp"
 
 namespace pdsc {
 

@@ -8,6 +8,7 @@
 #include <cmath>
 
 #include "pdsc/sim/closed_loop.hpp"
+#include "pdsc/sim/integrators/integrator.hpp"
 
 namespace pdsc {
 namespace {
