@@ -26,7 +26,11 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
 find_package(nanobind CONFIG REQUIRED)
 
 nanobind_add_module(_native NB_STATIC
+  src/pdsc/bindings/control.cpp
+  src/pdsc/bindings/model.cpp
   src/pdsc/bindings/module.cpp
+  src/pdsc/bindings/motion.cpp
+  src/pdsc/bindings/sim.cpp
   src/pdsc/model/dynamics.cpp
   src/pdsc/model/kinematics.cpp
   src/pdsc/model/robot.cpp
