@@ -30,12 +30,15 @@ from pdsc.sim import native
 from pdsc.errors import SimulationError
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_positions
+from pdsc.util import compiled
 from pdsc.util.validation import check_choice, check_number, optional, positive
 
 #: The scipy solvers of the Python engine (``scipy.integrate``, imported by the engine that uses it).
 SOLVERS = ("Radau", "BDF", "LSODA")
 ENGINES = ("native", "python")
-NATIVE_INTEGRATORS = ("radau5", "rosenbrock4")
+#: The integrators of the native engine: the members of the bound enum ``pdsc._native.Integrator``
+#: (empty without the compiled module, whose engine then does not run).
+NATIVE_INTEGRATORS = tuple(compiled.native.Integrator.__members__) if compiled.has("Integrator") else ()
 #: Samples per ``on_log`` call of the native engine.
 NATIVE_LOG_CHUNK = 50
 
@@ -99,7 +102,8 @@ class SolverOptions:
                                                            integer=True))
         object.__setattr__(self, "zoh_rate", optional(positive, "solver option zoh_rate", self.zoh_rate))
         check_choice("engine", self.engine, ENGINES)
-        check_choice("native integrator", self.native_integrator, NATIVE_INTEGRATORS)
+        if NATIVE_INTEGRATORS:
+            check_choice("native integrator", self.native_integrator, NATIVE_INTEGRATORS)
 
     def tightened(self, factor=100.0) -> "SolverOptions":
         return replace(self, rtol=self.rtol / factor, atol=self.atol / factor)

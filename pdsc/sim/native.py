@@ -2,8 +2,8 @@
 
 :func:`pdsc.sim.engine.simulate` runs the closed loop on one of two engines:
 
-- ``"native"`` (default): the whole loop in C++ (``src/native/``, one file per
-  Python module it mirrors) on Pinocchio's C++ API, integrated with the analytic
+- ``"native"`` (default): the whole loop in C++ (``src/pdsc/``, each file at the
+  path of the Python module it mirrors) on Pinocchio's C++ API, integrated with the analytic
   Jacobian by RADAU5 (scipy's Radau ported to C++, the default) or by Boost.Odeint's
   ``rosenbrock4`` (controlled, dense output).
 - ``"python"``: the scipy loop of :mod:`pdsc.sim.engine`, the readable reference,
@@ -35,6 +35,18 @@ from pdsc.sim.perturbations import STREAMS, NoiseDisturbance, PerturbedControlle
 
 from pdsc.util.compiled import import_error as _IMPORT_ERROR
 from pdsc.util.compiled import native as _native
+
+__all__ = [
+    "NativeUnsupported",
+    "available",
+    "pack_friction",
+    "pack_trajectory",
+    "pack_reference",
+    "pack_law",
+    "pack_perturbation",
+    "pack",
+    "run",
+]
 
 
 class NativeUnsupported(Exception):
@@ -195,16 +207,14 @@ def pack(robot, controller, trajectory, friction, options, x0, t_log, windows):
     spec.max_velocity, spec.max_error = float(options.max_velocity), float(options.max_error)
     spec.max_steps = int(options.max_steps)
     spec.zoh_rate = float(options.zoh_rate or 0.0)
-    spec.integrator = {"radau5": 0, "rosenbrock4": 1}[options.native_integrator]
+    spec.integrator = _native.Integrator[options.native_integrator]
     return spec
 
 
-#: Failure codes of ``_native.simulate`` (pdsc::Failure).
-FAILURES = {0: None, 1: "not_finite", 2: "velocity", 3: "error", 4: "stalled", 5: "max_steps", 6: "zoh_failed"}
-
-
 def run(spec):
-    """Run a packed spec: the raw dict of ``_native.simulate`` with ``failure`` decoded."""
+    """Run a packed spec: the raw dict of ``_native.simulate``, with ``failure`` the name of
+    its ``_native.Failure`` (``"not_finite"``, ``"velocity"``, ...), None if the run did not fail."""
     out = _native.simulate(spec)
-    out["failure"] = FAILURES[out["failure"]]
+    failure = out["failure"]
+    out["failure"] = None if failure is _native.Failure.none else failure.name
     return out

@@ -43,6 +43,10 @@ void bind_perturbations(nb::module_& m) {
 }
 
 void bind_run_spec(nb::module_& m) {
+  nb::enum_<IntegratorKind>(m, "Integrator", "The integrator of a run (RunSpec.integrator).")
+      .value("radau5", IntegratorKind::Radau5)
+      .value("rosenbrock4", IntegratorKind::Rosenbrock4);
+
   nb::class_<RunSpec>(m, "RunSpec")
       .def(nb::init<>())
       .def_rw("model", &RunSpec::model)
@@ -68,7 +72,7 @@ nb::dict result_dict(const RunResult& r) {
   nb::dict out;
   out["X"] = Eigen::MatrixXd(r.X.topRows(r.n_logged));
   out["tau"] = Eigen::MatrixXd(r.tau.topRows(r.n_logged));
-  out["failure"] = static_cast<int>(r.failure);
+  out["failure"] = r.failure;
   out["joint"] = r.joint;
   out["value"] = r.value;
   out["t_fail"] = r.t_fail;
@@ -84,6 +88,15 @@ nb::dict result_dict(const RunResult& r) {
 }
 
 void bind_engine(nb::module_& m) {
+  nb::enum_<Failure>(m, "Failure", "Why a run stopped early (simulate's \"failure\"); none: it did not.")
+      .value("none", Failure::None)
+      .value("not_finite", Failure::NotFinite)
+      .value("velocity", Failure::Velocity)
+      .value("error", Failure::Error)
+      .value("stalled", Failure::SolverStalled)
+      .value("max_steps", Failure::MaxSteps)
+      .value("zoh_failed", Failure::ZohFailed);
+
   m.def("simulate", [](const RunSpec& spec) {
     RunResult r;
     {

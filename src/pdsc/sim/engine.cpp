@@ -18,7 +18,7 @@ class Runner {
   explicit Runner(const RunSpec& s)
       : spec(s), loop(s), nv(loop.nv()), nx(loop.nx()), xd(nx), tau_log(nv), held(nv), qd(nv), vd(nv), ad(nv) {
     if (s.x0.size() != nx) throw std::invalid_argument("x0 has the wrong size for this model and controller");
-    integ = s.integrator == 1 ? make_rosenbrock4(loop, nx, s.rtol, s.atol) : make_radau5(loop, nx, s.rtol, s.atol);
+    integ = s.integrator == IntegratorKind::Rosenbrock4 ? make_rosenbrock4(loop, nx, s.rtol, s.atol) : make_radau5(loop, nx, s.rtol, s.atol);
     const Eigen::Index N = s.t_log.size();
     res.X.setConstant(N, nx, NAN);
     res.tau.setConstant(N, nv, NAN);

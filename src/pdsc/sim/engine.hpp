@@ -11,7 +11,7 @@
 
 namespace pdsc {
 
-// Why a run stopped early (the Python side words the message).
+// Why a run stopped early, bound as _native.Failure (the Python side words the message).
 enum class Failure { None = 0, NotFinite, Velocity, Error, SolverStalled, MaxSteps, ZohFailed };
 
 struct RunResult {

@@ -11,6 +11,7 @@
 #include "pdsc/model/friction.hpp"
 #include "pdsc/motion/reference.hpp"
 #include "pdsc/motion/trajectory.hpp"
+#include "pdsc/sim/integrators/integrator.hpp"  // IntegratorKind
 #include "pdsc/sim/perturbations.hpp"
 
 namespace pdsc {
@@ -29,7 +30,7 @@ struct RunSpec {
   double max_velocity = 100, max_error = 1;
   long max_steps = 2000000;
   double zoh_rate = 0;              // 0: continuous-time controller
-  int integrator = 0;                // 0: radau5, 1: rosenbrock4
+  IntegratorKind integrator = IntegratorKind::Radau5;
 };
 
 // Single evaluations at one state, for tests against the Python pieces.

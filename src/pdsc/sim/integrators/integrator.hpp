@@ -14,6 +14,9 @@
 
 namespace pdsc {
 
+// Which integrator a run takes (RunSpec::integrator), bound as _native.Integrator.
+enum class IntegratorKind { Radau5 = 0, Rosenbrock4 = 1 };
+
 // A first-order system dx/dt = f(t, x) with its Jacobian.
 class OdeSystem {
  public:
