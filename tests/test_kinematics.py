@@ -320,7 +320,7 @@ def test_end_effector_positions_match_pinocchios_python_loop(name):
 def test_kept_model_text_is_the_serialization_of_the_model_as_it_is_now():
     # Each change in place, of what the plant and the kinematics depend on, gives the
     # model's new serialization, not the kept one.
-    from pdsc.model.kinematics import model_text
+    from pdsc.model.robot import model_text
     model = arm().copy().model
     changes = [lambda m: m.inertias[1].__setattr__("mass", m.inertias[1].mass + 0.5),
                lambda m: m.armature.__setitem__(0, 0.25),

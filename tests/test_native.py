@@ -13,7 +13,8 @@ from pdsc.model.friction import NoFriction, StribeckFriction
 from pdsc.sim.perturbations import (BandLimitedNoise, Measurement, ModelError, NoiseDisturbance, Perturbation,
                                 Quantizer, SineDisturbance, StepDisturbance, TorqueLimit)
 from pdsc.motion.reference import PositionDomainReference
-from pdsc.sim.engine import ClosedLoop, SolverOptions, simulate
+from pdsc.sim.closed_loop import ClosedLoop
+from pdsc.sim.engine import SolverOptions, simulate
 from pdsc.motion.trajectory import JointTrajectory
 
 PY = SolverOptions(engine="python")

@@ -15,7 +15,8 @@ from pdsc.errors import SimulationError
 from pdsc.model.friction import NoFriction, StribeckFriction
 from pdsc.motion.reference import PositionDomainReference
 from pdsc.model.robot import load_robot
-from pdsc.sim.engine import ClosedLoop, SolverOptions, simulate
+from pdsc.sim.closed_loop import ClosedLoop
+from pdsc.sim.engine import SolverOptions, simulate
 from pdsc.experiments.case import prepare, run_case
 from pdsc.experiments.config import StudyConfig
 from pdsc.motion.trajectory import JointTrajectory

@@ -17,9 +17,26 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from pdsc.model.kinematics import model_text
+from pdsc.model.robot import model_text
 
 from pdsc.util import compiled
+
+__all__ = [
+    "mass_matrix",
+    "coriolis_matrix",
+    "gravity",
+    "inverse_dynamics",
+    "Blocks",
+    "DynamicsTerms",
+    "dynamics_terms",
+    "stacked_terms",
+    "stacked_accelerations",
+    "joint_space_dynamics",
+    "to_relative",
+    "to_time",
+    "PositionDomainModel",
+    "position_domain_model",
+]
 
 # The compiled stacks, or None (no compiled module): the loops below then do the work.
 _JointSpaceDynamics = compiled.native.JointSpaceDynamics if compiled.has("JointSpaceDynamics") else None

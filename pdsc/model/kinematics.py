@@ -28,8 +28,26 @@ import numpy as np
 import pinocchio as pin
 
 from pdsc.errors import ContourError, RobotModelError
+from pdsc.model.robot import model_text
 
 from pdsc.util.compiled import native as _native
+
+__all__ = [
+    "LWA",
+    "Placement",
+    "TASKS",
+    "Task",
+    "ee_placement",
+    "ee_positions",
+    "ee_jacobian",
+    "Planar3R",
+    "ik_planar_3r",
+    "IK_ENGINES",
+    "ik_dls",
+    "min_norm_flow",
+    "node_derivatives",
+    "native_ik_available",
+]
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _EYE3 = np.eye(3)
@@ -217,26 +235,6 @@ def ee_positions(robot, thetas):
 def _frame_positions(text, frame_id):
     # Keyed by the serialized model: a model changed in place gets a new one.
     return _native.FramePositions(text, frame_id)
-
-
-_TEXTS = {}
-
-
-def model_text(model) -> str:
-    """``model.saveToString()`` (Pinocchio's serialization, for the compiled module), kept per model.
-
-    A sweep hands the same model to the compiled module for every run, and serializing
-    it costs far more than comparing it with a copy kept beside its text, so the text
-    is kept. A model changed in place does not equal its copy and is serialized again.
-    """
-    kept = _TEXTS.get(id(model))
-    if kept is not None and kept[0] == model:
-        return kept[1]
-    text = model.saveToString()
-    if len(_TEXTS) >= 256:
-        _TEXTS.pop(next(iter(_TEXTS)))
-    _TEXTS[id(model)] = (pin.Model(model), text)
-    return text
 
 
 def ee_jacobian(robot, theta, frame=LWA):
@@ -435,7 +433,7 @@ def _task_solver(robot, task, engine):
     """The compiled task kinematics of ``robot`` set to ``task`` for the ``"native"`` engine, None for ``"python"``.
 
     One per model and thread (it holds the task it was set to), keyed by the model's
-    serialization (:func:`model_text`, as the compiled end-effector positions are): a
+    serialization (:func:`pdsc.model.robot.model_text`, as the compiled end-effector positions are): a
     model edited in place gets a new one.
     """
     if engine == "python":

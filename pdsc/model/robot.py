@@ -27,6 +27,21 @@ import pinocchio as pin
 from pdsc.errors import RobotModelError
 from pdsc.model.urdf_check import URDFChecks, check_urdf, parse_quietly
 
+__all__ = [
+    "model_text",
+    "REVOLUTE_JOINTS",
+    "BUNDLED_URDF_DIR",
+    "bundled_urdf",
+    "example_robot_data_share",
+    "example_robot_data_urdf",
+    "RobotSpec",
+    "REGISTRY",
+    "PLANAR_NAME",
+    "Robot",
+    "load_robot",
+    "planar_arm_robot",
+]
+
 #: Pinocchio joint models that are 1-DOF revolute joints.
 REVOLUTE_JOINTS = {
     "JointModelRX",
@@ -431,3 +446,23 @@ def planar_arm_robot(params, name=None, master=0, ee_frame="ee") -> Robot:
     from pdsc.model.urdf_gen import planar_arm_urdf
     name = name or f"planar_{params.n}r"
     return Robot.from_xml(planar_arm_urdf(params, name), ee_frame=ee_frame, master=master, name=name)
+
+
+_TEXTS = {}
+
+
+def model_text(model) -> str:
+    """``model.saveToString()`` (Pinocchio's serialization, from which the compiled module loads the model, src/pdsc/model/robot.hpp), kept per model.
+
+    A sweep hands the same model to the compiled module for every run, and serializing
+    it costs far more than comparing it with a copy kept beside its text, so the text
+    is kept. A model changed in place does not equal its copy and is serialized again.
+    """
+    kept = _TEXTS.get(id(model))
+    if kept is not None and kept[0] == model:
+        return kept[1]
+    text = model.saveToString()
+    if len(_TEXTS) >= 256:
+        _TEXTS.pop(next(iter(_TEXTS)))
+    _TEXTS[id(model)] = (pin.Model(model), text)
+    return text

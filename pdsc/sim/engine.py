@@ -1,8 +1,6 @@
-"""The shared closed loop: plant (Pinocchio + friction) and any controller.
+"""Simulating the closed loop (:class:`pdsc.sim.closed_loop.ClosedLoop`): :func:`simulate`.
 
-    theta_ddot = ABA(q, theta_dot, tau(t, x) - F(theta_dot))
-
-integrated in continuous time with a stiff solver (Radau by default: with the
+The loop is integrated in continuous time with a stiff solver (Radau by default: with the
 paper's gains the closed-loop eigenvalues reach 1e5..1e7 1/s) fed the analytic
 Jacobian: Pinocchio's ``computeABADerivatives`` plus the controller's and the
 friction's own partial derivatives. The solver is stepped by hand so that the
@@ -24,14 +22,24 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import pinocchio as pin
 
 from pdsc.sim import native
+from pdsc.sim.closed_loop import ClosedLoop
 from pdsc.errors import SimulationError
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_positions
 from pdsc.util import compiled
 from pdsc.util.validation import check_choice, check_number, optional, positive
+
+__all__ = [
+    "SOLVERS",
+    "ENGINES",
+    "NATIVE_INTEGRATORS",
+    "NATIVE_LOG_CHUNK",
+    "SolverOptions",
+    "SimulationResult",
+    "simulate",
+]
 
 #: The scipy solvers of the Python engine (``scipy.integrate``, imported by the engine that uses it).
 SOLVERS = ("Radau", "BDF", "LSODA")
@@ -172,80 +180,6 @@ class SimulationResult:
         ax.set_title(f"{self.controller} on {self.contour}")
         ax.legend()
         return ax
-
-
-class ClosedLoop:
-    """Plant + controller as a first-order system x = [theta, theta_dot, z]."""
-
-    def __init__(self, robot, controller, friction=StribeckFriction()):
-        self.robot = robot
-        self.controller = controller
-        self.friction = friction
-        self.model = robot.model
-        self.data = robot.model.createData()
-        self.nv = robot.nv
-        self.nz = controller.n_internal
-        self.nfev = 0
-        self.njev = 0
-
-    def split(self, x):
-        nv = self.nv
-        return x[:nv], x[nv:2 * nv], x[2 * nv:]
-
-    def acceleration(self, t, x, tau=None):
-        th, thd, z = self.split(x)
-        if tau is None:
-            tau = self.controller.torque(t, th, thd, z)
-        q = pin.integrate(self.model, self.robot.q0, th)
-        return pin.aba(self.model, self.data, q, thd, tau - self.friction.torque(thd)), tau
-
-    def rhs(self, t, x, tau=None):
-        self.nfev += 1
-        th, thd, z = self.split(x)
-        a, _ = self.acceleration(t, x, tau)
-        if self.nz:
-            return np.concatenate([thd, a, self.controller.internal_rate(t, th, thd, z)[0]])
-        return np.concatenate([thd, a])
-
-    def jacobian(self, t, x, tau=None):
-        """Analytic d(rhs)/dx; with ``tau`` given (ZOH) the controller is held, not differentiated."""
-        self.njev += 1
-        nv, nz = self.nv, self.nz
-        th, thd, z = self.split(x)
-        held = tau is not None
-        if not held:
-            tau = self.controller.torque(t, th, thd, z)
-        q = pin.integrate(self.model, self.robot.q0, th)
-        ddq_dq, ddq_dv, Minv = pin.computeABADerivatives(self.model, self.data, q, thd,
-                                                         tau - self.friction.torque(thd))
-        Minv = np.triu(Minv) + np.triu(Minv, 1).T
-        J = np.zeros((2 * nv + nz, 2 * nv + nz))
-        J[:nv, nv:2 * nv] = np.eye(nv)
-        dv = ddq_dv - Minv * self.friction.derivative(thd)[None, :]
-        if held:
-            J[nv:2 * nv, :nv] = ddq_dq
-            J[nv:2 * nv, nv:2 * nv] = dv
-        else:
-            A, D, Z = self.controller.partials(t, th, thd, z)
-            J[nv:2 * nv, :nv] = ddq_dq + Minv @ A
-            J[nv:2 * nv, nv:2 * nv] = dv + Minv @ D
-            if nz:
-                J[nv:2 * nv, 2 * nv:] = Minv @ Z
-        if nz:
-            _, zq, zv, zz = self.controller.internal_rate(t, th, thd, z)
-            J[2 * nv:, :nv], J[2 * nv:, nv:2 * nv], J[2 * nv:, 2 * nv:] = zq, zv, zz
-        return J
-
-
-def _settle_mode(controller, t, theta):
-    """Start a solver run at ``t``: fix the controller's scheduled mode, advance it past every surface
-    already crossed; the remaining g."""
-    controller.start(t)
-    g = controller.switching_surface(t, theta)
-    while g is not None and g >= 0:
-        controller.switch(t)
-        g = controller.switching_surface(t, theta)
-    return g
 
 
 def _divergence(robot, trajectory, options, t, x):
@@ -399,7 +333,7 @@ def _run_python(robot, controller, trajectory, friction, options, observers, x0,
     def check(t, x):
         return _divergence(robot, trajectory, options, t, x)
 
-    # SciPy's integrators (0.6 s to import) load only for the engine that uses them.
+    # SciPy's integrators are slow to import: they load only for the engine that uses them.
     import scipy.integrate
     from scipy.optimize import brentq
 
@@ -411,7 +345,7 @@ def _run_python(robot, controller, trajectory, friction, options, observers, x0,
         t, x = 0.0, x0
         for w_end in windows[1:]:
             while status == "ok" and t < w_end - 1e-12:
-                g_prev = _settle_mode(controller, t, x[:nv])
+                g_prev = loop.settle(t, x[:nv])
                 solver = Solver(loop.rhs, t, x, w_end, rtol=options.rtol, atol=options.atol, jac=jac)
                 switched = False
                 while solver.status == "running":
@@ -452,7 +386,7 @@ def _run_python(robot, controller, trajectory, friction, options, observers, x0,
         while t < t_end - 1e-12 and status == "ok":
             t_next = min(t + h, t_end)
             th, thd, z = loop.split(x)
-            _settle_mode(controller, t, th)
+            loop.settle(t, th)
             tau = controller.torque(t, th, thd, z)
             solver = Solver(lambda tt, xx: loop.rhs(tt, xx, tau), t, x, t_next, rtol=options.rtol, atol=options.atol,
                             jac=(lambda tt, xx: loop.jacobian(tt, xx, tau)) if options.analytic_jacobian else None)

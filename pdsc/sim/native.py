@@ -30,7 +30,7 @@ import numpy as np
 
 from pdsc.control.laws import (PositionDomainSynchronizationControl, PositionSynchronizationControl, TimeDomainPD)
 from pdsc.model.friction import NoFriction, StribeckFriction
-from pdsc.model.kinematics import model_text
+from pdsc.model.robot import model_text
 from pdsc.sim.perturbations import STREAMS, NoiseDisturbance, PerturbedController, SineDisturbance, StepDisturbance
 
 from pdsc.util.compiled import import_error as _IMPORT_ERROR

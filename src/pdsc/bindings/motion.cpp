@@ -1,5 +1,5 @@
 // Bindings of the motion stage: the quintic Hermite pieces, the desired joint motion and
-// the position-domain lookup, packed by pdsc/native.py and evaluated here.
+// the position-domain lookup, packed by pdsc/sim/native.py and evaluated here.
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/stl/vector.h>

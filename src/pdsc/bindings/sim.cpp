@@ -104,7 +104,7 @@ void bind_engine(nb::module_& m) {
       r = simulate(spec);
     }
     return result_dict(r);
-  }, "spec"_a, "Run the closed loop; the log and why it stopped (pdsc.native words the message).");
+  }, "spec"_a, "Run the closed loop; the log and why it stopped (pdsc.sim.native words the message).");
 
   nb::class_<Probe>(m, "Probe")
       .def(nb::init<const RunSpec&>(), nb::keep_alive<1, 2>())

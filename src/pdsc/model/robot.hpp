@@ -1,5 +1,5 @@
 // A Pinocchio model loaded from its serialization (the model text of
-// pdsc/model/kinematics.py, model_text) or copied from one loaded before, its data, and
+// pdsc/model/robot.py, model_text) or copied from one loaded before, its data, and
 // joint angles made a configuration as Robot.configuration makes them. For the .cpp
 // files on Pinocchio (kinematics.cpp, dynamics.cpp, sim/closed_loop.cpp); the headers
 // the bindings include do not include Pinocchio.
