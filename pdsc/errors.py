@@ -4,6 +4,16 @@ Every error names the file, joint, time or value at fault, so that a user can
 fix the input without reading the code.
 """
 
+__all__ = [
+    "PdscError",
+    "RobotModelError",
+    "ContourError",
+    "SegmentError",
+    "GainError",
+    "SimulationError",
+    "PlacementError",
+]
+
 
 class PdscError(ValueError):
     """Base class of the errors pdsc raises for bad input."""

@@ -147,9 +147,13 @@ def _documented_submodules():
     """The pdsc modules the README's layout lists."""
     text = (ROOT / "README.md").read_text()
     names = set()
-    for path in re.findall(r"^pdsc/(\S+)", text, re.M):
-        path = path.rstrip("/")
-        names.add("pdsc." + path.removesuffix(".py").replace("/", "."))
+    # One line a room: a module ("pdsc/api.py  ...") or a folder and the modules it holds
+    # ("pdsc/sim/  the closed loop: closed_loop.py engine.py ...").
+    for room, rest in re.findall(r"^pdsc/(\S*)[ \t]+(.*)$", text, re.M):
+        package = "pdsc." + room.rstrip("/").removesuffix(".py").replace("/", ".")
+        names.add(package)
+        if room.endswith("/"):
+            names.update(f"{package}.{m}" for m in re.findall(r"\b(\w+)\.py\b", rest.split(":", 1)[-1]))
     return names
 
 

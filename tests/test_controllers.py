@@ -1,7 +1,7 @@
 """The four controllers, one step at fixed states, against the laws of the spec written out here.
 
 Every expected torque is computed in the test from the spec's formulas
-(pdsc-method.md Sec. 3-4, psc-law.md) with hand-written matrices; the module is
+(the paper's Sec. 3-4 under the readings of docs/readings.md) with hand-written matrices; the module is
 used only for the inputs of the laws (the desired motion q_d(t) and the
 position-domain lookup q_sd(q_m)).
 """
@@ -20,7 +20,7 @@ from pdsc.motion.trajectory import JointTrajectory
 T3 = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.0, 1.0]])
 T2 = np.array([[1.0, -1.0], [-1.0, 1.0]])
 
-# Sec. 5.1.4 of the paper, as restated in pdsc-method.md.
+# Sec. 5.1.4 of the paper (docs/readings.md, "Paper gains").
 PAPER_GAINS = {
     "linear": dict(Kp=(9090, 8300, 6720), Kd=(9870, 7900, 7475), Ks=(9.6, 4.9, 1.2), B=(6.5, 6.7, 8.5)),
     "nonlinear": dict(Kp=(6895, 7500, 7530), Kd=(4850, 7350, 8580), Ks=(580, 765, 690), B=(13.1, 13.4, 12.9)),
@@ -38,7 +38,7 @@ def desired(traj, t):
 
 
 def slave_law(gains, ref, t, theta, theta_dot, v_min=0.05, B=None, form="max"):
-    """Eq. (12) with the divisor of psc-law.md: Kps (I+BT) e_s + Kds (I+BT) ed_s / w."""
+    """Eq. (12) with the divisor of docs/readings.md ("Master rate floor"): Kps (I+BT) e_s + Kds (I+BT) ed_s / w."""
     Kp, Kd = np.asarray(gains.Kp), np.asarray(gains.Kd)
     B = np.asarray(gains.B if B is None else B, dtype=float)
     q_sd, dq_sd, _, sigma = ref.sample(np.array([t]), np.array([theta[0]]))
@@ -376,7 +376,7 @@ def beyond_range_states(traj, ref, rng):
 
 
 def held_slave_law(gains, ref, t, theta, theta_dot, B, v_min=0.05, segment=None):
-    """Eq. (12) with the lookup of psc-law.md written out: beyond the range, the slave reference is
+    """Eq. (12) with the lookup of docs/readings.md ("Lookup saturation") written out: beyond the range, the slave reference is
     q_sd(sat(q_m)) and its desired velocity q_sd'(sat(q_m)) sat'(q_m) qd_m, sat a tanh band of width margin;
     on the scheduled segment at t, or on ``segment``."""
     seg = ref.segments[ref.segment_at(t) if segment is None else segment]

@@ -201,7 +201,7 @@ def test_master_that_does_not_move_is_an_error_naming_the_interval():
 
 # ---------------------------------------------------------------- saturation beyond the range
 def held_lookup(s, w, q):
-    """psc-law.md's lookup written out: r(q) = q_sd(sat(q)), sat = bound + w tanh((q - bound) / w) beyond the
+    """The lookup of docs/readings.md ("Lookup saturation") written out: r(q) = q_sd(sat(q)), sat = bound + w tanh((q - bound) / w) beyond the
     range, and r', r'' by the chain rule (the piece's own derivatives times sat', sat'')."""
     bound = s.q_max if q > s.q_max else s.q_min if q < s.q_min else None
     if bound is None:

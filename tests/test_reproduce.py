@@ -175,7 +175,7 @@ def test_unknown_reading_is_an_error_naming_the_choices(tmp_path):
 
 
 def test_skipped_contours_are_recorded_with_their_reason(monkeypatch):
-    from pdsc.paper.claims import reproduce as rp
+    from pdsc.paper import reproduce as rp
     from pdsc.errors import PdscError
     from pdsc.experiments.study import StudyResults
     monkeypatch.setattr(rp, "run_study", lambda config, step, stability, executor: StudyResults(

@@ -19,6 +19,8 @@ import pdsc
 
 from pdsc.errors import PdscError
 
+__all__ = ["build_parser", "main", "entry_point"]
+
 
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are two lines: the error, and where the help is.

@@ -22,6 +22,21 @@ from pathlib import Path
 from pdsc.util import validation
 from pdsc.errors import PdscError
 
+__all__ = [
+    "master_joint",
+    "positive_float",
+    "nonnegative_float",
+    "finite_float",
+    "fraction",
+    "positive_int",
+    "nonnegative_int",
+    "float_in",
+    "int_in",
+    "creatable_dir",
+    "writable_file",
+    "existing_file",
+]
+
 
 def master_joint(text):
     """``--master``: an integer is an index into the joint velocities, anything else a joint name."""

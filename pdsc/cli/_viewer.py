@@ -5,6 +5,8 @@ from __future__ import annotations
 from pdsc.plotting import MAGNIFICATION
 from pdsc.cli._args import positive_float, writable_file
 
+__all__ = ["add_viewer_arguments", "new_scene", "viewer", "close_viewer"]
+
 
 def add_viewer_arguments(p):
     p.add_argument("--meshcat", action="store_true",

@@ -14,6 +14,8 @@ from pdsc.model.properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, ch
 from pdsc.model.robot import REGISTRY, load_robot
 from pdsc.cli._args import master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
 
+__all__ = ["register", "run"]
+
 
 def register(subparsers):
     parser = subparsers.add_parser(

@@ -23,6 +23,8 @@ from pdsc.motion.trajectory import IKOptions, JointTrajectory
 from pdsc.util.validation import make_dir
 from pdsc.cli._args import creatable_dir, positive_float
 
+__all__ = ["register", "check_contour", "run"]
+
 
 def _K_value(text):
     if text == "auto":

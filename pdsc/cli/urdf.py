@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pdsc.cli._args import int_in, writable_file
 
+__all__ = ["register", "run"]
+
 
 def register(subparsers):
     parser = subparsers.add_parser("urdf", help="generate URDFs", description="Generate URDFs.")

@@ -52,6 +52,21 @@ from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_placement
 from pdsc.model.robot import load_robot
 
+__all__ = [
+    "GAIN_NAMES",
+    "SYNC_GAIN",
+    "KS_RATIO",
+    "GainRule",
+    "GainDerivation",
+    "joint_inertias",
+    "CREEP_SPEEDS",
+    "joint_disturbances",
+    "derive_gains",
+    "rule_gains",
+    "override_gains",
+    "is_paper_arm",
+]
+
 GAIN_NAMES = ("Kp", "Kd", "Ks", "B")
 
 

@@ -21,6 +21,22 @@ import numpy as np
 
 from pdsc.errors import GainError
 
+__all__ = [
+    "synchronization_matrix",
+    "Gains",
+    "GAIN_PRESETS",
+    "gain_preset",
+    "Controller",
+    "TimeDomainPD",
+    "PSC_COUPLINGS",
+    "PositionSynchronizationControl",
+    "MasterRateFloor",
+    "PositionDomainSynchronizationControl",
+    "position_domain_pd",
+    "CONTROLLERS",
+    "make_controller",
+]
+
 
 def synchronization_matrix(n: int) -> np.ndarray:
     """The n x n cyclic synchronization matrix T of Eq. (9).

@@ -40,6 +40,8 @@ import numpy as np
 from pdsc.model.dynamics import mass_matrix
 from pdsc.errors import PdscError
 
+__all__ = ["COUPLED", "RATE_DIVIDED", "effective_inertias", "ZohLimits"]
+
 #: Controllers whose gains (I + B T) multiplies, by joint set ("all" or "slaves").
 COUPLED = {"PSC": "all", "PDSC": "slaves"}
 #: Controllers whose slaves' derivative gain is divided by the master's rate (floor v_min).

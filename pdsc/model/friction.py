@@ -29,6 +29,8 @@ import numpy as np
 
 from pdsc.errors import PdscError
 
+__all__ = ["StribeckFriction", "NoFriction"]
+
 
 @dataclass(frozen=True)
 class StribeckFriction:

@@ -23,6 +23,17 @@ import pinocchio as pin
 
 from pdsc.model import dynamics
 
+__all__ = [
+    "DMDT_METHODS",
+    "DEFAULT_FD_STEP",
+    "DEFAULT_TOL",
+    "mass_matrix_derivative",
+    "rnea_mass_matrix",
+    "PropertyResult",
+    "PropertyReport",
+    "check_properties",
+]
+
 #: dM/dt methods of :func:`mass_matrix_derivative`.
 DMDT_METHODS = ("rnea", "central")
 

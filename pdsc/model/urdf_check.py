@@ -47,6 +47,16 @@ import numpy as np
 
 from pdsc.errors import RobotModelError
 
+__all__ = [
+    "URDFChecks",
+    "NUMERIC_ATTRIBUTES",
+    "REQUIRED",
+    "POSITIVE_SIZES",
+    "check_urdf",
+    "capture_stderr",
+    "parse_quietly",
+]
+
 
 @dataclass(frozen=True)
 class URDFChecks:

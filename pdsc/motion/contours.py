@@ -22,6 +22,23 @@ import numpy as np
 
 from pdsc.errors import ContourError
 
+__all__ = [
+    "quintic",
+    "PathSample",
+    "Segment",
+    "LineSegment",
+    "TrochoidSegment",
+    "FunctionSegment",
+    "Contour",
+    "PHI_LINEAR",
+    "zigzag",
+    "diamond",
+    "circle",
+    "epitrochoid",
+    "PAPER_CONTOURS",
+    "paper_contour",
+]
+
 
 def quintic(tau):
     """Quintic timing law, Eq. (41): r = 10 tau^3 - 15 tau^4 + 6 tau^5.

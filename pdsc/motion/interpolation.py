@@ -14,6 +14,8 @@ import bisect
 
 import numpy as np
 
+__all__ = ["QuinticHermite"]
+
 
 class QuinticHermite:
     """C2 piecewise quintic through nodes with given first and second derivatives.

@@ -72,6 +72,8 @@ from pdsc.errors import SegmentError
 from pdsc.motion.interpolation import QuinticHermite
 from pdsc.util.validation import check_number
 
+__all__ = ["MasterSegment", "PositionDomainReference"]
+
 
 @dataclass(frozen=True)
 class MasterSegment:

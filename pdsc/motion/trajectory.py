@@ -27,6 +27,8 @@ from pdsc.model.kinematics import IK_ENGINES, Planar3R, Task, ik_dls, ik_planar_
 from pdsc.util.linalg import lstsq
 from pdsc.util.validation import check_number
 
+__all__ = ["IKOptions", "JointTrajectory", "flow_rates"]
+
 
 @dataclass(frozen=True)
 class IKOptions:

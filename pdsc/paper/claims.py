@@ -27,6 +27,19 @@ from importlib import resources
 
 import numpy as np
 
+__all__ = [
+    "TIME_DOMAIN",
+    "POSITION_DOMAIN",
+    "CONTROLLERS",
+    "data_file",
+    "contour_error_table",
+    "claims_text",
+    "Claim",
+    "CLAIMS",
+    "ClaimCheck",
+    "check_claims",
+]
+
 TIME_DOMAIN = ("TDC-PD", "PSC")
 POSITION_DOMAIN = ("PDC-PD", "PDSC")
 CONTROLLERS = TIME_DOMAIN + POSITION_DOMAIN

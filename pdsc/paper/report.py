@@ -23,6 +23,16 @@ import numpy as np
 from pdsc.paper.claims import CLAIMS, CONTROLLERS, check_claims
 from pdsc.plotting import COLORS, _figure
 
+__all__ = [
+    "CONTOURS",
+    "bar_figure",
+    "sensitivity_figure",
+    "report_blocks",
+    "to_markdown",
+    "to_html",
+    "write_report",
+]
+
 CONTOURS = ("zigzag", "diamond", "circle", "epitrochoid")
 
 
@@ -92,7 +102,7 @@ def sensitivity_figure(sensitivity):
 # ------------------------------------------------------------------ content
 def _comparison_blocks(comparison):
     blocks = [("h", 2, "The paper's tables and ours"),
-              ("p", "Contour error in mm, mean and SD over the run, defaults of pdsc (README, \"Readings taken\"); "
+              ("p", "Contour error in mm, mean and SD over the run, defaults of pdsc (docs/readings.md); "
                     "ratio = our mean / the paper's. The paper's values are Tables 4, 5, 7 and 8 as shipped in "
                     "pdsc/paper/data/paper_contour_error.csv.")]
     for contour in CONTOURS:

@@ -23,6 +23,8 @@ import numpy as np
 from pdsc.control.laws import synchronization_matrix
 from pdsc.model.kinematics import ee_positions
 
+__all__ = ["QUANTITIES", "ErrorSeries", "RunMetrics", "master_sample_times", "compute_metrics"]
+
 QUANTITIES = ("contour_error", "tracking_error", "sync_error", "slave_error")
 
 

@@ -35,6 +35,23 @@ from pdsc.control.laws import Controller
 from pdsc.errors import PdscError
 from pdsc.model.friction import NoFriction
 
+__all__ = [
+    "STREAMS",
+    "BandLimitedNoise",
+    "NoiseSignal",
+    "Quantizer",
+    "VELOCITY_ESTIMATES",
+    "Measurement",
+    "SATURATIONS",
+    "TorqueLimit",
+    "StepDisturbance",
+    "SineDisturbance",
+    "NoiseDisturbance",
+    "PerturbedController",
+    "ModelError",
+    "Perturbation",
+]
+
 #: Spawn keys separating the independent random streams drawn from one seed.
 STREAMS = {"measurement": 1, "disturbance": 2}
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 __all__ = ["native", "import_error", "has"]
 
 try:
-    from pdsc import _native as native
+    import pdsc._native as native
     import_error = None
 except ImportError as exc:  # pragma: no cover - a broken install
     native = None

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["lstsq"]
+
 
 def _did_not_converge(err, flag):
     raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")

@@ -16,6 +16,17 @@ from pathlib import Path
 
 from pdsc.errors import PdscError
 
+__all__ = [
+    "check_number",
+    "positive",
+    "nonnegative",
+    "optional",
+    "check_choice",
+    "creatable_dir",
+    "make_dir",
+    "writable_file",
+]
+
 
 def _range_text(low, high, low_open, high_open) -> str:
     parts = []

@@ -18,6 +18,8 @@ import numpy as np
 
 from pdsc.errors import PdscError
 
+__all__ = ["WORLD_UP", "CameraView", "CameraFrame"]
+
 #: The world's z axis, which Meshcat keeps pointing up on the screen.
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 

@@ -13,6 +13,8 @@ import numpy as np
 
 from pdsc.errors import PdscError
 
+__all__ = ["parse_color", "color_hex", "color_rgb", "tube_mesh", "nearest_on_polyline", "magnify"]
+
 _HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
 
 

@@ -13,6 +13,8 @@ import io
 import meshcat.geometry as mg
 import numpy as np
 
+__all__ = ["REFERENCE_HEIGHT_PX", "ROW_PX", "WIDTH_PX", "legend_png", "legend_object"]
+
 #: Picture height (pixels) the legend is sized for: a row of the legend is ROW_PX of them.
 REFERENCE_HEIGHT_PX = 600
 ROW_PX = 22

@@ -44,6 +44,8 @@ from pdsc.viz.camera import CameraFrame, CameraView
 from pdsc.viz.geometry import color_hex, color_rgb, magnify, parse_color, tube_mesh
 from pdsc.viz.server import MeshcatServer, MeshcatServerError
 
+__all__ = ["DEFAULT_PALETTE", "ROOT", "SceneStyle", "RunTrace", "MeshcatScene"]
+
 #: Trace colours, chosen apart from the bundled arm's blue, orange and green links
 #: and from the dark desired contour.
 DEFAULT_PALETTE = ("#d62728", "#9467bd", "#17becf", "#e377c2", "#8c564b", "#bcbd22")

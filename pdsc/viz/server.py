@@ -27,6 +27,8 @@ from pathlib import Path
 
 from pdsc.errors import PdscError
 
+__all__ = ["MeshcatServerError", "MeshcatServer", "network_exposure"]
+
 #: Runs meshcat's own ZMQ/websocket bridge. Its ``main()`` cannot fix the web port,
 #: hence the direct use of ``ZMQWebSocketBridge``; the periodic check makes the
 #: server exit when the process that started it is gone (killed with SIGKILL, say),

@@ -17,6 +17,8 @@ import numpy as np
 from pdsc.errors import PdscError
 from pdsc.viz.scene import MeshcatScene
 
+__all__ = ["LiveDrawing", "MeshcatTrace"]
+
 
 @dataclass(frozen=True)
 class LiveDrawing:

@@ -8,6 +8,8 @@ import numpy as np
 
 from pdsc.errors import PdscError
 
+__all__ = ["READINGS", "CONDITIONS", "SHARP", "SYMMETRIC_PART_NOTE"]
+
 READINGS = ("derived", "printed")
 CONDITIONS = ("C1", "C2", "C3", "C4", "C5")
 SHARP = "sharp"

@@ -11,6 +11,8 @@ from pdsc.control.stability._common import (CONDITIONS, SHARP, SYMMETRIC_PART_NO
                       _json_text, _readonly, _skw, _sym)
 from pdsc.control.stability.gains import TheoremGains
 
+__all__ = ["Condition", "StabilityReport", "theorem_margins", "k_dependent_objective"]
+
 
 # ------------------------------------------------------------------ the five conditions
 def _cross_matrix(gains, qd_m, qdd_m, M_ss, C_ss, reading):

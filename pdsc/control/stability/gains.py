@@ -9,6 +9,8 @@ import numpy as np
 from pdsc.control.laws import synchronization_matrix
 from pdsc.errors import GainError
 
+__all__ = ["TheoremGains"]
+
 
 def _slave_matrix(value, n, name) -> np.ndarray:
     """A slave gain as an (n, n) matrix, from a scalar, a diagonal (n,) or a matrix."""

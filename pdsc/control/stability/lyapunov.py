@@ -10,6 +10,15 @@ from pdsc.control.stability._common import _sym
 from pdsc.control.stability.conditions import _cross_matrix
 from pdsc.control.stability.gains import TheoremGains
 
+__all__ = [
+    "lyapunov",
+    "lyapunov_derivative",
+    "lyapunov_derivative_bound",
+    "ultimate_bounds",
+    "disturbance_from_model",
+    "disturbance_from_errors",
+]
+
 
 # ------------------------------------------------------------------ Lyapunov function, Eq. (28)
 def lyapunov(e_s, de_s, qd_m, M_ss, gains: TheoremGains) -> np.ndarray:

@@ -16,6 +16,8 @@ from pdsc.control.stability.lyapunov import (disturbance_from_errors, disturbanc
                        lyapunov_derivative_bound, ultimate_bounds)
 from pdsc.control.stability.samples import TheoremSamples
 
+__all__ = ["RHO_SOURCES", "RunStability", "analyse_run", "conditions_along", "analyse_simulation"]
+
 
 # ------------------------------------------------------------------ along a run
 RHO_SOURCES = ("model", "errors")

@@ -12,6 +12,8 @@ from pdsc.control.stability._common import _readonly
 from pdsc.control.stability.conditions import StabilityReport, k_dependent_objective, theorem_margins
 from pdsc.control.stability.gains import TheoremGains
 
+__all__ = ["TheoremSamples", "check_stability", "KSuggestion", "K_DEPENDENT", "suggest_K"]
+
 
 # ------------------------------------------------------------------ along a trajectory
 @dataclass(frozen=True)

@@ -16,6 +16,8 @@ from pathlib import Path
 from pdsc.control.laws import CONTROLLERS, Gains
 from pdsc.errors import GainError, PdscError
 
+__all__ = ["TUNED_FORMAT", "TunedGains", "comparison_table"]
+
 TUNED_FORMAT = "pdsc-tuned-gains"
 
 

@@ -17,6 +17,8 @@ import numpy as np
 from pdsc.control.laws import Gains
 from pdsc.errors import PdscError
 
+__all__ = ["SAMPLED_BOXES", "STABILITY_CONTROLLERS", "SearchSpace", "gains_from_params", "params_from_gains"]
+
 SAMPLED_BOXES = ("zoh", "start")
 STABILITY_CONTROLLERS = ("PDC-PD", "PDSC")
 

@@ -32,10 +32,9 @@ def _connect(scheduler):
         raise PdscError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
 
 
-#: Dask settings of :func:`local_cluster`: without the dashboard's statistical
-#: profiler, work stealing (the scheduler hands out chunks as workers free up) and
-#: sub-second monitors, an idle cluster of 2 workers took 12 % of a core instead of 20 %,
-#: taken from the runs on a 2-core machine.
+#: Dask settings of :func:`local_cluster`: no statistical profiler for the dashboard, no
+#: work stealing (the scheduler hands out chunks as workers free up) and no sub-second
+#: monitors, so that an idle cluster takes as little as it can of the cores the runs need.
 LEAN_CLUSTER = {"distributed.worker.profile.enabled": False, "distributed.scheduler.work-stealing": False,
                 "distributed.admin.system-monitor.interval": "2s",
                 "distributed.worker.memory.monitor-interval": "1s",

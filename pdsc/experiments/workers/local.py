@@ -33,7 +33,22 @@ from concurrent.futures.process import BrokenProcessPool
 from pdsc.errors import PdscError
 from pdsc.experiments.workers.pool import START_METHOD, one_blas_thread, one_blas_thread_when_spawned, start_workers
 
-#: Largest number of runs per task (a 1 s run takes about 10 ms on the native engine).
+__all__ = [
+    "MAX_CHUNK",
+    "CHUNKS_PER_THREAD",
+    "MAX_DEATHS",
+    "MAX_EMPTY_BREAKS",
+    "NOT_STARTED",
+    "STARTED",
+    "DONE",
+    "chunks",
+    "lost",
+    "stop_pool",
+    "run_local",
+]
+
+#: Largest number of runs per task: short runs on the native engine are sent out many at a
+#: time, so that handing them out costs little beside running them.
 MAX_CHUNK = 16
 #: Tasks per worker that the default chunk size leaves at least (for balance at the end).
 CHUNKS_PER_THREAD = 8

@@ -8,6 +8,8 @@ import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
+__all__ = ["worker_pool", "START_METHOD", "one_blas_thread_when_spawned", "one_blas_thread", "start_workers"]
+
 
 def worker_pool(jobs: int, start_method: str | None = None) -> ProcessPoolExecutor:
     """``jobs`` worker processes for :func:`pdsc.experiments.study.run_study` (close it with ``shutdown()`` or ``with``).
@@ -18,7 +20,7 @@ def worker_pool(jobs: int, start_method: str | None = None) -> ProcessPoolExecut
     context = multiprocessing.get_context(start_method or START_METHOD)
     if context.get_start_method() == "fork":
         # What every worker would import on its first runs (SciPy's KD-tree for the distance to
-        # a trochoid, 0.34 s, and the stability section), imported once, here, instead.
+        # a trochoid, and the stability section), imported once, here, instead.
         import scipy.spatial  # noqa: F401
 
         from pdsc.control import stability  # noqa: F401
@@ -26,10 +28,10 @@ def worker_pool(jobs: int, start_method: str | None = None) -> ProcessPoolExecut
 
 
 #: How :func:`worker_pool` starts its workers. Forked on Linux: a forked worker starts
-#: with what this process has imported (NumPy, Pinocchio, pdsc: about 0.5 s of CPU that a
-#: spawned one spends again). Forked workers once ran 3-5x slower here: they inherited
-#: the parent's BLAS thread pool; _worker_init now pins it to one thread. Spawned
-#: elsewhere (fork is unsafe on macOS).
+#: with what this process has imported (NumPy, Pinocchio, pdsc), which a spawned one
+#: imports again. A forked worker inherits the parent's BLAS thread pool, which would
+#: oversubscribe the cores; _worker_init pins it to one thread. Spawned elsewhere (fork
+#: is unsafe on macOS).
 START_METHOD = "fork" if sys.platform == "linux" else "spawn"
 
 
