@@ -117,37 +117,18 @@ Modules
 - :mod:`pdsc.control.stability.run`: :func:`analyse_run`, :func:`analyse_simulation`, :func:`conditions_along`.
 """
 
+# The modules first (the package's attribute ``lyapunov`` becomes the function below).
+from pdsc.control.stability import conditions as _conditions
+from pdsc.control.stability import gains as _gains
+from pdsc.control.stability import lyapunov as _lyapunov
+from pdsc.control.stability import run as _run
+from pdsc.control.stability import samples as _samples
 from pdsc.control.stability._common import CONDITIONS, READINGS, SHARP, SYMMETRIC_PART_NOTE
-from pdsc.control.stability.conditions import Condition, StabilityReport, theorem_margins
-from pdsc.control.stability.gains import TheoremGains
-from pdsc.control.stability.lyapunov import (disturbance_from_errors, disturbance_from_model, lyapunov, lyapunov_derivative,
-                       lyapunov_derivative_bound, ultimate_bounds)
-from pdsc.control.stability.run import RHO_SOURCES, RunStability, analyse_run, analyse_simulation, conditions_along
-from pdsc.control.stability.samples import K_DEPENDENT, KSuggestion, TheoremSamples, check_stability, suggest_K
+from pdsc.control.stability.conditions import *  # noqa: F403
+from pdsc.control.stability.gains import *  # noqa: F403
+from pdsc.control.stability.lyapunov import *  # noqa: F403
+from pdsc.control.stability.run import *  # noqa: F403
+from pdsc.control.stability.samples import *  # noqa: F403
 
-__all__ = [
-    "READINGS",
-    "CONDITIONS",
-    "SHARP",
-    "SYMMETRIC_PART_NOTE",
-    "TheoremGains",
-    "Condition",
-    "StabilityReport",
-    "theorem_margins",
-    "TheoremSamples",
-    "check_stability",
-    "KSuggestion",
-    "K_DEPENDENT",
-    "suggest_K",
-    "lyapunov",
-    "lyapunov_derivative",
-    "lyapunov_derivative_bound",
-    "ultimate_bounds",
-    "disturbance_from_model",
-    "disturbance_from_errors",
-    "RHO_SOURCES",
-    "RunStability",
-    "analyse_run",
-    "conditions_along",
-    "analyse_simulation",
-]
+__all__ = ["READINGS", "CONDITIONS", "SHARP", "SYMMETRIC_PART_NOTE",
+           *_gains.__all__, *_conditions.__all__, *_samples.__all__, *_lyapunov.__all__, *_run.__all__]
