@@ -101,7 +101,7 @@ def worktree(rev):
         path = os.path.join(parent, "tree")
         subprocess.run(["git", "-C", HERE, "worktree", "add", "--detach", "--quiet", path, rev], check=True)
         try:
-            if os.path.isdir(os.path.join(path, "src", "native")):
+            if os.path.isdir(os.path.join(path, "src")):
                 if subprocess.run(["git", "-C", ROOT, "diff", "--quiet", rev, "--", *NATIVE_SOURCES]).returncode:
                     sys.exit(f"bench_main_job: the C++ sources of {rev} ({', '.join(NATIVE_SOURCES)}) differ from "
                              "this checkout's, so it has no compiled module to run on; choose a commit with the "

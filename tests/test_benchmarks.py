@@ -77,7 +77,7 @@ def test_a_baseline_with_this_checkouts_cpp_runs_on_its_compiled_module_byte_com
     with bench_main_job.worktree("HEAD") as tree:
         tree = Path(tree)
         assert [p.name for p in (tree / "pdsc").glob("_native*.so")], "the compiled module was not lent (do src/ or CMakeLists.txt differ from HEAD here?)"
-        assert list((tree / "pdsc" / "__pycache__").glob("study.*.pyc")), "the tree was not byte-compiled"
+        assert list((tree / "pdsc" / "experiments" / "__pycache__").glob("study.*.pyc")), "the tree was not byte-compiled"
         cmd = bench_main_job.study_command("planar_3r", 1, str(tmp_path / "out"), ["--contour", "zigzag", "--controller",
                                            "TDC-PD", "--no-figures", "--t-end", "0.05"], tree=str(tree))
         assert "--quiet" in cmd

@@ -290,7 +290,7 @@ def test_position_domain_model_equals_slave_rows_of_rnea(name, master):
 
 @pytest.mark.parametrize("arm", [None, "ur5", "panda", "planar_10r"])
 def test_stacked_terms_are_pinocchios_per_state_calls(arm):
-    """The compiled stacks (src/native/dynamics.cpp) equal Pinocchio's Python calls bit for bit."""
+    """The compiled stacks (src/pdsc/model/dynamics.cpp) equal Pinocchio's Python calls bit for bit."""
     from pdsc.model.dynamics import stacked_accelerations, stacked_terms
     assert dynamics._JointSpaceDynamics is not None, "pdsc._native without JointSpaceDynamics: run scripts/install"
     robot = load_robot(arm, None, 0)

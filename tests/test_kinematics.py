@@ -302,7 +302,7 @@ def test_bad_kinematics_input_is_named():
 # ------------------------------------------------------------------ end-effector positions along a run
 @pytest.mark.parametrize("name", ["planar_3r", "ur5", "panda", "double_pendulum_continuous"])
 def test_end_effector_positions_match_pinocchios_python_loop(name):
-    # The compiled batch (src/native/kinematics.cpp) against Pinocchio's own Python
+    # The compiled batch (src/pdsc/model/kinematics.cpp) against Pinocchio's own Python
     # bindings, sample by sample, over angles beyond +-pi (continuous joints: nq = 2 each).
     robot = arm(name).copy()
     thetas = np.random.default_rng(3).uniform(-4.0, 4.0, (200, robot.nv))

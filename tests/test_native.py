@@ -32,7 +32,7 @@ def test_the_extension_loads():
     assert native.available()
 
 
-#: The algorithms the extension calls, each as Pinocchio's library compiles it (src/native/model.hpp,
+#: The algorithms the extension calls, each as Pinocchio's library compiles it (src/pdsc/model/robot.hpp,
 #: ConstRef). A call with other argument types compiles the algorithm into the extension instead
 #: (minutes of build per file) and no longer imports it.
 LIBRARY_ALGORITHMS = ("aba", "crba", "integrate", "neutral", "forwardKinematics", "computeFrameJacobian",
