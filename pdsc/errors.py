@@ -12,6 +12,8 @@ __all__ = [
     "GainError",
     "SimulationError",
     "PlacementError",
+    "OutputError",
+    "FolderBusyError",
 ]
 
 
@@ -33,6 +35,16 @@ class SegmentError(PdscError):
 
 class GainError(PdscError):
     """Controller gains that are not positive (definite) or have the wrong size."""
+
+
+class OutputError(PdscError):
+    """A file pdsc could not write whole; the message names the file and the cause
+    (``no space left on device writing out/metadata.json``)."""
+
+
+class FolderBusyError(PdscError):
+    """An output folder another process is writing (its lock is held); the message names
+    the folder and the holder's PID."""
 
 
 class SimulationError(RuntimeError):

@@ -34,6 +34,8 @@ __all__ = [
     "study_figure",
     "contour_figures",
     "figure_jobs",
+    "figure_name",
+    "figure_names",
     "draw_figure",
     "stability_figure",
     "stability_axes",
@@ -131,17 +133,20 @@ class PngWriter:
 
     A fifth of a study figure's cost is its PNG encoding, which runs with Python's
     lock released: with a thread of its own it overlaps the drawing of the next
-    figure (or a worker's run) on another core. ``save`` draws ``fig`` at
+    figure (or a worker's run) on another core. ``opener``: ``opener(path, "wb")`` gives the
+    file (a context manager) each PNG is written into, e.g. one that writes it whole or
+    not at all; default: the path, as matplotlib opens it. ``save`` draws ``fig`` at
     :data:`DPI` now and copies its pixels (the figure may be drawn into again at
     once); the file is byte for byte what :func:`save_png` writes. ``close()``
     (or leaving a ``with`` block) waits for every file and raises the first error
     of any write.
     """
 
-    def __init__(self):
+    def __init__(self, opener=None):
         from concurrent.futures import ThreadPoolExecutor
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdsc-png")
         self._pending = []
+        self._opener = opener
 
     def save(self, fig, path):
         import matplotlib.image
@@ -150,7 +155,8 @@ class PngWriter:
         if not isinstance(fig.canvas, FigureCanvasAgg):
             # Not drawn by Agg (a new bare figure, or one shown by another backend): savefig
             # lends it an Agg canvas for the save, as it should.
-            return save_png(fig, path)
+            self._write(path, lambda target: save_png(fig, target))
+            return Path(path) if isinstance(path, (str, Path)) else path
         dpi = fig.dpi
         fig.set_dpi(DPI)
         try:
@@ -158,9 +164,18 @@ class PngWriter:
             rgba = np.array(fig.canvas.buffer_rgba())
         finally:
             fig.set_dpi(dpi)
-        self._pending.append(self._pool.submit(matplotlib.image.imsave, path, rgba, format="png", origin="upper",
-                                               dpi=DPI, pil_kwargs=dict(PNG_OPTIONS)))
+        self._pending.append(self._pool.submit(
+            self._write, path, lambda target: matplotlib.image.imsave(target, rgba, format="png", origin="upper",
+                                                                      dpi=DPI, pil_kwargs=dict(PNG_OPTIONS))))
         return Path(path) if isinstance(path, (str, Path)) else path
+
+    def _write(self, path, encode):
+        # ``opener(path, "wb")``: a context manager giving the file to encode into (e.g.
+        # pdsc.util.files.atomic_write); without one, or for a file object, the path itself.
+        if self._opener is None or not isinstance(path, (str, Path)):
+            return encode(path)
+        with self._opener(path, "wb") as fh:
+            encode(fh)
 
     def close(self):
         pending, self._pending = self._pending, []
@@ -308,11 +323,27 @@ def study_figure(cases, kind, out_dir, writer=None):
     name = cases[0].contour
     if kind == "path":
         fig = CACHE.figure("path", _path_axes)
-        return save_png(path_figure(cases, cases[0].geometry, ax=fig.axes[0]), out / f"{name}_path.png", writer)
+        return save_png(path_figure(cases, cases[0].geometry, ax=fig.axes[0]), out / figure_name(name, kind), writer)
     quantity, title = _ERROR_FIGURES[kind]
     rows = len(_error_joints(cases, quantity))
     fig = CACHE.figure(("errors", rows), lambda: _error_axes(rows))
-    return save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / f"{name}_{kind}.png", writer)
+    return save_png(error_figure(cases, quantity, f"{name}: {title}", fig), out / figure_name(name, kind), writer)
+
+
+def figure_name(contour, kind) -> str:
+    """The file name of a figure of :func:`figure_jobs` (``kind``) of the contour ``contour``."""
+    return f"{contour}_PDSC_stability.png" if kind == "stability" else f"{contour}_{kind}.png"
+
+
+def figure_names(results) -> list:
+    """The file names of the figures a study's runs ``results`` draw (:func:`contour_figures`
+    of each contour), in that order."""
+    names = []
+    for contour in dict.fromkeys(c.contour for c in results):
+        cases = [c for c in results if c.contour == contour and c.metrics is not None]
+        if cases:
+            names.extend(figure_name(contour, kind) for _, kind in figure_jobs(cases))
+    return names
 
 
 def contour_figures(cases, figures_dir, writer=None) -> list:
@@ -343,7 +374,7 @@ def stability_figure(case, figures_dir, writer=None):
     found = case.stability
     fig = found["run"].plot(title=f"{case.contour}, PDSC: Lyapunov function and Eq. (39) bounds, "
                                   f"K = {found['K']:.4g} I", fig=CACHE.figure("stability", lambda: stability_axes(False)))
-    path = Path(figures_dir) / f"{case.contour}_PDSC_stability.png"
+    path = Path(figures_dir) / figure_name(case.contour, "stability")
     path.parent.mkdir(parents=True, exist_ok=True)
     return save_png(fig, path, writer)
 

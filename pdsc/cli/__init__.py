@@ -56,7 +56,9 @@ def main(argv=None) -> int:
 
     Options are checked by their argparse types (:mod:`pdsc.cli._args`) before the
     command starts; errors the command finds later are :class:`~pdsc.errors.PdscError`
-    (and file-system errors, :class:`OSError`), printed without a traceback.
+    (and file-system errors, :class:`OSError`), printed without a traceback. A closed
+    standard output (``| head``) ends a command with status 0 once its outputs are
+    written (a command that writes files sets ``args.outputs_written`` when they are), else 2.
     """
     try:
         args = build_parser().parse_args(argv)
@@ -69,9 +71,15 @@ def main(argv=None) -> int:
         print(f"pdsc {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:
-        # Output piped into e.g. `head`, which stopped reading: not an error of ours.
-        sys.stderr.close()
-        return 0
+        # Output piped into e.g. `head`, which stopped reading: not an error of ours once
+        # every output is written (a command that writes files says so in
+        # args.outputs_written), else the command stopped short of them.
+        _silence_stdout()
+        if getattr(args, "outputs_written", True):
+            return 0
+        print(f"pdsc {args.command}: error: standard output was closed before every output was written "
+              "(the command stopped; run it again without closing its output, e.g. > FILE)", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"pdsc {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -81,6 +89,17 @@ def main(argv=None) -> int:
         return 2
     finally:
         warnings.formatwarning = formatwarning
+
+
+def _silence_stdout():
+    # What is left in stdout's buffer would raise again when Python flushes it at exit.
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pdsc.plotting import MAGNIFICATION
 from pdsc.cli._args import positive_float, writable_file
 
-__all__ = ["add_viewer_arguments", "new_scene", "viewer", "close_viewer"]
+__all__ = ["add_viewer_arguments", "new_scene", "viewer", "export_viewer", "close_viewer"]
 
 
 def add_viewer_arguments(p):
@@ -37,13 +37,20 @@ def viewer(args):
     return study_observers(new_scene(args), live=LiveDrawing(realtime=args.realtime))
 
 
-def close_viewer(args, scene):
-    """Export and/or serve (until Ctrl-C) a scene made by :func:`viewer`, then stop its server."""
-    if scene is None:
-        return
-    if args.html:
+def export_viewer(args, scene):
+    """Write the static HTML of a scene made by :func:`viewer` (with ``--html``), whole or not at all."""
+    if scene is not None and args.html:
         scene.save_html(args.html)
         print(f"static scene written to {args.html}", flush=True)
+
+
+def close_viewer(args, scene, export=True):
+    """Export (``export``: :func:`export_viewer`) and/or serve (until Ctrl-C) a scene made by
+    :func:`viewer`, then stop its server."""
+    if scene is None:
+        return
+    if export:
+        export_viewer(args, scene)
     if args.meshcat:
         from pdsc.viz import serve_until_interrupt
         serve_until_interrupt(scene)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import json
 
 from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.control.laws import CONTROLLERS
+from pdsc.util.files import write_json
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.model.robot import REGISTRY
 from pdsc.experiments.config import StudyConfig
@@ -46,5 +46,5 @@ def run(args):
     if args.json:
         frame = table.to_frame()
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(frame.to_dict(orient="records"), indent=1, default=str))
+        write_json(args.json, frame.to_dict(orient="records"), indent=1, default=str)
     return 1 if any(r.diverged for r in table.rows) else 0

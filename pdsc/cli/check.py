@@ -7,9 +7,9 @@ through :func:`pdsc.cli.main`.
 
 from __future__ import annotations
 
-import json
 
 from pdsc.errors import PdscError
+from pdsc.util.files import write_json
 from pdsc.model.properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
 from pdsc.model.robot import REGISTRY, load_robot
 from pdsc.cli._args import master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
@@ -55,8 +55,8 @@ def run(args) -> int:
     if args.json is not None:
         try:
             args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(report.to_dict(), indent=1))
         except OSError as exc:
             raise PdscError(f"cannot write the JSON report to {args.json}: {exc.strerror}") from None
+        write_json(args.json, report.to_dict(), indent=1)
         print(f"JSON report written to {args.json}")
     return 0 if report.passed else 1

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shlex
 import time
 
+from pdsc.util.folder import OutputFolder
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.cli._args import creatable_dir, positive_float, positive_int
 
@@ -31,7 +32,7 @@ def register(sub):
 
 
 def run(args):
-    from pdsc.paper.reproduce import alternative_readings, reproduce, select_readings
+    from pdsc.paper.reproduce import alternative_readings, select_readings
     from pdsc.experiments.config import StudyConfig
     base = StudyConfig(jobs=args.jobs, t_end=args.t_end)
     every = alternative_readings(base)
@@ -40,6 +41,13 @@ def run(args):
             print(f"{r.key:<18} {r.kind:<10} {r.point}: {r.setting}")
         return 0
     readings = select_readings(every, args.reading)
+    args.outputs_written = False
+    with OutputFolder(args.out, "pdsc reproduce") as folder:
+        return _run(args, base, readings, folder)
+
+
+def _run(args, base, readings, folder):
+    from pdsc.paper.reproduce import reproduce
     n = (1 + len(readings)) * len(base.contours) * len(base.controllers)
     print(f"pdsc reproduce: the default study and {len(readings)} alternative(s), {n} runs, {base.jobs} worker(s); "
           f"writing to {args.out}", flush=True)
@@ -48,7 +56,8 @@ def run(args):
                          + (["--t-end", f"{args.t_end:g}"] if args.t_end else [])
                          + (["--reading", *args.reading] if args.reading else []))
     with progress_bar(n, "pdsc reproduce", enabled=not args.quiet) as bar:
-        out = reproduce(args.out, base, readings, bar, command=command)
+        out = reproduce(args.out, base, readings, bar, command=command, folder=folder)
+    args.outputs_written = True
     print(f"wall time {time.perf_counter() - t0:.1f} s; results in {out}/ (comparison.csv, sensitivity.csv, "
           f"summary.csv, claims.csv, metadata.json, report.md, report.html, figures/)")
     return 0

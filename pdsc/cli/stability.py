@@ -20,6 +20,7 @@ from pdsc.errors import GainError
 from pdsc.model.robot import REGISTRY, load_robot
 from pdsc.control.stability import CONDITIONS, READINGS, SHARP, conditions_along
 from pdsc.motion.trajectory import IKOptions, JointTrajectory
+from pdsc.util.files import atomic_write
 from pdsc.util.validation import make_dir
 from pdsc.cli._args import creatable_dir, positive_float
 
@@ -105,7 +106,8 @@ def run(args) -> int:
         if args.out is not None:
             report.to_json(args.out / f"stability_{name}.json")
             fig = report.plot(title=f"{name}: stability conditions, Eq. (15), K = {k:.4g} I, {args.reading} reading")
-            fig.savefig(args.out / f"stability_{name}.png", dpi=120)
+            with atomic_write(args.out / f"stability_{name}.png", "wb") as fh:
+                fig.savefig(fh, format="png", dpi=120)
             import matplotlib.pyplot as plt
 
             plt.close(fig)

@@ -15,6 +15,8 @@ from pdsc.errors import PdscError
 from pdsc.model.friction import NoFriction, StribeckFriction
 from pdsc.model.kinematics import IK_ENGINES, TASKS, Placement, Task
 from pdsc.motion.placement.search import PlacementSearch
+from pdsc import plotting
+from pdsc.util.folder import OutputFolder
 from pdsc.util.progress import add_quiet_argument, progress_bar, study_callback
 from pdsc.sim.engine import ENGINES, SolverOptions
 from pdsc.experiments.config import StudyConfig
@@ -22,7 +24,7 @@ from pdsc.motion.trajectory import IKOptions
 from pdsc.control.gain_rule import GainRule
 from pdsc.cli._args import (creatable_dir, finite_float, master_joint, nonnegative_float, positive_float,
                     positive_int)
-from pdsc.cli._viewer import add_viewer_arguments, close_viewer, viewer
+from pdsc.cli._viewer import add_viewer_arguments, close_viewer, export_viewer, viewer
 
 __all__ = [
     "EXIT_CODES",
@@ -224,16 +226,15 @@ def _describe_setup(results) -> str:
     return "\n".join(lines)
 
 
-def _stability_table(path) -> str:
-    """The theorem along each PDSC run, from stability.json: conditions and Eq. (39) vs measured."""
-    import json
-    if not path.is_file():
+def _stability_table(entries) -> str:
+    """The theorem along each PDSC run of this study (its stability.json entries): conditions and Eq. (39) vs measured."""
+    if not entries:
         return ""
     lines = ["\nstability theorem along the PDSC runs (stability.json; K = k I suggested; "
              "errors over samples with |qd_m| >= 0.1 rad/s):",
              f"{'contour':<12} {'K':>8} {'conditions holding everywhere':<30} {'max|e_s|':>9} {'bound':>8} "
              f"{'max|de_s|':>9} {'bound':>8}   (de_s = e_s', the relative derivative error)"]
-    for e in json.loads(path.read_text())["runs"]:
+    for e in entries:
         conds = e["conditions_along_desired"]["conditions"]
         held = ",".join(c["key"] for c in conds if c["holds"] and c["key"].startswith("C")) or "none"
         r = e["along_run"]
@@ -246,35 +247,59 @@ def _stability_table(path) -> str:
 
 
 def run(args):
-    from pdsc.experiments.outputs import format_tables, write_outputs
-    from pdsc.experiments.study import run_study
+    from pdsc.experiments.outputs import format_tables, stability_entries
     config = config_from_args(args)
     n = len(config.contours) * len(config.controllers)
-    print(f"pdsc study: {n} runs ({', '.join(config.contours)} x {', '.join(config.controllers)}), "
-          f"{config.jobs} worker(s); writing to {args.out}", flush=True)
-    t0 = time.perf_counter()
-    scene, observers_for = viewer(args)
+    out = Path(args.out)
+    args.outputs_written = False
+    scene = None
     try:
-        with progress_bar(n, "pdsc study", enabled=not args.quiet) as bar:
-            # Figures are drawn as each contour's runs finish (in the workers, when there are some).
-            # So are the runs' logs, each in the process that ran it.
-            results = run_study(config, study_callback(bar), observers_for,
-                                figures_dir=None if args.no_figures else Path(args.out) / "figures",
-                                runs_dir=Path(args.out) / "runs")
+        with OutputFolder(out, "pdsc study") as folder:
+            print(f"pdsc study: {n} runs ({', '.join(config.contours)} x {', '.join(config.controllers)}), "
+                  f"{config.jobs} worker(s); writing to {args.out}", flush=True)
+            t0 = time.perf_counter()
+            scene, observers_for = viewer(args)
+            results = _run_and_write(args, config, folder, observers_for)
+            export_viewer(args, scene)
+        args.outputs_written = True
+        # Printed once every file is written (a closed stdout then loses nothing), from this run's results.
         if results:
             print(format_tables(results))
             print(_describe_setup(results))
-        out = write_outputs(config, results, args.out, figures=False, runs=False)
         if results.skipped:
             print("\n" + results.skipped_table())
         if not results:
             raise PdscError(f"no contour could be placed on {config.urdf} (report above; --strict shows the first "
                             f"in full); metadata.json is in {out}/")
-        print(_stability_table(out / "stability.json"))
+        entries = stability_entries(results)
+        print(_stability_table(entries))
         print(f"\nwall time {time.perf_counter() - t0:.1f} s; results in {out}/ (summary.csv, metadata.json, "
-              f"stability.json, figures/, runs/)")
+              f"{'stability.json, ' if entries else ''}figures/, runs/)", flush=True)
     finally:
-        close_viewer(args, scene)
+        close_viewer(args, scene, export=False)
     if any(c.error for c in results):
         return 1
     return 3 if results.skipped else 0
+
+
+def _run_and_write(args, config, folder, observers_for):
+    """The study's runs, and every file of it written into ``folder`` (the runs' logs and figures
+    by the processes that made them); returns the results."""
+    from pdsc.experiments.case import run_file
+    from pdsc.experiments.outputs import write_outputs
+    from pdsc.experiments.study import run_study
+    out = folder.root
+    # Listed before the workers write them: a study killed meanwhile leaves them listed.
+    folder.record(*(f"runs/{run_file(c, k)}" for c in config.contours for k in config.controllers))
+    folder.checkpoint()
+    with progress_bar(len(config.contours) * len(config.controllers), "pdsc study", enabled=not args.quiet) as bar:
+        # Figures are drawn as each contour's runs finish (in the workers, when there are some).
+        # So are the runs' logs, each in the process that ran it.
+        results = run_study(config, study_callback(bar), observers_for,
+                            figures_dir=None if args.no_figures else out / "figures", runs_dir=out / "runs")
+    folder.written.clear()
+    folder.record(*(f"runs/{run_file(c.contour, c.controller)}" for c in results))
+    if not args.no_figures:
+        folder.record(*(f"figures/{name}" for name in plotting.figure_names(results)))
+    write_outputs(config, results, out, figures=False, runs=False, folder=folder)
+    return results

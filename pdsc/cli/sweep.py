@@ -81,6 +81,7 @@ def run(args):
             bars[0].write(f"  {record['status']}: {' '.join(f'{k}={p[k]}' for k in varied)}: "
                           f"{record['error'].splitlines()[0]}")
 
+    args.outputs_written = False
     try:
         outcome = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, serial=args.serial,
                             resume=args.resume, progress=progress, figures=not args.no_figures)
@@ -91,6 +92,7 @@ def run(args):
     finally:
         for bar in bars:
             bar.close()
+    args.outputs_written = True
     print()
     print(outcome.summary())
     print(f"{outcome.n_executed} run(s) executed, {outcome.n_skipped} already stored, {outcome.n_failed} not ok; "

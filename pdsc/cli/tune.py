@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -117,8 +116,18 @@ def _jobs(args, execution):
 
 
 def run(args):
+    from pdsc.util.folder import OutputFolder
+    args.outputs_written = False
+    with OutputFolder(args.out, "pdsc tune", manifest=False):
+        status = _run(args)
+    args.outputs_written = True
+    return status
+
+
+def _run(args):
     from pdsc.experiments.tune.search import tune
     from pdsc.experiments.tune.files import TunedGains
+    from pdsc.util.files import write_json, write_text
     config, objective, space, execution = _settings(args)
     jobs = _jobs(args, execution)
     out = Path(args.out)
@@ -128,7 +137,7 @@ def run(args):
         if not args.all:
             raise PdscError("--report goes with --all")
         table = comparison_table(TunedGains.load(gains_file).entries, args.trials, args.seed, args.sampler)
-        (out / "table.md").write_text(table)
+        write_text(out / "table.md", table)
         print(table)
         return 0
     print(f"pdsc tune: {len(jobs)} tuning(s) of {args.trials} trials ({args.sampler}, seed {args.seed}, batch "
@@ -154,10 +163,10 @@ def run(args):
     if args.all:
         from pdsc.experiments.tune.files import comparison_table
         table = comparison_table([r.entry() for r in results], args.trials, args.seed, args.sampler)
-        (out / "table.md").write_text(table)
+        write_text(out / "table.md", table)
         print("\n" + table)
-    (out / "command.json").write_text(json.dumps({"argv": vars(args) | {"func": None},
-                                                  "wall_time_s": time.perf_counter() - t0}, indent=1, default=str))
+    argv = {k: v for k, v in vars(args).items() if k != "outputs_written"} | {"func": None}
+    write_json(out / "command.json", {"argv": argv, "wall_time_s": time.perf_counter() - t0}, indent=1, default=str)
     print(f"\nwall time {time.perf_counter() - t0:.1f} s; best gains in {gains_file} "
           f"(pdsc study --gains tuned:{gains_file})")
     return 0 if all(r.best_trial is not None for r in results) else 1

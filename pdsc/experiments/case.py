@@ -20,16 +20,17 @@ from pathlib import Path
 from pdsc.control.laws import Gains, make_controller
 from pdsc.errors import SimulationError
 from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig
-from pdsc.model.robot import load_robot
+from pdsc.model.robot import load_robot, urdf_file
 from pdsc.motion.contours import paper_contour
 from pdsc.motion.placement.search import PlacementResult
 from pdsc.motion.reference import PositionDomainReference
 from pdsc.motion.trajectory import JointTrajectory
 from pdsc.sim.engine import simulate
 from pdsc.sim.metrics import compute_metrics
+from pdsc.util.files import file_digests
 
 __all__ = ["CaseResult", "PreparedCase", "prepare", "prepared_case", "cached", "run_case", "has_stability", "case_stability", "run_with_stability",
-           "save_run"]
+           "save_run", "run_file"]
 
 
 @dataclass
@@ -130,7 +131,9 @@ def prepared_case(config: StudyConfig, contour_name) -> PreparedCase:
     The one cache of prepared cases: the runs of a sweep and the trials of a tuning
     that share an arm, a contour and the settings :func:`prepare` reads share it.
     """
-    key = repr((replace(config, **{k: v for k, v in _RUN_ONLY.items()}), contour_name))
+    # The URDF's content is in the key, not only its name: an edited file is prepared again.
+    key = repr((replace(config, **{k: v for k, v in _RUN_ONLY.items()}), contour_name,
+                file_digests({"urdf": urdf_file(config.urdf)})))
     return cached("prepared", key, lambda: prepare(config, contour_name))
 
 
@@ -230,7 +233,11 @@ def run_with_stability(config, contour_name, controller_name, prepared, stabilit
 
 def save_run(case, runs_dir) -> Path:
     """``runs_dir/<contour>_<controller>.npz``: the 1 kHz log of one run (:meth:`SimulationResult.save_npz`)."""
-    path = Path(runs_dir) / f"{case.contour}_{case.controller}.npz"
+    path = Path(runs_dir) / run_file(case.contour, case.controller)
     path.parent.mkdir(parents=True, exist_ok=True)
-    case.simulation.save_npz(path)
-    return path
+    return case.simulation.save_npz(path)
+
+
+def run_file(contour, controller) -> str:
+    """The file name of a run's log in a study's ``runs/`` (:func:`save_run`)."""
+    return f"{contour}_{controller}.npz"

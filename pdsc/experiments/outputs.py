@@ -4,18 +4,19 @@
 from __future__ import annotations
 
 import csv
-import json
 import os
 import platform
-from dataclasses import replace
 from pathlib import Path
 
 from pdsc import plotting
 from pdsc.control.laws import gain_preset
 from pdsc.experiments.case import case_stability, has_stability, prepare, save_run
 from pdsc.experiments.config import StudyConfig
+from pdsc.util.files import atomic_write, write_json
+from pdsc.util.folder import OutputFolder
 
-__all__ = ["summary_rows", "format_tables", "versions", "write_summary", "write_outputs", "stability_section"]
+__all__ = ["summary_rows", "format_tables", "versions", "write_summary", "write_outputs", "metadata",
+           "stability_section", "stability_entries"]
 
 
 def summary_rows(results):
@@ -65,8 +66,8 @@ def versions():
 
 
 def write_summary(results, path) -> Path:
-    """``summary.csv``: columns contour,controller,quantity,joint,mean,sd,max (SI units)."""
-    with open(path, "w", newline="") as f:
+    """``summary.csv``: columns contour,controller,quantity,joint,mean,sd,max (SI units), written whole."""
+    with atomic_write(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["contour", "controller", "quantity", "joint", "mean", "sd", "max"])
         for row in summary_rows(results):
@@ -74,15 +75,33 @@ def write_summary(results, path) -> Path:
     return Path(path)
 
 
-def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True) -> Path:
-    """Write summary.csv, metadata.json, runs/*.npz (unless ``runs`` is False: written
-    by :func:`run_study`'s ``runs_dir``) and figures/*.png to ``out_dir``."""
+def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True, folder=None) -> Path:
+    """Write summary.csv, metadata.json, stability.json, runs/*.npz (unless ``runs`` is False:
+    written by :func:`run_study`'s ``runs_dir``) and figures/*.png to ``out_dir``.
+
+    Every file is written whole or not at all (:mod:`pdsc.util.files`). ``folder``: the
+    :class:`~pdsc.util.folder.OutputFolder` of ``out_dir`` the caller holds, to record the
+    files in; default: one entered here (the folder locked while it is written, and the
+    files of an earlier study there that this one does not write again removed).
+    """
+    if folder is None:
+        with OutputFolder(out_dir, "pdsc study") as own:
+            return write_outputs(config, results, out_dir, figures, runs, own)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_summary(results, out / "summary.csv")
+    write_summary(results, folder.path("summary.csv"))
     for case in results if runs else ():
-        save_run(case, out / "runs")
-    meta = {
+        folder.record(save_run(case, out / "runs"))
+    write_json(folder.path("metadata.json"), metadata(config, results), indent=2, default=str)
+    if figures:
+        with plotting.PngWriter(opener=atomic_write) as writer:
+            folder.record(*plotting.study_figures(results, config, out / "figures", writer))
+    stability_section(config, results, out, figures, folder)
+    return out
+
+
+def metadata(config: StudyConfig, results) -> dict:
+    """``metadata.json`` of a study: versions, readings, each run's status, placement and gains, the skipped contours."""
+    return {
         "study": "Ouyang & Pano (2014), Sec. 5",
         "versions": versions(),
         "readings": config.readings(),
@@ -100,33 +119,39 @@ def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True
         "skipped": [exc.to_dict() for exc in getattr(results, "skipped", {}).values()],
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
     }
-    (out / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
-    if figures:
-        plotting.study_figures(results, config, out / "figures")
-    stability_section(config, results, out, figures)
-    return out
 
 
-def stability_section(config: StudyConfig, results, out_dir, figures=True):
-    """``stability.json`` (and a figure per run): the theorem along each PDSC run.
+def stability_section(config: StudyConfig, results, out_dir, figures=True, folder=None) -> list:
+    """``stability.json`` (and a figure per run): the theorem along each PDSC run; returns its entries.
 
     For each PDSC run: the conditions of Eq. (15) along the desired trajectory
     with the K = k I that :func:`pdsc.control.stability.suggest_K` picks, and along the
     run V (Eq. 28), dV/dq_m, rho and the ultimate bounds (Eq. 39) beside the
-    measured errors (:func:`pdsc.control.stability.analyse_simulation`).
+    measured errors (:func:`pdsc.control.stability.analyse_simulation`). A run analysed
+    here keeps its analysis in ``case.stability``. ``folder``: the
+    :class:`~pdsc.util.folder.OutputFolder` to record the files in.
     """
     out = Path(out_dir)
     entries = []
-    for case in results:
-        if not has_stability(case):
-            continue
-        found = case.stability
-        if found is None:
-            found = case_stability(config, case, prepare(config, case.geometry, placement=case.placement))
-        entries.append(found["entry"])
-        if figures:
-            plotting.stability_figure(replace(case, stability=found), out / "figures")
+    with plotting.PngWriter(opener=atomic_write) as writer:
+        for case in results:
+            if not has_stability(case):
+                continue
+            if case.stability is None:
+                case.stability = case_stability(config, case, prepare(config, case.geometry, placement=case.placement))
+            entries.append(case.stability["entry"])
+            if figures:
+                path = plotting.stability_figure(case, out / "figures", writer)
+                if folder is not None:
+                    folder.record(path)
     if entries:
         doc = {"theorem": "Ouyang & Pano (2014), Sec. 4, Eq. (15); forms checked: see pdsc.control.stability",
                "reading": "derived", "positive_definiteness": "checked on symmetric parts", "runs": entries}
-        (out / "stability.json").write_text(json.dumps(doc, indent=1, default=str))
+        path = folder.path("stability.json") if folder is not None else out / "stability.json"
+        write_json(path, doc, indent=1, default=str)
+    return entries
+
+
+def stability_entries(results) -> list:
+    """The ``stability.json`` entries of the runs of ``results`` analysed so far (in ``case.stability``)."""
+    return [case.stability["entry"] for case in results if has_stability(case) and case.stability is not None]

@@ -22,6 +22,7 @@ from pdsc.experiments.case import prepare, run_with_stability
 from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig
 from pdsc.experiments.workers.pool import START_METHOD, start_workers, worker_pool
 from pdsc.model.robot import load_robot
+from pdsc.util.files import atomic_write
 
 __all__ = ["StudyResults", "run_study"]
 
@@ -135,7 +136,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     """
     if figures_dir is None:
         return _run_study(config, progress, observers_for, stability, None, robot, executor, runs_dir, None)
-    with plotting.PngWriter() as writer:
+    with plotting.PngWriter(opener=atomic_write) as writer:
         return _run_study(config, progress, observers_for, stability, figures_dir, robot, executor, runs_dir, writer)
 
 
@@ -333,7 +334,7 @@ class _Pool:
 
 def _figures_worker(args):
     jobs, figures_dir = args
-    with plotting.PngWriter() as writer:
+    with plotting.PngWriter(opener=atomic_write) as writer:
         return [plotting.draw_figure(cases, kind, figures_dir, writer) for cases, kind in jobs]
 
 

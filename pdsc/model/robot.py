@@ -37,6 +37,7 @@ __all__ = [
     "RobotSpec",
     "REGISTRY",
     "PLANAR_NAME",
+    "urdf_file",
     "Robot",
     "load_robot",
     "planar_arm_robot",
@@ -430,6 +431,18 @@ def load_robot(urdf=None, ee_frame=None, master=0) -> Robot:
     if not os.path.exists(urdf):
         raise RobotModelError(f"URDF file not found: {urdf} (nor a registry name: {', '.join(sorted(REGISTRY))})")
     return Robot.from_urdf(urdf, ee_frame=ee_frame, master=master)
+
+
+def urdf_file(urdf=None) -> Path | None:
+    """The file :func:`load_robot` reads for ``urdf`` (a registry name, a path, or None: the
+    bundled 3R arm); None for a generated ``planar_<N>r`` arm, which is read from no file."""
+    if urdf is None:
+        return REGISTRY["planar_3r"].path()
+    if str(urdf) in REGISTRY:
+        return REGISTRY[str(urdf)].path()
+    if PLANAR_NAME.fullmatch(str(urdf)) and not os.path.exists(urdf):
+        return None
+    return Path(urdf)
 
 
 def planar_arm_robot(params, name=None, master=0, ee_frame="ee") -> Robot:

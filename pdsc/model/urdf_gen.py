@@ -29,6 +29,7 @@ import yourdfpy
 from lxml import etree
 
 from pdsc.errors import RobotModelError
+from pdsc.util.files import write_text
 
 #: The range of link counts the generator accepts.
 MIN_LINKS, MAX_LINKS = 2, 10
@@ -270,11 +271,10 @@ def planar_arm_urdf(params: PlanarArmParameters, name: str | None = None) -> str
 
 
 def write_planar_arm_urdf(params: PlanarArmParameters, path, name: str | None = None) -> Path:
-    """Write the URDF of :func:`planar_arm_urdf` to ``path``; returns the path."""
+    """Write the URDF of :func:`planar_arm_urdf` to ``path``, whole or not at all; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(planar_arm_urdf(params, name))
-    return path
+    return write_text(path, planar_arm_urdf(params, name))
 
 
 __all__ = ["MAX_LINKS", "MIN_LINKS", "PAPER_LINKS", "AXIAL_INERTIA_RATIO", "PlanarArmParameters",

@@ -22,6 +22,8 @@ import numpy as np
 
 from pdsc.paper.claims import CLAIMS, CONTROLLERS, check_claims
 from pdsc.plotting import COLORS, _figure
+from pdsc.util.files import atomic_write, write_text
+from pdsc.util.folder import OutputFolder
 
 __all__ = [
     "CONTOURS",
@@ -309,13 +311,27 @@ def to_html(blocks, base_dir) -> str:
             f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
 
 
-def write_report(out_dir) -> tuple:
-    """Figures, ``report.md`` and ``report.html`` in ``out_dir``, from its files; returns the two paths."""
+def write_report(out_dir, folder=None) -> tuple:
+    """Figures, ``report.md`` and ``report.html`` in ``out_dir``, from its files, each written
+    whole or not at all; returns the two paths.
+
+    ``folder``: the :class:`~pdsc.util.folder.OutputFolder` of ``out_dir`` the caller holds
+    (the files are recorded in it); default: one entered here, on the files of this report.
+    """
+    if folder is None:
+        with OutputFolder(out_dir, "pdsc report", lock=True) as own:
+            own.record(*(f for f in own.previous if f not in _REPORT_FILES))
+            return write_report(out_dir, own)
     out = Path(out_dir)
-    (out / "figures").mkdir(exist_ok=True)
-    bar_figure(_read_csv(out / "comparison.csv")).savefig(out / "figures" / "contour_error.png", dpi=100)
-    sensitivity_figure(_read_csv(out / "sensitivity.csv")).savefig(out / "figures" / "sensitivity.png", dpi=100)
+    for name, figure in (("contour_error", bar_figure(_read_csv(out / "comparison.csv"))),
+                         ("sensitivity", sensitivity_figure(_read_csv(out / "sensitivity.csv")))):
+        with atomic_write(folder.path(f"figures/{name}.png"), "wb") as fh:
+            figure.savefig(fh, format="png", dpi=100)
     blocks = report_blocks(out)
-    (out / "report.md").write_text(to_markdown(blocks))
-    (out / "report.html").write_text(to_html(blocks, out))
+    write_text(folder.path("report.md"), to_markdown(blocks))
+    write_text(folder.path("report.html"), to_html(blocks, out))
     return out / "report.md", out / "report.html"
+
+
+#: The files :func:`write_report` writes.
+_REPORT_FILES = ("figures/contour_error.png", "figures/sensitivity.png", "report.md", "report.html")

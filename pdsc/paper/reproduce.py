@@ -22,7 +22,6 @@ from these files alone.
 from __future__ import annotations
 
 import csv
-import json
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -36,6 +35,8 @@ from pdsc.experiments.config import StudyConfig
 from pdsc.experiments.outputs import versions, write_summary
 from pdsc.experiments.study import run_study
 from pdsc.experiments.workers.pool import worker_pool
+from pdsc.util.files import atomic_write, write_json
+from pdsc.util.folder import OutputFolder
 
 __all__ = [
     "COMPARISON_COLUMNS",
@@ -205,7 +206,7 @@ def write_comparison(default: StudyRun, path) -> list:
         mean, sd, _, _ = default.cases.get((p["contour"], p["controller"]), (np.nan,) * 4)
         rows.append([p["contour"], p["controller"], repr(p["mean_m"]), repr(p["sd_m"]), _fmt(mean), _fmt(sd),
                      _fmt(mean / p["mean_m"])])
-    with open(path, "w", newline="") as f:
+    with atomic_write(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(COMPARISON_COLUMNS)
         w.writerows(rows)
@@ -215,7 +216,7 @@ def write_comparison(default: StudyRun, path) -> list:
 def write_sensitivity(default: StudyRun, runs, readings, path):
     """``sensitivity.csv``: one row per reading and case, with the ratio of its mean to the default's."""
     by_key = {r.key: r for r in readings}
-    with open(path, "w", newline="") as f:
+    with atomic_write(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(SENSITIVITY_COLUMNS)
         for run in runs:
@@ -239,7 +240,7 @@ def write_claims(summary_path, path) -> list:
     checks = check_claims(read_summary(summary_path), CLAIMS)
     rows = [c.row() for c in checks]
     columns = list(dict.fromkeys(k for r in rows for k in r))
-    with open(path, "w", newline="") as f:
+    with atomic_write(path, "w", newline="") as f:
         w = csv.DictWriter(f, columns, restval="")
         w.writeheader()
         w.writerows(rows)
@@ -247,7 +248,7 @@ def write_claims(summary_path, path) -> list:
 
 
 def reproduce(out_dir="results/reproduce", base: StudyConfig = StudyConfig(jobs=2), readings=None, progress=None,
-              command=None, report=True) -> Path:
+              command=None, report=True, folder=None) -> Path:
     """Run the default study and every reading's, write the files (module docstring) and the report.
 
     Parameters
@@ -263,9 +264,20 @@ def reproduce(out_dir="results/reproduce", base: StudyConfig = StudyConfig(jobs=
         The command line, for metadata and the report.
     report : bool
         Also write ``report.md``, ``report.html`` and ``figures/`` (:mod:`pdsc.paper.report`).
+    folder : pdsc.util.folder.OutputFolder, optional
+        The folder of ``out_dir``, entered (locked) by the caller; default: entered here.
+        Each file is written whole or not at all, and an earlier reproduction's files that
+        this one does not write again are removed.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if folder is not None:
+        return _reproduce(folder, base, readings, progress, command, report)
+    with OutputFolder(out_dir, "pdsc reproduce") as own:
+        return _reproduce(own, base, readings, progress, command, report)
+
+
+def _reproduce(folder, base, readings, progress, command, report) -> Path:
+    """:func:`reproduce` into the :class:`~pdsc.util.folder.OutputFolder` ``folder`` (locked)."""
+    out = folder.root
     readings = alternative_readings(base) if readings is None else tuple(readings)
     t0 = time.perf_counter()
 
@@ -287,10 +299,10 @@ def reproduce(out_dir="results/reproduce", base: StudyConfig = StudyConfig(jobs=
     if any(status != "ok" for *_, status in default.cases.values()):
         bad = [f"{c} {k}: {s}" for (c, k), (*_, s) in default.cases.items() if s != "ok"]
         raise PdscError("the default study did not finish: " + "; ".join(bad))
-    write_summary(default.results, out / "summary.csv")
-    write_comparison(default, out / "comparison.csv")
-    write_claims(out / "summary.csv", out / "claims.csv")
-    write_sensitivity(default, runs, readings, out / "sensitivity.csv")
+    write_summary(default.results, folder.path("summary.csv"))
+    write_comparison(default, folder.path("comparison.csv"))
+    write_claims(out / "summary.csv", folder.path("claims.csv"))
+    write_sensitivity(default, runs, readings, folder.path("sensitivity.csv"))
     meta = {
         "command": command,
         "paper": "Ouyang & Pano (2014), Tables 4, 5, 7, 8 (pdsc/paper/data/paper_contour_error.csv)",
@@ -301,8 +313,8 @@ def reproduce(out_dir="results/reproduce", base: StudyConfig = StudyConfig(jobs=
                          for r, run in zip(readings, runs)],
         "wall_time_s": round(time.perf_counter() - t0, 2),
     }
-    (out / "metadata.json").write_text(json.dumps(meta, indent=2, default=str))
+    write_json(folder.path("metadata.json"), meta, indent=2, default=str)
     if report:
         from pdsc.paper.report import write_report
-        write_report(out)
+        write_report(out, folder)
     return out

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -29,6 +30,7 @@ from pdsc.errors import SimulationError
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_positions
 from pdsc.util import compiled
+from pdsc.util.files import atomic_write
 from pdsc.util.validation import check_choice, check_number, optional, positive
 
 __all__ = [
@@ -162,11 +164,18 @@ class SimulationResult:
         return pd.DataFrame(cols)
 
     def save_npz(self, path):
+        """The log as an uncompressed ``.npz`` at ``path`` (``.npz`` added if missing), written
+        whole or not at all (:func:`pdsc.util.files.atomic_write`); returns the path."""
         # Uncompressed: the doubles of a log deflate by about 13 % at zlib's cost of 25x
         # the time to write them (0.05 s against 0.002 s for a 4,000-sample 3-joint run).
-        np.savez(path, t=self.t, theta=self.theta, theta_dot=self.theta_dot, tau=self.tau, z=self.z,
-                            theta_d=self.theta_d, theta_dot_d=self.theta_dot_d, controller=self.controller,
-                            contour=self.contour, status=self.status, message=self.message)
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
+        with atomic_write(path, "wb") as fh:
+            np.savez(fh, t=self.t, theta=self.theta, theta_dot=self.theta_dot, tau=self.tau, z=self.z,
+                     theta_d=self.theta_d, theta_dot_d=self.theta_dot_d, controller=self.controller,
+                     contour=self.contour, status=self.status, message=self.message)
+        return path
 
     def plot(self, ax=None):
         """Joint tracking errors over time."""

@@ -40,6 +40,7 @@ from meshcat.commands import CaptureImage
 from pinocchio.visualize import MeshcatVisualizer
 
 from pdsc.errors import PdscError
+from pdsc.util.files import write_text
 from pdsc.viz.camera import CameraFrame, CameraView
 from pdsc.viz.geometry import color_hex, color_rgb, magnify, parse_color, tube_mesh
 from pdsc.viz.server import MeshcatServer, MeshcatServerError
@@ -725,8 +726,7 @@ class MeshcatScene:
         """Write :meth:`static_html` to a file; returns its path."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(self.static_html(), encoding="utf-8")
-        return path
+        return write_text(path, self.static_html())
 
     def jupyter_cell(self, height=400):
         """A notebook cell showing the live viewer (an iframe on :attr:`url`).

@@ -7,6 +7,7 @@ import json
 import numpy as np
 
 from pdsc.errors import PdscError
+from pdsc.util.files import write_text
 
 __all__ = ["READINGS", "CONDITIONS", "SHARP", "SYMMETRIC_PART_NOTE"]
 
@@ -28,8 +29,7 @@ def _skw(X):
 def _json_text(d, path=None) -> str:
     text = json.dumps(d, indent=1)
     if path is not None:
-        with open(path, "w") as fh:
-            fh.write(text)
+        write_text(path, text)
     return text
 
 

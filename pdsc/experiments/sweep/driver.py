@@ -22,8 +22,10 @@ plant go out together. The tables and figures are
 
 from __future__ import annotations
 
+import json
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,9 +34,11 @@ from pdsc.experiments.sweep.execute import execute, execute_chunk, in_cache_orde
 from pdsc.experiments.sweep.results import results_frame, summary_figures, summary_markdown, write_table
 from pdsc.experiments.sweep.spec import SweepSpec
 from pdsc.experiments.sweep.store import ResultStore
+from pdsc.util.files import write_text
+from pdsc.util.folder import OutputFolder
 from pdsc.util.validation import check_number
 
-__all__ = ["SweepOutcome", "run_sweep"]
+__all__ = ["SweepOutcome", "run_sweep", "changed_inputs"]
 
 
 
@@ -117,21 +121,32 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     worker_timeout = check_number("worker_timeout", worker_timeout, low=0.0, low_open=True)
     if chunk_size is not None:
         chunk_size = check_number("chunk_size", chunk_size, low=1, integer=True)
-    store = ResultStore(out)
-    existing = store.keys()
-    if existing and not resume:
-        raise PdscError(f"{store.root} already holds {len(existing)} stored run(s); pass --resume (resume=True) "
-                        "to continue that sweep, or choose another output folder")
     if serial and (scheduler or client or workers):
         raise PdscError("serial=True runs in this process: it does not go with scheduler, client or workers")
     if workers is not None and (scheduler or client):
         raise PdscError("workers sizes the local pool: it does not go with scheduler or client")
     if workers is not None:
         workers = check_number("workers", workers, low=1, integer=True)
-    done = store.finished()
+    with OutputFolder(out, "pdsc sweep") as folder:
+        return _run_sweep(spec, ResultStore(out), folder, t0, resume, serial, scheduler, client, workers, progress,
+                          figures, max_in_flight, worker_timeout, chunk_size)
+
+
+def _run_sweep(spec, store, folder, t0, resume, serial, scheduler, client, workers, progress, figures,
+               max_in_flight, worker_timeout, chunk_size):
+    """:func:`run_sweep` with the output folder locked (``folder``)."""
+    existing = store.keys()
+    if existing and not resume:
+        raise PdscError(f"{store.root} already holds {len(existing)} stored run(s); pass --resume (resume=True) "
+                        "to continue that sweep, or choose another output folder")
+    done, damaged = store.scan()
+    for path, reason in damaged.items():
+        warnings.warn(f"{path}: {reason}; the run is run again", stacklevel=3)
     todo = in_cache_order([p for p in spec.runs if p.key not in done])
+    for note in changed_inputs(todo, done.values()):
+        warnings.warn(note, stacklevel=3)
     n_skipped = len(spec.runs) - len(todo)
-    store.write_spec(spec)
+    folder.record(store.write_spec(spec))
     n_stored, just_stored = 0, {}
 
     def stored(records):
@@ -168,10 +183,28 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
                       chunk_size=chunk_size)
     finally:
         frame = results_frame(spec, store, just_stored)
-        write_table(frame, store.root)
-        (store.root / "summary.md").write_text(summary_markdown(spec, frame))
+        folder.record(*write_table(frame, store.root))
+        write_text(folder.path("summary.md"), summary_markdown(spec, frame))
     if figures:
-        summary_figures(spec, frame, store.root / "figures")
+        folder.record(*summary_figures(spec, frame, store.root / "figures"))
     n_failed = int(frame.drop_duplicates("key")["status"].ne("ok").sum())
     return SweepOutcome(spec, store.root, frame, len(spec.runs), n_skipped, n_stored, n_failed,
                         time.perf_counter() - t0)
+
+
+def changed_inputs(todo, stored) -> list:
+    """Notes on the runs of ``todo`` that are stored with the same parameters but other input
+    files (an edited URDF): one per file, with how many runs it sends to run again."""
+    by_params = {json.dumps(r["params"], sort_keys=True, default=str): r.get("inputs") or {} for r in stored}
+    changed = {}
+    for params in todo:
+        before = by_params.get(json.dumps(params.to_dict(), sort_keys=True, default=str))
+        if before is None:
+            continue
+        for role, now in params.inputs.items():
+            old = before.get(role) or {}
+            if old.get("sha256") != now["sha256"]:
+                entry = changed.setdefault((role, now["path"]), [old.get("sha256"), now["sha256"], 0])
+                entry[2] += 1
+    return [f"{path} ({role}) changed since its runs were stored (sha256 {str(old)[:12]} -> {new[:12]}): "
+            f"{n} run(s) run again" for (role, path), (old, new, n) in changed.items()]

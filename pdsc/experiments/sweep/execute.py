@@ -48,7 +48,8 @@ def execute(params) -> dict:
     Returns
     -------
     dict
-        The store record: ``key``, ``params``, ``status`` ("ok", "diverged",
+        The store record: ``key``, ``params``, ``inputs`` (the files the run read, with
+        their SHA-256), ``status`` ("ok", "diverged",
         "stalled" or "error"), ``error``, ``rows`` ([quantity, joint, mean, sd,
         max], joint None for the contour error), ``wall_time``, ``t_simulated``,
         ``solver`` (the solver's counters), ``description`` (the controller's
@@ -63,7 +64,7 @@ def execute(params) -> dict:
         prepared = replace(prepared, gains=params.gains(prepared.gains))
         perturbation = params.perturbation()
         model_error = perturbation.model_error
-        plant = cached("plant", (params.urdf, params.contour, params.elbow, model_error),
+        plant = cached("plant", (params.urdf, repr(params.inputs), params.contour, params.elbow, model_error),
                        lambda: model_error.plant(prepared.robot), keep=256)
         case = run_case(config, params.contour, params.controller, prepared=prepared, perturbation=perturbation,
                         plant=plant, keep_nearest=False)
@@ -77,7 +78,7 @@ def execute(params) -> dict:
     except Exception as exc:  # a failing run is a result of the sweep, not its end
         status = "error"
         error = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exc(limit=-3))
-    return {"key": params.key, "params": params.to_dict(), "status": status, "error": error, "rows": rows,
+    return {"key": params.key, "params": params.to_dict(), "inputs": params.inputs, "status": status, "error": error, "rows": rows,
             "wall_time": time.perf_counter() - t0, "t_simulated": t_sim, "solver": stats,
             "description": description, "worker": worker_info()["worker"], "finished": time.time()}
 

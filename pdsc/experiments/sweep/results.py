@@ -19,6 +19,7 @@ import numpy as np
 from pdsc.control.laws import CONTROLLERS
 from pdsc.experiments.sweep.spec import RunParams, SweepSpec
 from pdsc.experiments.sweep.store import ResultStore
+from pdsc.util.files import atomic_write
 
 __all__ = ["RESULT_COLUMNS", "results_frame", "write_table", "group_summary", "summary_markdown",
            "summary_figures"]
@@ -60,13 +61,16 @@ def results_frame(spec: SweepSpec, store: ResultStore, stored=None):
 
 
 def write_table(frame, out_dir) -> list:
-    """``results.csv`` and, if pyarrow is installed, ``results.parquet``; returns the paths written."""
+    """``results.csv`` and, if pyarrow is installed, ``results.parquet``, each written whole or
+    not at all; returns the paths written."""
     out = Path(out_dir)
     paths = [out / "results.csv"]
-    frame.to_csv(paths[0], index=False)
+    with atomic_write(paths[0], "w", newline="") as fh:
+        frame.to_csv(fh, index=False)
     if importlib.util.find_spec("pyarrow") is None:
         return paths
-    frame.to_parquet(out / "results.parquet", index=False)
+    with atomic_write(out / "results.parquet", "wb") as fh:
+        frame.to_parquet(fh, index=False)
     paths.append(out / "results.parquet")
     return paths
 
@@ -143,6 +147,7 @@ def summary_figures(spec: SweepSpec, frame, out_dir) -> list:
             ax.legend(fontsize=8)
             fig.tight_layout()
             path = out / f"{group}_{contour}_{axis}.png"
-            fig.savefig(path, dpi=110)
+            with atomic_write(path, "wb") as fh:
+                fig.savefig(fh, format="png", dpi=110)
             written.append(path)
     return written

@@ -36,7 +36,7 @@ import numpy as np
 from pdsc.control.laws import CONTROLLERS, Gains, MasterRateFloor
 from pdsc.errors import PdscError
 from pdsc.experiments.config import StudyConfig
-from pdsc.model.robot import PLANAR_NAME, REGISTRY
+from pdsc.model.robot import PLANAR_NAME, REGISTRY, urdf_file
 from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.motion.trajectory import IKOptions
 from pdsc.sim.engine import ENGINES, SOLVERS, SolverOptions
@@ -53,6 +53,7 @@ from pdsc.sim.perturbations import (
     StepDisturbance,
     TorqueLimit,
 )
+from pdsc.util.files import file_digests
 from pdsc.util.validation import check_number
 
 __all__ = ["RunParams", "SweepSpec"]
@@ -154,9 +155,17 @@ class RunParams:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @functools.cached_property
+    def inputs(self) -> dict:
+        """The files the run reads, with their SHA-256 (:func:`pdsc.util.files.file_digests`): its URDF."""
+        return file_digests({"urdf": urdf_file(self.urdf)})
+
+    @functools.cached_property
     def key(self) -> str:
-        """A hash of every parameter: the run's name in the results store."""
-        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """A hash of every parameter and of the content of every file the run reads
+        (:attr:`inputs`): the run's name in the results store. An edited URDF gives its
+        runs new keys, so that a resumed sweep runs them again."""
+        digests = {role: f["sha256"] for role, f in self.inputs.items()}
+        text = json.dumps({"params": self.to_dict(), "inputs": digests}, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def check(self, where="<run>"):

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from pdsc.control.laws import CONTROLLERS, Gains
 from pdsc.errors import GainError, PdscError
+from pdsc.util.files import write_json
 
 __all__ = ["TUNED_FORMAT", "TunedGains", "comparison_table"]
 
@@ -52,10 +53,11 @@ class TunedGains:
                     raise PdscError(f"{path}: entries[{i}] has no {key!r}")
         return cls(entries, str(path))
 
-    def save(self, path):
+    def save(self, path) -> Path:
+        """The file, written whole or not at all (:mod:`pdsc.util.files`); returns its path."""
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps({"format": TUNED_FORMAT, "version": 1, "entries": self.entries},
-                                         indent=1, default=str))
+        return write_json(path, {"format": TUNED_FORMAT, "version": 1, "entries": self.entries}, indent=1,
+                          default=str)
 
     def merged(self, other: "TunedGains") -> "TunedGains":
         keys = {(e["controller"], tuple(e["kinds"]), e["execution"]["name"]) for e in other.entries}

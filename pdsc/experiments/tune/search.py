@@ -51,6 +51,7 @@ tuning would: no finished trial is repeated, and the result is the same.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 import warnings
@@ -65,11 +66,15 @@ from pdsc.control.zoh_limits import ZohLimits
 from pdsc.errors import PdscError
 from pdsc.experiments.case import prepared_case, run_case
 from pdsc.experiments.tune.files import TunedGains
+from pdsc.experiments.tune.storage import open_study, storage_errors
 from pdsc.experiments.tune.space import STABILITY_CONTROLLERS, SearchSpace, gains_from_params, params_from_gains
 from pdsc.experiments.workers.pool import worker_pool
 from pdsc.model.kinematics import ee_positions
+from pdsc.model.robot import urdf_file
 from pdsc.motion.contours import paper_contour
 from pdsc.sim.perturbations import BandLimitedNoise, Measurement, Perturbation, Quantizer
+from pdsc.util.files import atomic_write, file_digests, write_json
+from pdsc.util.folder import OutputFolder
 
 __all__ = [
     "PENALTY",
@@ -404,23 +409,14 @@ def _store(study, trial_number, record, constrained):
 
 def _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
               startup_trials, start, start_v_min, zoh) -> dict:
-    """The settings that make a tuning what it is; a resume must match them."""
+    """The settings that make a tuning what it is; a resume must match them. ``inputs``: the
+    files the trials read (the URDF) with their SHA-256; a resume on changed files starts again."""
     return json.loads(json.dumps({
         "controller": controller, "contours": list(contours), "execution": execution.to_dict(),
         "objective": objective.to_dict(), "space": space.to_dict(), "sampler": sampler, "seed": int(seed),
         "batch_size": int(batch_size), "startup_trials": int(startup_trials), "start": start.to_dict(),
         "start_v_min": start_v_min, "zoh_limits": zoh.to_dict() if zoh else None,
-        "readings": config.readings()}, default=str))
-
-
-def _first_difference(a, b, path=""):
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in sorted(set(a) | set(b)):
-            d = _first_difference(a.get(k), b.get(k), f"{path}.{k}" if path else k)
-            if d:
-                return d
-        return None
-    return None if a == b else f"{path}: stored {a!r}, now {b!r}"
+        "readings": config.readings(), "inputs": file_digests({"urdf": urdf_file(config.urdf)})}, default=str))
 
 
 def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionModel(), objective=Objective(),
@@ -488,7 +484,18 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     settings = _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
                          startup_trials, start, start_v_min, zoh)
     name = f"{controller} on {'+'.join(contours)}, {execution.name}"
-    study = _open_study(name, out, resume, settings, params_from_gains(start, dists, start_v_min, zoh))
+    with contextlib.ExitStack() as stack:
+        if out is not None:
+            stack.enter_context(OutputFolder(out, "pdsc tune", manifest=False))
+            stack.enter_context(storage_errors(Path(out) / "optuna.db"))
+        return _tune(name, out, resume, settings, start, dists, start_v_min, zoh, controller, contours, config,
+                     execution, objective, n_trials, seed, batch_size, workers, scheduler, progress)
+
+
+def _tune(name, out, resume, settings, start, dists, start_v_min, zoh, controller, contours, config, execution,
+          objective, n_trials, seed, batch_size, workers, scheduler, progress):
+    """:func:`tune` once its settings are made (and its folder locked)."""
+    study = open_study(name, out, resume, settings, params_from_gains(start, dists, start_v_min, zoh))
 
     def task_of(trial_number, params):
         gains = gains_from_params(params, start, zoh)
@@ -517,31 +524,6 @@ def _checked_arguments(controller, contours, sampler, n_trials, batch_size, work
     if resume and out is None:
         raise PdscError("resume needs the output folder that holds the tuning's storage (out=...)")
     return contours
-
-
-def _open_study(name, out, resume, settings, start_params):
-    """The Optuna study ``name``: new (its first trial the starting gains, ``start_params``), or
-    the one stored in ``out/optuna.db`` when resuming, whose settings must be ``settings``."""
-    import optuna
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = None
-    if out is not None:
-        Path(out).mkdir(parents=True, exist_ok=True)
-        storage = f"sqlite:///{Path(out).resolve() / 'optuna.db'}"
-    existing = ([s.study_name for s in optuna.get_all_study_summaries(storage)]
-                if storage and (Path(out) / "optuna.db").exists() else [])
-    if name in existing and not resume:
-        raise PdscError(f"{Path(out) / 'optuna.db'} already holds the tuning {name!r}; pass --resume (resume=True) "
-                        "to continue it, or choose another output folder")
-    study = optuna.create_study(study_name=name, storage=storage, direction="minimize", load_if_exists=True)
-    if name in existing:
-        diff = _first_difference(study.user_attrs.get("settings", {}), settings)
-        if diff:
-            raise PdscError(f"cannot resume {name!r} in {out}: its settings differ ({diff})")
-    else:
-        study.set_user_attr("settings", settings)
-        study.enqueue_trial(start_params, user_attrs={"start": True})
-    return study
 
 
 def _search(study, settings, dists, task_of, total, seed, batch_size, runner, progress):
@@ -714,26 +696,34 @@ class TuneResult:
         return ax
 
     def write(self, out, figures=True) -> list:
-        """``gains.json``, ``trials.csv``, ``trials.parquet``, ``tune.json`` and ``figures/``; returns notes."""
+        """``gains.json``, ``trials.csv``, ``trials.parquet``, ``tune.json`` and ``figures/``, each
+        written whole or not at all, in ``out`` (locked meanwhile; files of an earlier write there
+        not written again are removed, :class:`~pdsc.util.folder.OutputFolder`); returns notes."""
+        with OutputFolder(out, "pdsc tune") as folder:
+            return self._write(folder, figures)
+
+    def _write(self, folder, figures) -> list:
         import matplotlib.pyplot as plt
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
         notes = []
-        TunedGains([self.entry()]).save(out / "gains.json")
+        TunedGains([self.entry()]).save(folder.path("gains.json"))
         frame = self.to_frame()
-        frame.to_csv(out / "trials.csv", index=False)
+        with atomic_write(folder.path("trials.csv"), "w", newline="") as fh:
+            frame.to_csv(fh, index=False)
         try:
-            frame.to_parquet(out / "trials.parquet", index=False)
+            import pyarrow  # noqa: F401  (to_parquet's engine)
         except ImportError as exc:
             notes.append(f"trials.parquet not written: {exc}")
-        (out / "tune.json").write_text(json.dumps({"settings": self.settings, "entry": self.entry(),
-                                                   "wall_time_last_call_s": self.wall_time}, indent=1, default=str))
+        else:
+            with atomic_write(folder.path("trials.parquet"), "wb") as fh:
+                frame.to_parquet(fh, index=False)
+        write_json(folder.path("tune.json"), {"settings": self.settings, "entry": self.entry(),
+                                              "wall_time_last_call_s": self.wall_time}, indent=1, default=str)
         for fname, draw in (("history.png", self.plot), ("importance.png", self.plot_importance))[:2 * figures]:
             try:
                 ax = draw()
-                (out / "figures").mkdir(exist_ok=True)
                 ax.figure.tight_layout()
-                ax.figure.savefig(out / "figures" / fname, dpi=110)
+                with atomic_write(folder.path(f"figures/{fname}"), "wb") as fh:
+                    ax.figure.savefig(fh, format="png", dpi=110)
                 plt.close(ax.figure)
             except (ValueError, RuntimeError, ZeroDivisionError) as exc:
                 notes.append(f"figures/{fname} not drawn: {exc}")
