@@ -197,3 +197,24 @@ def test_file_digests_follow_the_content(tmp_path):
     assert file_digests({"urdf": f})["urdf"]["sha256"] != a["urdf"]["sha256"]
     with pytest.raises(PdscError, match=r"no such file or directory reading .*missing\.urdf \(urdf\)"):
         file_digests({"urdf": tmp_path / "missing.urdf"})
+
+
+def test_a_run_that_fails_before_it_writes_anything_leaves_the_folder_as_it_was(tmp_path):
+    with OutputFolder(tmp_path) as folder:
+        write_text(folder.path("results.csv"), "table")
+    with pytest.raises(PdscError, match="bad input"):
+        with OutputFolder(tmp_path):
+            raise PdscError("bad input")
+    assert (tmp_path / "results.csv").read_text() == "table"
+    assert read_manifest(tmp_path) == ["results.csv"]
+
+
+def test_a_sweep_refused_for_a_full_store_keeps_its_tables(tmp_path):
+    from pdsc.experiments.sweep.driver import run_sweep
+    from pdsc.experiments.sweep.spec import SweepSpec
+    spec = SweepSpec.from_dict({"base": {"t_end": 0.2, "controller": "TDC-PD"}})
+    run_sweep(spec, tmp_path, serial=True, figures=False)
+    table = (tmp_path / "results.csv").read_bytes()
+    with pytest.raises(PdscError, match="already holds 1 stored run"):
+        run_sweep(spec, tmp_path, serial=True, figures=False)
+    assert (tmp_path / "results.csv").read_bytes() == table

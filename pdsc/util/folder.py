@@ -10,7 +10,8 @@
 * **no stale outputs**: the manifest (``.pdsc-manifest.json``) lists the files pdsc wrote
   in the folder (paths relative to it). When the block ends, the files of the previous
   manifest that this run did not write again are removed, and the manifest lists this
-  run's files. A file pdsc did not write (not in a manifest) is never touched.
+  run's files (also when the run failed after it recorded a first file; its ``complete``
+  is then false). A file pdsc did not write (not in a manifest) is never touched.
 
 Usage::
 
@@ -111,7 +112,9 @@ class OutputFolder:
     def __exit__(self, exc_type, exc, tb):
         try:
             self.complete = exc_type is None
-            if self._manifest:
+            # A run that failed before it recorded a file (bad input found after the lock was
+            # taken) leaves the folder as it found it.
+            if self._manifest and (self.complete or self.written):
                 self.finish()
         finally:
             if self._lock is not None:
