@@ -218,3 +218,10 @@ def test_a_sweep_refused_for_a_full_store_keeps_its_tables(tmp_path):
     with pytest.raises(PdscError, match="already holds 1 stored run"):
         run_sweep(spec, tmp_path, serial=True, figures=False)
     assert (tmp_path / "results.csv").read_bytes() == table
+
+
+def test_names_are_relative_to_the_folder_and_paths_are_paths(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with OutputFolder("runs") as folder:  # a folder whose name is also a subfolder's
+        folder.record("runs/a.npz", Path("runs") / "b.npz", (tmp_path / "runs" / "c.npz"))
+    assert read_manifest("runs") == ["b.npz", "c.npz", "runs/a.npz"]

@@ -130,12 +130,12 @@ class OutputFolder:
         return path
 
     def record(self, *names):
-        """Record files (relative to ``root``, or paths inside it) as written by this run."""
+        """Record files as written by this run: each a name relative to ``root`` (a ``str``,
+        ``"runs/zigzag_PDSC.npz"``) or the path of a file inside it (a :class:`~pathlib.Path`)."""
         for name in names:
-            rel = Path(name)
-            if rel.is_absolute() or rel.parts[:len(self.root.parts)] == self.root.parts:
-                rel = Path(os.path.relpath(rel, self.root))
-            self.written[rel.as_posix()] = True
+            if isinstance(name, Path):
+                name = os.path.relpath(os.path.abspath(name), os.path.abspath(self.root))
+            self.written[Path(name).as_posix()] = True
 
     def checkpoint(self):
         """Write the manifest listing the previous run's files and this one's so far.
