@@ -1,0 +1,141 @@
+"""The two CPU ratios of issue 29, side by side: the figures' share of the paper's study, and
+the panda's placements against the paper arm's.
+
+Run: ``.venv/bin/python benchmarks/bench_ratios.py [--pairs 3] [--baseline REV] [--out FILE]``.
+
+- **figures**: ``pdsc study`` (its 20 figures) over ``pdsc study --no-figures``, the paper's
+  arm, two workers (the default).
+- **panda**: ``pdsc study --urdf panda --no-figures --t-end 0.2`` over ``pdsc study
+  --no-figures --t-end 0.2`` (the paper's arm): most of the panda's cost is its placement
+  search, the epitrochoid's failing in the end.
+
+CPU is the user plus system time of the whole process tree (the study and the workers it
+reaps, from ``getrusage(RUSAGE_CHILDREN)`` around each fresh process, as ``/usr/bin/time``
+counts it). Each ratio is taken pair by pair, A then B at once, ``--pairs`` times, the two
+ratios' pairs interleaved (figures A, B, panda A, B, figures A, B, ...), so that a drift of the
+machine's speed falls on both commands of a pair; printed: each pair, then the median ratio and
+the median CPU of each command.
+
+``--baseline REV``: the same pairs of the code at commit REV as well (a ``git worktree`` of it,
+as ``bench_main_job.py --baseline`` makes one), in the same turns, printed beside this
+checkout's. Written to ``--out`` (default ``benchmarks/results/ratios.json``): the figures, the
+machine they were measured on (processor, cores, load average before and after) and the
+commits.
+"""
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import ExitStack
+
+from bench_main_job import HERE, ROOT, children_cpu, study_command, worktree
+
+#: (name, the A command's arm and extra options, the B command's): A / B is the ratio.
+RATIOS = (("figures", ("planar_3r", ()), ("planar_3r", ("--no-figures",))),
+          ("panda", ("panda", ("--no-figures", "--t-end", "0.2")), ("planar_3r", ("--no-figures", "--t-end", "0.2"))))
+
+#: Exit statuses of a study that ran (1: a run diverged, 3: contours skipped, as the panda's epitrochoid).
+RAN = (0, 1, 3)
+
+
+def cpu_of(arm, extra, tree):
+    """CPU seconds (user + system) of one fresh ``pdsc study`` and every process it reaped."""
+    with tempfile.TemporaryDirectory() as out:
+        before = children_cpu()
+        proc = subprocess.run(study_command(arm, 2, out, extra, tree), capture_output=True, text=True, cwd=out)
+        cpu = children_cpu() - before
+    if proc.returncode not in RAN:
+        sys.exit(f"bench_ratios: pdsc study {' '.join(extra)} ({arm}) exited {proc.returncode}: "
+                 f"{proc.stderr.strip()[-300:]}")
+    return cpu
+
+
+def machine():
+    """The processor, its cores and the platform, as the results file names them."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+    except OSError:
+        pass
+    return {"processor": model, "cores": os.cpu_count(), "platform": platform.platform(),
+            "python": platform.python_version()}
+
+
+def commit(tree=None):
+    return subprocess.run(["git", "-C", tree or ROOT, "rev-parse", "--short", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+
+
+def measure(trees, pairs):
+    """{code label: {ratio name: [(cpu A, cpu B), ...]}}, the pairs interleaved over ratios and codes."""
+    found = {label: {name: [] for name, _, _ in RATIOS} for label, _ in trees}
+    for p in range(pairs):
+        for name, (arm_a, extra_a), (arm_b, extra_b) in RATIOS:
+            for label, tree in trees:
+                a, b = cpu_of(arm_a, extra_a, tree), cpu_of(arm_b, extra_b, tree)
+                found[label][name].append((a, b))
+                print(f"  pair {p + 1} {name:<8} {label:<10} A {a:6.2f} s  B {b:6.2f} s  A/B {a / b:5.2f}",
+                      flush=True)
+    return found
+
+
+def summary(found):
+    """Per code and ratio: the median ratio of the pairs and the median CPU of A and of B."""
+    return {label: {name: {"ratio_median": statistics.median(a / b for a, b in ps),
+                           "cpu_a_median_s": statistics.median(a for a, _ in ps),
+                           "cpu_b_median_s": statistics.median(b for _, b in ps),
+                           "pairs": [[round(a, 3), round(b, 3)] for a, b in ps]}
+                    for name, ps in per.items()}
+            for label, per in found.items()}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--pairs", type=int, default=3, help="pairs of each ratio (default 3)")
+    ap.add_argument("--baseline", metavar="REV", help="also measure the code at commit REV")
+    ap.add_argument("--out", default=os.path.join(HERE, "results", "ratios.json"),
+                    help="results file (default benchmarks/results/ratios.json)")
+    args = ap.parse_args()
+    if args.pairs < 1:
+        ap.error(f"--pairs must be >= 1; got {args.pairs}")
+    with ExitStack() as stack:
+        trees = [("this", None)]
+        commits = {"this": commit()}
+        if args.baseline:
+            tree = stack.enter_context(worktree(args.baseline))
+            trees.insert(0, ("baseline", tree))
+            commits["baseline"] = commit(tree)
+        load_before = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        results = summary(measure(trees, args.pairs))
+    where = machine() | {"load_average_before": round(load_before, 2), "load_average_after": round(os.getloadavg()[0], 2)}
+    print(f"\nmachine: {where['processor']}, {where['cores']} cores, load average {load_before:.1f} before, "
+          f"{where['load_average_after']:.1f} after; {time.perf_counter() - t0:.0f} s")
+    print(f"{'code':<10} {'commit':<9} " + "  ".join(f"{name + ' A/B (A s, B s)':<28}" for name, _, _ in RATIOS))
+    for label, per in results.items():
+        cells = [f"{r['ratio_median']:5.2f}x ({r['cpu_a_median_s']:5.2f}, {r['cpu_b_median_s']:5.2f})"
+                 for r in per.values()]
+        print(f"{label:<10} {commits[label]:<9} " + "  ".join(f"{c:<28}" for c in cells))
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    record = {"measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "machine": where,
+              "pairs": args.pairs, "commits": commits, "ratios": results,
+              "commands": {name: {"A": " ".join(study_command(arm_a, 2, "OUT", extra_a)[2:]),
+                                  "B": " ".join(study_command(arm_b, 2, "OUT", extra_b)[2:])}
+                           for name, (arm_a, extra_a), (arm_b, extra_b) in RATIOS}}
+    tmp = args.out + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(record, f, indent=1)
+        f.write("\n")
+    os.replace(tmp, args.out)
+    print(f"written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()
