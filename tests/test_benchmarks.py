@@ -98,3 +98,30 @@ def test_a_baseline_with_other_cpp_sources_is_refused_by_name():
         with bench_main_job.worktree(before):
             pass
     assert subprocess.run(["git", "-C", str(ROOT), "worktree", "list"], capture_output=True, text=True).stdout == worktrees
+
+
+def _bench_ratios():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import bench_ratios
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    return bench_ratios
+
+
+def test_ratios_are_the_median_of_the_pairs_ratios_not_the_ratio_of_medians():
+    # Pairs (A, B): ratios 2, 3, 10; the ratio of the medians (4 / 2 = 2) would differ from the median ratio (3).
+    found = {"this": {"figures": [(2.0, 1.0), (6.0, 2.0), (4.0, 0.4)]}}
+    r = _bench_ratios().summary(found)["this"]["figures"]
+    assert r["ratio_median"] == 3.0
+    assert (r["cpu_a_median_s"], r["cpu_b_median_s"]) == (4.0, 1.0)
+    assert r["pairs"] == [[2.0, 1.0], [6.0, 2.0], [4.0, 0.4]]
+
+
+def test_ratios_count_the_cpu_of_the_processes_a_study_reaps(monkeypatch, tmp_path):
+    # A stand-in study that burns CPU in a child it waits for: its CPU must be counted.
+    bench_ratios = _bench_ratios()
+    child = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.4: pass\n"
+    parent = f"import subprocess, sys\nsubprocess.run([sys.executable, '-c', {child!r}])\n"
+    monkeypatch.setattr(bench_ratios, "study_command", lambda *a, **k: [sys.executable, "-c", parent])
+    assert bench_ratios.cpu_of("planar_3r", (), None) >= 0.35
