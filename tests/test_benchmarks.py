@@ -1,5 +1,6 @@
 """The benchmarks' helpers that decide what is measured (not their timings)."""
 
+import importlib
 import json
 import re
 import subprocess
@@ -63,13 +64,17 @@ def test_cpu_timeline_wants_a_command():
     assert proc.returncode == 2 and "no command given" in proc.stderr
 
 
-def _bench_main_job():
+def _bench(name):
+    """The benchmark script ``benchmarks/<name>.py`` as a module."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
-        import bench_main_job
+        return importlib.import_module(name)
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
-    return bench_main_job
+
+
+def _bench_main_job():
+    return _bench("bench_main_job")
 
 
 def test_a_baseline_with_this_checkouts_cpp_runs_on_its_compiled_module_byte_compiled(tmp_path):
@@ -101,12 +106,7 @@ def test_a_baseline_with_other_cpp_sources_is_refused_by_name():
 
 
 def _bench_ratios():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import bench_ratios
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return bench_ratios
+    return _bench("bench_ratios")
 
 
 def test_ratios_are_the_median_of_the_pairs_ratios_not_the_ratio_of_medians():
