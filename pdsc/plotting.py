@@ -198,9 +198,8 @@ def warm_up(n_joints, cache=None):
     :data:`CACHE`).
 
     The first figure a process draws costs several later ones (matplotlib's import, the
-    fonts, the text and tick machinery): a parallel study does this before it forks the
-    workers that draw figures, so that they inherit the figures and draw a contour's as
-    fast as the parent does.
+    fonts, the text and tick machinery): a process that forks workers to draw figures can
+    do this first, so that they inherit the figures and draw a contour's as fast as it does.
     """
     cache = CACHE if cache is None else cache
     for key, make in ((("errors", n_joints), lambda: _error_axes(n_joints)), (("errors", 1), lambda: _error_axes(1)),

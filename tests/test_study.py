@@ -290,23 +290,11 @@ def test_reading_flags_reach_the_config():
     assert d == StudyConfig(jobs=2)
 
 
-def test_figures_drawn_by_a_worker_are_those_drawn_here(tmp_path):
-    """The parallel study hands a contour's figures to an idle worker (forked after the figures
-    were built here): its PNGs are byte for byte those this process draws, and a whole parallel
-    study writes the serial one's figures."""
-    from pdsc.experiments import study as S
-    from pdsc.plotting import figure_jobs, warm_up
-    from pdsc.experiments.workers.pool import worker_pool
-
+def test_the_parallel_studys_figures_are_the_serial_ones(tmp_path):
+    """The parallel study draws a contour's figures in its drawing thread while the workers run
+    the other contours: it writes the serial study's figures byte for byte."""
     config = StudyConfig(contours=("zigzag", "circle", "diamond"), controllers=("PSC", "PDSC"), t_end=0.3, jobs=1)
-    serial = run_study(config, figures_dir=tmp_path / "serial")
-    cases = [c for c in serial if c.contour == "circle"]
-    warm_up(serial[0].simulation.theta.shape[1])
-    with worker_pool(1) as pool:
-        written = pool.submit(S._figures_worker, (figure_jobs(cases), tmp_path / "worker")).result()
-    assert sorted(p.name for p in written) == sorted(p.name for p in (tmp_path / "serial").glob("circle_*.png"))
-    for p in written:
-        assert p.read_bytes() == (tmp_path / "serial" / p.name).read_bytes(), p.name
+    run_study(config, figures_dir=tmp_path / "serial")
     run_study(replace(config, jobs=2), figures_dir=tmp_path / "parallel")
     assert gc.get_freeze_count() == 0, "the parallel study left objects frozen out of the garbage collector"
     names = sorted(p.name for p in (tmp_path / "serial").iterdir())
@@ -316,7 +304,7 @@ def test_figures_drawn_by_a_worker_are_those_drawn_here(tmp_path):
 
 
 def test_a_failing_figure_stops_the_parallel_study(tmp_path, monkeypatch):
-    """A figure that raises, in the drawing thread or a worker, ends the parallel study with
+    """A figure that raises in the drawing thread ends the parallel study with
     its error; no thread of the study and no frozen object is left behind."""
     import threading
 

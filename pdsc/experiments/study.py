@@ -14,13 +14,13 @@ import collections
 import contextlib
 import gc
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from pdsc import plotting
 from pdsc.errors import PlacementError
 from pdsc.experiments.case import prepare, run_with_stability
 from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig
-from pdsc.experiments.workers.pool import START_METHOD, start_workers, worker_pool
+from pdsc.experiments.workers.pool import START_METHOD, worker_pool
 from pdsc.model.robot import load_robot
 from pdsc.util.files import atomic_write
 
@@ -104,8 +104,8 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
         :func:`write_outputs`).
     figures_dir : path, optional
         Draw each contour's figures (:func:`pdsc.plotting.contour_figures`) into this folder as
-        soon as its runs are done (with workers, one figure at a time, here or by a
-        worker); then pass ``figures=False`` to :func:`write_outputs`.
+        soon as its runs are done (with workers, in this process's drawing thread while they
+        run); then pass ``figures=False`` to :func:`write_outputs`.
     runs_dir : path, optional
         Write each run's log (:func:`save_run`) into this folder as soon as it is done,
         in the worker that ran it (so that the compression of the logs is shared out
@@ -128,9 +128,9 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
     under ``if __name__ == "__main__":``. Each
     contour is placed and prepared once, in a worker, and its runs sent to the workers
     with its trajectory, reference and gains (the arm without its visual geometry).
-    With workers, this process draws its share of the figures in a thread of its own
-    (``pdsc-figures``); the figures' PNGs are encoded and written in another
-    (:class:`pdsc.plotting.PngWriter`), all of them before this returns. While forked
+    With workers, this process draws every figure in a thread of its own
+    (``pdsc-figures``) while the workers run; the figures' PNGs are encoded and written in
+    another (:class:`pdsc.plotting.PngWriter`), all of them before this returns. While forked
     workers live, the objects that existed before they forked are frozen out of the
     garbage collector (``gc.freeze``; undone before this returns).
     """
@@ -183,17 +183,14 @@ def _run_parallel(config, pairs, robot, skip, skipped, progress, stability, figu
 
 
 class _ParallelStudy:
-    """The study's placements, runs and figures handed out to worker processes.
+    """The study's placements and runs handed out to worker processes, its figures drawn here.
 
-    The figures are the larger part of the study's work on the paper's arm. Each figure of a
-    contour is drawn, once the contour's runs are done, by a thread of this process or by a
-    worker of the warm pool. That pool is forked after the thread has built and drawn the
-    figures once (:func:`pdsc.plotting.warm_up`, most of it matplotlib's import), so that its
-    workers inherit them and draw as fast. The cold pool is forked before, so that its workers
-    place and prepare the contours meanwhile, on the core the warm-up leaves idle; they do not
-    draw. One figure at a time, so that the last contour's are shared out too. This thread only
-    hands out work and takes in results, so that no worker waits for it while a figure is drawn.
-    With an executor of the caller's, the thread draws all figures.
+    Each figure of a contour is drawn, once the contour's runs are done, by a thread of this
+    process, while the workers place and run the other contours. Drawing them all in one
+    process costs less CPU than sharing them out to workers (matplotlib's figures and the
+    cases they draw are built or pickled once), and on a busy 2-core machine no more wall time
+    either (see docs/performance-figures.md). This thread only hands out work and takes in
+    results, so that no worker waits for it while a figure is drawn.
     """
 
     def __init__(self, config, pairs, robot, skip, progress, stability, figures_dir, executor, runs_dir, writer):
@@ -203,44 +200,34 @@ class _ParallelStudy:
         self.results = [None] * len(pairs)
         self.live = list(range(len(pairs)))
         self.done = 0
-        figures_anywhere = figures_dir is not None and executor is None and START_METHOD == "fork"
-        self.n_warm = config.jobs // 2 if figures_anywhere else 0
         self.queue = collections.deque(("prepared", c) for c in config.contours)  # not yet handed to a pool
         self.ready = collections.deque()  # figures (cases, kind) whose runs are done, not yet drawn
         self.pending = {}  # future -> (kind, key, pool)
         self.prepared = {}
         self.pools = []
         self.drawer = None
-        self.frozen = False
-        self.stack = None
 
     def run(self):
         """Run everything; return the indices of the pairs whose contour was placed, and the results."""
         with contextlib.ExitStack() as stack:
-            self.stack = stack
-            # What exists now (and after the warm-up) is frozen out of the garbage collector
-            # while the workers live, as Python's gc.freeze documents for a fork: a collection
-            # in a worker would otherwise write to each inherited object, copying the pages
-            # they share with this process, and this process's collections would walk the
-            # warmed-up figures again and again. Not if the caller froze objects: theirs to
-            # unfreeze.
-            self.frozen = START_METHOD == "fork" and self.executor is None and gc.get_freeze_count() == 0
-            if self.frozen:
+            # What exists now is frozen out of the garbage collector while the workers live, as
+            # Python's gc.freeze documents for a fork: a collection in a worker would otherwise
+            # write to each inherited object, copying the pages it shares with this process. Not
+            # if the caller froze objects: theirs to unfreeze.
+            frozen = START_METHOD == "fork" and self.executor is None and gc.get_freeze_count() == 0
+            if frozen:
                 gc.freeze()
                 stack.callback(gc.unfreeze)
             jobs = self.config.jobs
             if self.executor is not None:
                 self.pools.append(_Pool(self.executor, jobs))
             else:
-                self.pools.append(_Pool(stack.enter_context(worker_pool(jobs - self.n_warm)), jobs - self.n_warm))
-            # The cold workers are forked first, while this process has no other thread.
+                self.pools.append(_Pool(stack.enter_context(worker_pool(jobs)), jobs))
+            # The workers are forked first, while this process has no other thread.
             self._dispatch()
             if self.figures_dir is not None:
                 self.drawer = stack.enter_context(ThreadPoolExecutor(max_workers=1, thread_name_prefix="pdsc-figures"))
                 self.pools.append(_Pool(self.drawer, 1, draws=True, runs=False))
-                if self.n_warm:
-                    self.pending[self.drawer.submit(plotting.warm_up, self.robot.nv)] = ("warmed", None, self.pools[-1])
-                    self.pools[-1].outstanding += 1
             while self.pending or self.ready or self.queue:
                 self._dispatch()
                 self._collect()
@@ -254,13 +241,12 @@ class _ParallelStudy:
 
     def _dispatch(self):
         # Work is handed out as workers free up, not queued inside the pools, where it could
-        # wait behind a long task (a placement search, a figure) while another worker is free.
-        # A worker that draws takes placements and runs first: they make the next figures
-        # ready, and the drawing thread draws meanwhile.
+        # wait behind a long task (a placement search) while another worker is free.
         for pool in self.pools:
             while pool.outstanding < pool.size:
-                if pool.draws and self.ready and not (pool.runs and self.queue):
-                    future = self._draw(pool, *self.ready.popleft())
+                if pool.draws and self.ready:
+                    future = self.drawer.submit(plotting.draw_figure, *self.ready.popleft(), self.figures_dir,
+                                                self.writer)
                     entry = ("figure", None)
                 elif pool.runs and self.queue:
                     entry = self.queue.popleft()
@@ -269,15 +255,6 @@ class _ParallelStudy:
                     break
                 pool.outstanding += 1
                 self.pending[future] = (*entry, pool)
-
-    def _draw(self, pool, cases, kind):
-        if pool.executor is self.drawer:
-            return self.drawer.submit(plotting.draw_figure, cases, kind, self.figures_dir, self.writer)
-        # What the figure reads, without the 1 kHz log, the placement and (but for the
-        # stability figure) the stability analysis, to pickle little.
-        cases = [replace(c, simulation=None, placement=None, stability=c.stability if kind == "stability" else None)
-                 for c in cases]
-        return pool.executor.submit(_figures_worker, ([(cases, kind)], self.figures_dir))
 
     def _collect(self):
         finished, _ = wait(self.pending, return_when=FIRST_COMPLETED)
@@ -294,15 +271,7 @@ class _ParallelStudy:
             self._take(kind, key, value)
 
     def _take(self, kind, key, value):
-        if kind == "warmed":
-            if self.frozen:
-                gc.freeze()
-            warm = self.stack.enter_context(worker_pool(self.n_warm))
-            # Forked now, while the drawing thread is idle: a worker forked while it draws
-            # would inherit figures half drawn.
-            start_workers(warm)
-            self.pools.append(_Pool(warm, self.n_warm, draws=True))
-        elif kind == "prepared" and isinstance(value, PlacementError):
+        if kind == "prepared" and isinstance(value, PlacementError):
             self.live = [i for i in self.skip(key, value) if i in self.live]
         elif kind == "prepared":
             self.prepared[key] = value
@@ -323,18 +292,10 @@ class _ParallelStudy:
 class _Pool:
     """Where :func:`_run_parallel` sends work: a pool of worker processes (or this process's
     drawing thread), whether it takes placements and runs, whether it draws figures (the
-    thread, and workers forked after its warm-up), and the tasks handed to it and not finished."""
+    thread), and the tasks handed to it and not finished."""
 
     executor: object
     size: int
     runs: bool = True
     draws: bool = False
     outstanding: int = 0
-
-
-def _figures_worker(args):
-    jobs, figures_dir = args
-    with plotting.PngWriter(opener=atomic_write) as writer:
-        return [plotting.draw_figure(cases, kind, figures_dir, writer) for cases, kind in jobs]
-
-
