@@ -14,6 +14,7 @@ __all__ = [
     "PlacementError",
     "OutputError",
     "FolderBusyError",
+    "MissingExtraError",
 ]
 
 
@@ -107,3 +108,11 @@ class PlacementError(ContourError):
         return {"contour": self.contour, "robot": self.robot, "candidates": self.candidates,
                 "failures": self.failures, "closest": self.closest, "suggestions": self.suggestions,
                 "message": str(self)}
+
+
+class MissingExtraError(PdscError):
+    """A command or function needs an optional dependency that is not installed.
+
+    The message names the extra of ``pyproject.toml`` that installs it (for example
+    ``pip install 'pdsc[tune]'``), in one line.
+    """

@@ -44,3 +44,13 @@ def no_leftover_processes(monkeypatch):
         except ProcessLookupError:
             pass
     assert not left, f"processes left behind: {left}"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``wheel`` run only when a ``-m`` expression names the marker (``pytest -m wheel``)."""
+    if "wheel" in (config.getoption("markexpr") or ""):
+        return
+    skip = pytest.mark.skip(reason="installs from the package index: run with -m wheel")
+    for item in items:
+        if "wheel" in item.keywords:
+            item.add_marker(skip)

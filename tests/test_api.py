@@ -1,5 +1,5 @@
 """The public API (pdsc.api, re-exported by pdsc): its docstring examples, its choices, its errors,
-the README's quickstart, and what the notebooks import."""
+the README's quickstart, and what the notebooks import (the modules docs/layout.md lists)."""
 
 import ast
 import doctest
@@ -144,8 +144,8 @@ def test_readme_quickstart_runs_verbatim(tmp_path, monkeypatch):
 
 
 def _documented_submodules():
-    """The pdsc modules the README's layout lists."""
-    text = (ROOT / "README.md").read_text()
+    """The pdsc modules docs/layout.md lists (the README points there)."""
+    text = (ROOT / "docs" / "layout.md").read_text()
     names = set()
     # One line a room: a module ("pdsc/api.py  ...") or a folder and the modules it holds
     # ("pdsc/sim/  the closed loop: closed_loop.py engine.py ...").

@@ -266,7 +266,7 @@ def _pdsc(*args, cwd=ROOT):
 
 def test_cli_check_bundled_arm(tmp_path):
     out = tmp_path / "report.json"
-    proc = _pdsc("check", "urdf/planar_3r.urdf", "--samples", "40", "--seed", "3", "--json", str(out))
+    proc = _pdsc("check", "pdsc/model/urdf/planar_3r.urdf", "--samples", "40", "--seed", "3", "--json", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "Properties P1-P3 of planar_3r" in proc.stdout
     assert "all properties hold within the tolerance" in proc.stdout
@@ -274,9 +274,9 @@ def test_cli_check_bundled_arm(tmp_path):
     d = json.loads(out.read_text())
     assert d["passed"] is True and d["n_samples"] == 40 and d["seed"] == 3 and len(d["results"]) == 10
     assert all(r["worst_relative"] <= d["tol"] for r in d["results"] if r["quantity"] != "min_eigenvalue")
-    assert d["source"] == "urdf/planar_3r.urdf"
+    assert d["source"] == "pdsc/model/urdf/planar_3r.urdf"
     # The same report as the library gives for the same seed.
-    library = check_properties(load_robot(str(ROOT / "urdf" / "planar_3r.urdf")), n_samples=40, seed=3)
+    library = check_properties(load_robot(str(ROOT / "pdsc" / "model" / "urdf" / "planar_3r.urdf")), n_samples=40, seed=3)
     expected = json.loads(json.dumps(library.to_dict()))
     assert {k: v for k, v in d.items() if k != "source"} == {k: v for k, v in expected.items() if k != "source"}
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
 from pdsc.control.laws import CONTROLLERS
 from pdsc.errors import PdscError
+from pdsc.util.extras import require_extra
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.cli._args import nonnegative_float, nonnegative_int, positive_float, positive_int
 
@@ -116,6 +117,7 @@ def _jobs(args, execution):
 
 
 def run(args):
+    require_extra("tune", "optuna", "pyarrow", *(("cmaes",) if args.sampler == "cmaes" else ()), feature="tuning")
     from pdsc.util.folder import OutputFolder
     args.outputs_written = False
     with OutputFolder(args.out, "pdsc tune", manifest=False):

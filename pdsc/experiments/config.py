@@ -210,7 +210,7 @@ class StudyConfig:
     def readings(self) -> dict:
         """The readings and settings, JSON-able, for metadata."""
         return {
-            "robot": self.urdf or "planar_3r (bundled urdf/planar_3r.urdf)",
+            "robot": self.urdf or "planar_3r (bundled pdsc/model/urdf/planar_3r.urdf)",
             "master": self.master,
             "ik": {"method": self.ik.method, "elbow_branch": "q2 >= 0" if self.ik.elbow > 0 else "q2 <= 0",
                    "nodes_per_segment": self.ik.nodes_per_segment},

@@ -55,13 +55,12 @@ REVOLUTE_JOINTS = {
     "JointModelRevoluteUnboundedUnaligned",
 }
 
-# pdsc is installed editable from its checkout (scripts/install), so the bundled
-# URDFs are read from the repository's urdf/ folder.
-BUNDLED_URDF_DIR = Path(__file__).resolve().parents[2] / "urdf"
+# The bundled URDFs are package data (pdsc/model/urdf/), in a checkout and in a wheel alike.
+BUNDLED_URDF_DIR = Path(__file__).resolve().parent / "urdf"
 
 
 def bundled_urdf(name: str = "planar_3r") -> Path:
-    """Path of a URDF shipped with pdsc (``urdf/<name>.urdf``)."""
+    """Path of a URDF shipped with pdsc (``pdsc/model/urdf/<name>.urdf``)."""
     path = BUNDLED_URDF_DIR / f"{name}.urdf"
     if not path.is_file():
         raise RobotModelError(f"no bundled URDF named {name!r} (looked for {path})")

@@ -1,6 +1,6 @@
 """URDFs of n-link planar arms, so that the method can be studied as n grows.
 
-The generated arms follow the conventions of the bundled ``urdf/planar_3r.urdf``
+The generated arms follow the conventions of the bundled ``pdsc/model/urdf/planar_3r.urdf``
 (the paper's Table 1 arm): the arm moves in the world x-z plane, every joint axis
 points along -y (a positive angle turns a link from +x towards +z), so Pinocchio's
 gravity (0, 0, -9.81) acts in the plane of motion; angles are relative, q = 0

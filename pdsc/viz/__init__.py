@@ -19,6 +19,11 @@ import time
 from dataclasses import replace
 
 from pdsc.plotting import MAGNIFICATION
+from pdsc.util.extras import require_extra
+
+require_extra("viewer", "meshcat", feature="the Meshcat viewer")
+
+# The viewer's modules import meshcat: checked above, so that its absence is one line.
 from pdsc.viz.camera import CameraFrame, CameraView
 from pdsc.viz.geometry import magnify, tube_mesh
 from pdsc.viz.scene import DEFAULT_PALETTE, MeshcatScene, RunTrace, SceneStyle

@@ -36,6 +36,7 @@ from pdsc.experiments.sweep.spec import SweepSpec
 from pdsc.experiments.sweep.store import ResultStore
 from pdsc.util.files import write_text
 from pdsc.util.folder import OutputFolder
+from pdsc.util.extras import require_extra
 from pdsc.util.validation import check_number
 
 __all__ = ["SweepOutcome", "run_sweep", "changed_inputs"]
@@ -117,6 +118,7 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     KeyboardInterrupt
         Passed on after outstanding runs are cancelled; what finished is stored.
     """
+    require_extra("sweep", "pyarrow", *(("dask.distributed",) if scheduler or client is not None else ()), feature="a sweep")
     t0 = time.perf_counter()
     worker_timeout = check_number("worker_timeout", worker_timeout, low=0.0, low_open=True)
     if chunk_size is not None:

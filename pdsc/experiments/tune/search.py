@@ -75,6 +75,7 @@ from pdsc.motion.contours import paper_contour
 from pdsc.sim.perturbations import BandLimitedNoise, Measurement, Perturbation, Quantizer
 from pdsc.util.files import atomic_write, file_digests, write_json
 from pdsc.util.folder import OutputFolder
+from pdsc.util.extras import require_extra
 
 __all__ = [
     "PENALTY",
@@ -467,6 +468,7 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     -------
     TuneResult
     """
+    require_extra("tune", "optuna", "pyarrow", *(("cmaes",) if sampler == "cmaes" else ()), feature="tuning")
     from pdsc.experiments.config import StudyConfig
 
     contours = _checked_arguments(controller, contours, sampler, n_trials, batch_size, workers, resume, out)

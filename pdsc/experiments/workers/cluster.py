@@ -15,17 +15,15 @@ import uuid
 
 from pdsc.errors import PdscError
 from pdsc.experiments.workers.local import chunks, lost
+from pdsc.util.extras import require_extra
 
 __all__ = ["LEAN_CLUSTER", "local_cluster", "run_distributed"]
 
 
 def _connect(scheduler):
     """A dask.distributed Client of the scheduler at ``scheduler``."""
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise PdscError("sweeps on a Dask cluster need dask.distributed: pip install 'dask[distributed]' "
-                        "(or run on local worker processes without --scheduler)") from None
+    require_extra("sweep", "dask.distributed", feature="a Dask cluster (--scheduler)")
+    from dask.distributed import Client
     try:
         return Client(scheduler, timeout="20s")
     except (OSError, TimeoutError) as exc:
