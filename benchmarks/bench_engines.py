@@ -26,6 +26,7 @@ from pdsc.control.laws import CONTROLLERS
 from pdsc.sim.engine import SolverOptions
 from pdsc.experiments.case import prepare, run_case
 from pdsc.experiments.config import StudyConfig
+from results import save, table as result_table
 
 
 def run(config, contour, name, prepared):
@@ -71,13 +72,15 @@ def main():
                 runs[c, k, e] = (case, cpu)
                 print(f"{c:<12} {k:<8} {e:<7} {s['steps']:7d} {s['rhs_evaluations']:8d} "
                       f"{s['jacobian_evaluations']:7d} {s['wall_time']:13.4f} {s['cpu_time']:12.4f} {cpu:11.4f}")
-    ratios = []
+    ratios, engine_rows, integrator_rows = [], [], []
     print(f"\n{'contour':<12} {'controller':<8} {'python/native (loop wall)':>26} {'max stat diff':>14}")
     for c in PAPER_CONTOURS:
         for k in CONTROLLERS:
             n, p = runs[c, k, "native"][0], runs[c, k, "python"][0]
             r = p.simulation.stats["wall_time"] / n.simulation.stats["wall_time"]
             ratios.append(r)
+            engine_rows.append((c, k, n.simulation.stats["steps"], p.simulation.stats["steps"], r,
+                                f"{100 * deviation(n, p):.3f}%"))
             print(f"{c:<12} {k:<8} {r:26.1f} {100 * deviation(n, p):13.3f}%")
     for e in ("native", "python"):
         loop = [runs[key][0].simulation.stats for key in runs if key[2] == e]
@@ -107,8 +110,18 @@ def main():
                 acc = f"{100 * acc:.3f}%"
             except AssertionError as exc:  # the tighter run did not finish
                 acc = f"tight run failed: {str(exc).split(': ', 1)[1]}"
+        integrator_rows.append((label, tot["steps"], tot["rhs_evaluations"], tot["jacobian_evaluations"],
+                                tot["wall_time"], acc))
         print(f"{label:<24} {tot['steps']:8d} {tot['rhs_evaluations']:9d} {tot['jacobian_evaluations']:8d} "
               f"{tot['wall_time']:9.3f} {acc:>9}")
+    save("bench_engines", "The native and the Python engine on the 16 runs of the study", [
+        result_table(["contour", "controller", "native steps", "python steps", "python/native (loop wall)",
+                      "largest statistic difference"], engine_rows,
+                     f"speed-up of the native engine: median {statistics.median(ratios):.1f}x, "
+                     f"smallest {min(ratios):.1f}x"),
+        result_table(["engine / integrator", "steps", "rhs", "jac", "wall [s]", "accuracy"], integrator_rows,
+                     f"integrators on the zigzag, first {args.table_t_end:g} s, 4 controllers summed; accuracy: "
+                     "largest relative change of a summary statistic against the same integrator 100x tighter")])
 
 
 if __name__ == "__main__":

@@ -15,6 +15,8 @@ trajectory. All measured in this one invocation.
 import argparse
 import time
 
+from results import save, table
+
 from pdsc.sim.engine import SolverOptions
 from pdsc.experiments.case import prepare, run_case
 from pdsc.experiments.config import StudyConfig
@@ -61,6 +63,14 @@ def main():
     print(f"\n{'arm':<11} {'nv':>3} {'placement + trajectory [s]':>26} {'scale':>6}  task")
     for urdf, (nv, t, scale, kind) in setup.items():
         print(f"{urdf:<11} {nv:3d} {t:26.2f} {scale:6.3f}  {kind}")
+    save("bench_ndof", "Cost of one simulated second against the number of joints", [
+        table(["arm", "joints", "controller", "wall s per simulated s", "ratio to planar_3r", "steps", "rhs evals",
+               "us per eval", "status"],
+              [(u, nv, k, per_s, per_s / ref[k], steps, nfev, per_eval * 1e6, status)
+               for u, nv, k, per_s, steps, nfev, per_eval, status in rows],
+              f"{args.engine} engine, zigzag, {args.t_end:g} s simulated per run, best of {args.repeat}"),
+        table(["arm", "joints", "placement + trajectory [s]", "scale", "task"],
+              [(u, nv, t, scale, kind) for u, (nv, t, scale, kind) in setup.items()], "one-off set-up per arm")])
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ from pdsc.model.kinematics import IK_ENGINES
 from pdsc.motion.placement.search import PlacementSearch
 from pdsc.model.robot import load_robot
 from pdsc.experiments.config import StudyConfig
+from results import save, table
 
 
 def main():
@@ -32,6 +33,7 @@ def main():
     ap.add_argument("--screen-engines", nargs="+", default=[PlacementSearch.screen_engine], choices=IK_ENGINES)
     args = ap.parse_args()
     print(f"{'arm':<10} {'contour':<12} {'screen':<7} {'cpu s':>7} {'wall s':>7} {'candidates':>10}  result")
+    rows = []
     for arm in args.arms:
         config = StudyConfig(urdf=arm)
         if args.extend_off:
@@ -46,8 +48,12 @@ def main():
                     result, n = f"scale {placed.scale:.3g}", placed.candidates
                 except PlacementError as exc:
                     result, n = f"none ({(exc.closest or exc.failures)[0]['reason']})", exc.candidates
-                print(f"{arm:<10} {c:<12} {engine:<7} {time.process_time() - c0:7.2f} {time.perf_counter() - t0:7.2f} "
-                      f"{n:>10}  {result}", flush=True)
+                cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+                rows.append((arm, c, engine, cpu, wall, n, result))
+                print(f"{arm:<10} {c:<12} {engine:<7} {cpu:7.2f} {wall:7.2f} {n:>10}  {result}", flush=True)
+    save("bench_placement", "The placement search per arm and contour", [
+        table(["arm", "contour", "screened on", "CPU [s]", "wall [s]", "candidates", "result"], rows,
+              "extended search off" if args.extend_off else "")])
 
 
 if __name__ == "__main__":

@@ -48,6 +48,7 @@ from pdsc.experiments.sweep.driver import run_sweep
 from pdsc.experiments.sweep.spec import SweepSpec
 from pdsc.experiments.sweep.store import ResultStore
 from pdsc.experiments.workers.cluster import local_cluster
+from results import save, table
 
 
 def cpu_seconds(pids):
@@ -171,8 +172,16 @@ def main():
         print(f"{label:<34} {startup:12.2f} {wall:10.2f} {60 * n / wall:9.0f} {cpu:8.2f} {1e3 * cpu / n:13.2f}"
               f" {load:11.2f}{failed}")
     print(f"\nOne run's CPU time, serially, by stage (ms, mean over {args.repeat} x {n} runs):")
-    for label, ms in breakdown(spec, args.repeat):
+    stages = breakdown(spec, args.repeat)
+    for label, ms in stages:
         print(f"  {label:<70} {ms:7.3f}")
+    save("bench_sweep", "Sweep throughput", [
+        table(["configuration", "start-up [s]", "sweep [s]", "runs/min", "CPU [s]", "CPU/run [ms]", "load before"],
+              [(label, startup, wall, 60 * n / wall, cpu, 1e3 * cpu / n, load)
+               for label, startup, wall, cpu, load, _ in rows],
+              f"{n} runs (4 controllers x {args.levels} payloads, zigzag, {args.t_end:g} s simulated each, "
+              f"{args.engine} engine); tables identical to the serial one: {same}"),
+        table(["stage", "CPU per run [ms]"], stages, f"one run by stage, serially (mean over {args.repeat} x {n} runs)")])
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import time
 
 from pdsc.experiments.tune.search import ExecutionModel, tune
 from pdsc.experiments.config import StudyConfig
+from results import save, table
 
 
 def main():
@@ -39,10 +40,17 @@ def main():
           f"{ExecutionModel(args.rate).name}, {args.trials} trials (TPE, seed 0, batch 4)\n")
     print(f"{'workers':>7} {'wall [s]':>9} {'trials/min':>11} {'speed-up vs 1':>14} {'same trials as 1':>17} "
           f"{'feasible':>9} {'best':>10}")
+    cells = []
     for workers, wall, trials, result in rows:
         feasible = sum(bool(t.user_attrs.get("feasible")) for t in result.study.trials)
+        cells.append((workers, wall, 60 * args.trials / wall, rows[0][1] / wall, str(trials == rows[0][2]), feasible,
+                      result.best_value))
         print(f"{workers:7d} {wall:9.2f} {60 * args.trials / wall:11.1f} {rows[0][1] / wall:14.2f} "
               f"{str(trials == rows[0][2]):>17} {feasible:9d} {result.best_value:10.4g}")
+    save("bench_tune", "Tuning throughput", [
+        table(["workers", "wall [s]", "trials/min", "speed-up vs 1", "same trials as 1", "feasible", "best"], cells,
+              f"{args.controller} on the zigzag, {args.t_end:g} s simulated per trial, "
+              f"{ExecutionModel(args.rate).name}, {args.trials} trials (TPE, seed 0, batch 4)")])
 
 
 if __name__ == "__main__":

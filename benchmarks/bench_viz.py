@@ -20,6 +20,7 @@ from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.experiments.config import StudyConfig
 from pdsc.experiments.study import run_study
 from pdsc.viz import MeshcatScene, MeshcatTrace, study_observers
+from results import save, table
 
 
 def timed_study(config, observers_for=None):
@@ -64,6 +65,13 @@ def main(argv=None):
     print(f"{'study':<21} {bare[0]:9.3f} {live[0]:9.3f} {live[0] / bare[0]:6.3f}   (fastest of {args.repeat})")
     print(f"at the end: replay animation loaded in {replay:.3f} s, static HTML ({size / 1e6:.1f} MB) "
           f"in {export:.3f} s")
+    rows = [(b.contour, b.controller, b.wall_time, lv.wall_time, lv.wall_time / b.wall_time,
+             redraws[(lv.contour, lv.controller)].redraws) for b, lv in zip(bare[1], live[1])]
+    rows.append(("study", "", bare[0], live[0], live[0] / bare[0], ""))
+    save("bench_viz", "Overhead of the live viewer on a study", [
+        table(["contour", "controller", "bare [s]", "live [s]", "ratio", "redraws"], rows,
+              f"fastest of {args.repeat}; replay loaded in {replay:.3f} s, static HTML ({size / 1e6:.1f} MB) "
+              f"in {export:.3f} s")], argv=None if argv is None else ["bench_viz.py", *argv])
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ The public API, in a flat namespace (see :mod:`pdsc.api`)::
 
 The modules of the package (``pdsc.model.robot``, ``pdsc.control.laws``, ``pdsc.experiments.study``,
 ``pdsc.viz``, ...) are its documented submodules, one per step of the data flow;
-the README lists them. Importing ``pdsc`` loads none of them: the names below are
+``docs/layout.md`` lists them. Importing ``pdsc`` loads none of them: the names below are
 imported on first use.
 """
 

@@ -159,7 +159,7 @@ def test_the_papers_gains_diverge_on_the_1khz_zigzag_within_milliseconds():
 
 @pytest.mark.slow
 def test_tuned_gains_complete_the_1khz_zigzag_where_the_papers_diverge():
-    """docs/tune/gains.json comes from `pdsc tune --all ... --out docs/tune` (README); the runs are re-made here,
+    """docs/tune/gains.json comes from `pdsc tune --all ... --out docs/tune` (docs/guide-experiments.md); the runs are re-made here,
     with the gains and v_min the file holds, and must finish the whole zigzag with the error the tuning stored."""
     tuned = TunedGains.load(TUNED_FILE)
     zoh = StudyConfig(solver=SolverOptions(zoh_rate=1000.0))

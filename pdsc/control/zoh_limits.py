@@ -11,7 +11,7 @@ Jury's test gives: stable if and only if a > 0, b < 2 and b > a/2, so
 
 At 1 kHz that caps the paper's arm's joint-3 derivative gain near 74 N m s/rad,
 about 1 % of the paper's 7475: the paper's gains diverge there within
-milliseconds, and a search box around them (:class:`pdsc.experiments.tune.search.SearchSpace`
+milliseconds, and a search box around them (:class:`pdsc.experiments.tune.space.SearchSpace`
 in continuous time) holds the stable gains only in a thin band at its bottom.
 :class:`ZohLimits` gives the caps per joint of the arm along the desired motion;
 the gain search, at a sample rate, searches each gain as a fraction of its cap.

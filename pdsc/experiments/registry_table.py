@@ -41,7 +41,7 @@ class ArmRow:
         Contour -> scale of its placement, or None if no placement fits.
     skipped : dict
         Contour -> for the contours not placed, the check that stopped the candidate that
-        came closest (:attr:`pdsc.errors.PlacementError.closest`).
+        came closest (``closest`` of :class:`pdsc.errors.PlacementError`).
     gain_source : str
         ``"paper"`` or ``"rule"`` (:mod:`pdsc.control.gain_rule`).
     kp_range : tuple

@@ -12,24 +12,24 @@ Notation
 ``skw X = (X - X^T)/2``, ``x = ||e_s||``, ``y = ||e_s'||``, ``r = ||rho||``.
 K is the user's constant symmetric K > 0.
 
-Error dynamics (26), from Eq. (7) and the law (12):
+Error dynamics (26), from Eq. (7) and the law (12)::
 
     N e'' + (Kd + a_dot M + a C) e' + Kp e = rho                         (26)
     rho = N q_sd'' + (a_dot M + a C) q_sd' + a_dot M_sm + a C_sm + G_s + F_s   (27)
 
-with M, C, G, F at the actual state. Lyapunov function (28):
+with M, C, G, F at the actual state. Lyapunov function (28)::
 
     V = 1/2 e^T (Kp + K + Kd) e + e^T N e' + 1/2 e'^T N e'               (28)
 
 Derivation of dV/dq_m (the printed Eq. 34 and condition 5 lost their operators)
-------------------------------------------------------------------------------
+-------------------------------------------------------------------------------
 Two facts along the motion: ``da/dq_m = a_dot / a``, so ``(a^2)' = 2 a_dot``;
 and ``M' = dM/dt / a = (C + C^T) / a`` (property P3). Hence
 
     N' = 2 a_dot M + a (C + C^T).
 
 Differentiating (28) (only symmetric parts enter quadratic forms) and
-substituting ``N e'' = rho - (Kd + a_dot M + a C) e' - Kp e`` from (26):
+substituting ``N e'' = rho - (Kd + a_dot M + a C) e' - Kp e`` from (26)::
 
     V' = e^T sym(Kp + K + Kd) e' + e'^T N e' + e^T N' e' + 1/2 e'^T N' e'
          + (e + e')^T N e''
@@ -41,7 +41,7 @@ substituting ``N e'' = rho - (Kd + a_dot M + a C) e' - Kp e`` from (26):
 ``sym(Kp) - Kp^T = skw(Kp)`` and ``sym(Kd) - Kd = -skw(Kd)``.) This is an
 identity, checked in the tests against finite differences of V along an
 integrated Eq. (26). With ``|e^T A e'| <= ||A||_2 x y <= 1/2 ||A||_2 (x^2 + y^2)``
-and ``|(e + e')^T rho| <= r (x + y)``:
+and ``|(e + e')^T rho| <= r (x + y)``::
 
     V' <= - rho_e x^2 - rho_e' y^2 + r (x + y)                           (34, bound)
     rho_e  = lambda_min(sym Kp) - 1/2 ||A||_2                             (condition 4)
@@ -58,7 +58,7 @@ and taking Kp, Kd symmetric, the same steps give exactly the printed
 ``Kd + (qdd_m - qd_m^2) M_ss``; the paper then bounds the cross term by
 ``lambda_max(A)``, which is valid only for a symmetric positive definite A (hence
 its condition 2). Reading ``"printed"`` checks that form, with lambda_max and
-"> 0" of the non-symmetric A taken on its symmetric part:
+"> 0" of the non-symmetric A taken on its symmetric part::
 
     C2: sym(A_p) > 0,   C4: lambda_min(sym Kp) > 1/2 lambda_max(sym A_p),
     C5: lambda_min(sym Kd + (qdd_m - qd_m^2) M_ss) > 1/2 lambda_max(sym A_p).
@@ -67,7 +67,7 @@ Reading ``"derived"`` (the default) checks the derived form above; its C2 is
 ``sym(A) > 0`` with the derived A. Under the derived reading C2 is not needed by
 the bound (34) (the spectral norm bounds the cross term for any A) and C1
 follows from C4 and C5; both are reported because they are conditions of the
-theorem as stated. Conditions 1 and 3 do not depend on the reading:
+theorem as stated. Conditions 1 and 3 do not depend on the reading::
 
     C1: sym(Kp) > 0 and sym(Kd) > 0,
     C3: lambda_min(sym Kp) > qd_m^2 lambda_max(M_ss) > 0
