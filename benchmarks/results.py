@@ -1,7 +1,7 @@
 """The result files of the benchmarks: what was run, on which machine, and the tables it printed.
 
 Each benchmark ends with :func:`save`, which writes ``benchmarks/results/<name>.json``
-(whole or not at all: a temporary file renamed into place). ``docs/build.py`` turns
+(whole or not at all, by :func:`pdsc.util.files.write_json`). ``docs/build.py`` turns
 every such file into a section of the documentation's performance page. A file holds:
 
 - ``benchmark``, ``title``, ``command`` (the invocation, arguments included);
@@ -11,14 +11,14 @@ every such file into a section of the documentation's performance page. A file h
 - ``notes``: what the figures mean, in words, optional.
 """
 
-import json
 import os
 import platform
 import shlex
 import sys
-import tempfile
 import time
 from pathlib import Path
+
+from pdsc.util.files import write_json
 
 __all__ = ["RESULTS", "machine", "save", "table"]
 
@@ -69,10 +69,6 @@ def save(name, title, tables, notes="", argv=None, folder=RESULTS) -> Path:
             "machine": machine(), "tables": list(tables), "notes": notes}
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1)
-        f.write("\n")
-    os.replace(tmp, folder / f"{name}.json")
-    print(f"\nresult file: {folder / f'{name}.json'}")
-    return folder / f"{name}.json"
+    path = write_json(folder / f"{name}.json", data, indent=1)
+    print(f"\nresult file: {path}")
+    return path

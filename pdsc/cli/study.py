@@ -16,6 +16,7 @@ from pdsc.model.friction import NoFriction, StribeckFriction
 from pdsc.model.kinematics import IK_ENGINES, TASKS, Placement, Task
 from pdsc.motion.placement.search import PlacementSearch
 from pdsc import plotting
+from pdsc.util.extras import require_extra
 from pdsc.util.folder import OutputFolder
 from pdsc.util.progress import add_quiet_argument, progress_bar, study_callback
 from pdsc.sim.engine import ENGINES, SolverOptions
@@ -248,6 +249,8 @@ def _stability_table(entries) -> str:
 
 def run(args):
     from pdsc.experiments.outputs import format_tables, stability_entries
+    if args.meshcat or args.html:  # before the output folder is made
+        require_extra("viewer", "meshcat", feature="the Meshcat viewer")
     config = config_from_args(args)
     n = len(config.contours) * len(config.controllers)
     out = Path(args.out)

@@ -5,7 +5,7 @@ placement, gains and closed loop as ``pdsc study --urdf NAME``) on each arm of
 :data:`pdsc.model.robot.REGISTRY` and gathers, per arm, its joints, master and task,
 which contours place and at what scale, the range of the gains' Kp, and each
 controller's mean contour error on each placed contour. ``pdsc arms`` prints it
-as the Markdown tables of the README.
+as the Markdown tables of ``docs/results.md``.
 """
 
 from __future__ import annotations

@@ -54,7 +54,7 @@ class IKOptions:
         (:data:`pdsc.model.kinematics.IK_ENGINES`). ``"native"`` is several times faster
         and agrees with ``"python"`` to about 1e-14 rad at the nodes, but not bit
         for bit, and the closed loops' adaptive steps carry such differences into the
-        third or fourth digit of the statistics (see the README's speed section);
+        third or fourth digit of the statistics (``docs/results.md``);
         ``"python"``, the default, is the reference implementation; ``"native"`` is for
         speed where those digits do not matter. The placement search screens its
         candidates on ``"native"`` either way.

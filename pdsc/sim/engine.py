@@ -88,8 +88,8 @@ class SolverOptions:
         falls back to it, see :func:`simulate`).
     native_integrator : {"radau5", "rosenbrock4"}
         The native engine's integrator: ``"radau5"``, scipy's Radau (Hairer's
-        RADAU5) ported to C++, the default because it measures better (README,
-        "Speed"), or Boost.Odeint's ``"rosenbrock4"``.
+        RADAU5) ported to C++, the default because it takes far fewer steps
+        (``benchmarks/bench_engines.py``, ``docs/performance.md``), or Boost.Odeint's ``"rosenbrock4"``.
     """
 
     method: str = "Radau"
