@@ -5,7 +5,7 @@ placement, gains and closed loop as ``pdsc study --urdf NAME``) on each arm of
 :data:`pdsc.model.robot.REGISTRY` and gathers, per arm, its joints, master and task,
 which contours place and at what scale, the range of the gains' Kp, and each
 controller's mean contour error on each placed contour. ``pdsc arms`` prints it
-as the Markdown tables of the README.
+as the Markdown tables of ``docs/results.md``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ class ArmRow:
         Contour -> scale of its placement, or None if no placement fits.
     skipped : dict
         Contour -> for the contours not placed, the check that stopped the candidate that
-        came closest (:attr:`pdsc.errors.PlacementError.closest`).
+        came closest (``closest`` of :class:`pdsc.errors.PlacementError`).
     gain_source : str
         ``"paper"`` or ``"rule"`` (:mod:`pdsc.control.gain_rule`).
     kp_range : tuple
