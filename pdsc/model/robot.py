@@ -177,6 +177,9 @@ class Robot:
         end-effector frame or the master does not exist.
     """
 
+    #: The joints of the source locked at their neutral value (set by the loaders).
+    locked_joints: tuple = ()
+
     def __init__(self, model, visual_model=None, ee_frame=None, master=0, source="<model>", name=None,
                  package_dirs=()):
         self.model = model
@@ -249,13 +252,53 @@ class Robot:
                           locked_joints, name)
 
     @classmethod
-    def from_name(cls, name, master=0, ee_frame=None):
-        """A named arm of :data:`REGISTRY` (``planar_3r``, ``ur5``, ``panda``, ...)."""
+    def from_name(cls, name, master=0, ee_frame=None, locked_joints=()):
+        """A named arm of :data:`REGISTRY` (``planar_3r``, ``ur5``, ``panda``, ...), with
+        ``locked_joints`` locked beside the registry's own."""
         if name not in REGISTRY:
             raise RobotModelError(f"unknown robot {name!r}; known: {', '.join(sorted(REGISTRY))}")
         spec = REGISTRY[name]
-        return cls.from_urdf(spec.path(), ee_frame=ee_frame or spec.ee_frame, master=master,
-                             locked_joints=spec.locked_joints, name=name)
+        locked = tuple(dict.fromkeys((*spec.locked_joints, *locked_joints)))
+        return cls.from_urdf(spec.path(), ee_frame=ee_frame or spec.ee_frame,
+                             master=master, locked_joints=locked, name=name)
+
+    @classmethod
+    def from_model(cls, model, visual_model=None, ee_frame=None, master=0, locked_joints=(), name=None):
+        """An arm from a Pinocchio model the caller built (e.g. ``pin.buildModelFromUrdf``).
+
+        Parameters
+        ----------
+        model : pinocchio.Model, pinocchio.RobotWrapper or (Model, GeometryModel)
+            A ``RobotWrapper`` brings its visual model; so does the pair. The model
+            is used as it is (not copied): it is the one the compiled engine receives.
+        visual_model : pinocchio.GeometryModel, optional
+        ee_frame, master : see :class:`Robot`.
+        locked_joints : sequence of str
+            Joints locked at their neutral value (a reduced model, with its reduced geometry).
+        name : str, optional
+            Default the model's name.
+        """
+        if isinstance(model, tuple) and len(model) == 2:
+            model, visual_model = model
+        elif hasattr(model, "model") and isinstance(getattr(model, "model"), pin.Model):
+            wrapper = model
+            model, visual_model = wrapper.model, visual_model or getattr(wrapper, "visual_model", None)
+        if not isinstance(model, pin.Model):
+            raise RobotModelError(f"an arm is a registry name, a URDF path, a pinocchio.Model or a RobotWrapper; "
+                                  f"got {type(model).__name__}")
+        source = f"<pinocchio.Model {model.name!r}>"
+        if locked_joints:
+            missing = [j for j in locked_joints if not model.existJointName(j)]
+            if missing:
+                raise RobotModelError(f"{source}: joints to lock not found: {', '.join(missing)}")
+            ids = [model.getJointId(j) for j in locked_joints]
+            if visual_model is not None:
+                model, visual_model = pin.buildReducedModel(model, visual_model, ids, pin.neutral(model))
+            else:
+                model = pin.buildReducedModel(model, ids, pin.neutral(model))
+        robot = cls(model, visual_model, ee_frame, master, source, name)
+        robot.locked_joints = tuple(locked_joints)
+        return robot
 
     @staticmethod
     def _package_dirs(path, extra):
@@ -285,7 +328,9 @@ class Robot:
                                                                          package_dirs=package_dirs),
                                      source, "could not load the visual geometry")
             return pin.buildReducedModel(full, geometry, ids, pin.neutral(full))[1] if ids else geometry
-        return cls(model, visual, ee_frame, master, source, name, package_dirs)
+        robot = cls(model, visual, ee_frame, master, source, name, package_dirs)
+        robot.locked_joints = tuple(locked_joints)
+        return robot
 
     # ------------------------------------------------------------------ checks
     def _validate_chain(self):
@@ -404,33 +449,48 @@ class Robot:
         The visual geometry is shared and stays unloaded until used: a sweep worker that
         builds payload plants never reads the meshes.
         """
-        return Robot(model, self._visual, self.ee_frame, self.master, self.source if source is None else source,
-                     self.name, self.package_dirs)
+        robot = Robot(model, self._visual, self.ee_frame, self.master, self.source if source is None else source,
+                      self.name, self.package_dirs)
+        robot.locked_joints = self.locked_joints
+        return robot
 
     def __repr__(self):
         return (f"Robot({self.name!r}, nv={self.nv}, master={self.joint_names[self.master]!r}, "
                 f"ee_frame={self.ee_frame!r}, source={self.source!r})")
 
 
-def load_robot(urdf=None, ee_frame=None, master=0) -> Robot:
-    """A robot from a registry name, a URDF path, or (default) the bundled 3R arm.
+def load_robot(urdf=None, ee_frame=None, master=0, locked_joints=()) -> Robot:
+    """A robot from a registry name, a URDF path, a Pinocchio model, or (default) the bundled 3R arm.
 
     ``planar_<N>r`` with N = 2..10 other than the registry's ``planar_3r`` is the
     N-link planar arm of :func:`pdsc.model.urdf_gen.planar_arm_urdf` with the paper's link
     parameters (rule ``"scaled"``, the paper's reach and mass); its generated
     3-link arm has the bundled arm's dynamics.
+
+    Parameters
+    ----------
+    urdf : str, Path, pinocchio.Model, pinocchio.RobotWrapper, (Model, GeometryModel) or None
+        What to load (see :meth:`Robot.from_model` for the models).
+    ee_frame, master : see :class:`Robot`.
+    locked_joints : sequence of str
+        Joints locked at their neutral value (``pin.buildReducedModel``), added to
+        the registry's own (the panda's fingers).
     """
+    locked_joints = tuple(locked_joints or ())
+    if urdf is not None and not isinstance(urdf, (str, os.PathLike)):
+        return Robot.from_model(urdf, ee_frame=ee_frame, master=master, locked_joints=locked_joints)
     if urdf is None:
-        return Robot.from_name("planar_3r", master=master, ee_frame=ee_frame)
+        urdf = "planar_3r"
     if str(urdf) in REGISTRY:
-        return Robot.from_name(str(urdf), master=master, ee_frame=ee_frame)
+        return Robot.from_name(str(urdf), master=master, ee_frame=ee_frame, locked_joints=locked_joints)
     match = PLANAR_NAME.fullmatch(str(urdf))
     if match and not os.path.exists(urdf):
         from pdsc.model.urdf_gen import PlanarArmParameters
-        return planar_arm_robot(PlanarArmParameters.paper(int(match.group(1))), str(urdf), master, ee_frame or "ee")
+        return planar_arm_robot(PlanarArmParameters.paper(int(match.group(1))), str(urdf), master,
+                                 ee_frame or "ee", locked_joints)
     if not os.path.exists(urdf):
         raise RobotModelError(f"URDF file not found: {urdf} (nor a registry name: {', '.join(sorted(REGISTRY))})")
-    return Robot.from_urdf(urdf, ee_frame=ee_frame, master=master)
+    return Robot.from_urdf(urdf, ee_frame=ee_frame, master=master, locked_joints=locked_joints)
 
 
 def urdf_file(urdf=None) -> Path | None:
@@ -445,7 +505,7 @@ def urdf_file(urdf=None) -> Path | None:
     return Path(urdf)
 
 
-def planar_arm_robot(params, name=None, master=0, ee_frame="ee") -> Robot:
+def planar_arm_robot(params, name=None, master=0, ee_frame="ee", locked_joints=()) -> Robot:
     """The planar arm of :func:`pdsc.model.urdf_gen.planar_arm_urdf` as a :class:`Robot`.
 
     Parameters
@@ -454,11 +514,14 @@ def planar_arm_robot(params, name=None, master=0, ee_frame="ee") -> Robot:
     name : str, optional
         Default ``planar_<n>r``.
     master, ee_frame : see :class:`Robot`.
+    locked_joints : sequence of str
+        Joints locked at their neutral value.
     """
     # Imported here: the generator (yourdfpy, lxml) is needed only when an arm is generated.
     from pdsc.model.urdf_gen import planar_arm_urdf
     name = name or f"planar_{params.n}r"
-    return Robot.from_xml(planar_arm_urdf(params, name), ee_frame=ee_frame, master=master, name=name)
+    return Robot.from_xml(planar_arm_urdf(params, name), ee_frame=ee_frame, master=master, name=name,
+                          locked_joints=locked_joints)
 
 
 _TEXTS = {}
