@@ -111,7 +111,12 @@ def gain_preset(name: str) -> Gains:
 
 
 class Controller:
-    """Interface of the study's controllers.
+    """Interface of the study's controllers, and the public base class of a user's own.
+
+    A subclass defines :meth:`torque`; :meth:`partials` is optional (without it the
+    stiff solver's Jacobian takes the torque's partial derivatives by central
+    differences, and a run's ``stats["controller_jacobian"]`` says so). A controller
+    written in Python runs on the Python engine (:func:`pdsc.sim.engine.simulate`).
 
     Attributes
     ----------
@@ -130,9 +135,34 @@ class Controller:
         """Joint torques (nv,)."""
         raise NotImplementedError
 
+    @property
+    def analytic_partials(self) -> bool:
+        """Whether the class gives its own :meth:`partials` (else they are central differences)."""
+        return type(self).partials is not Controller.partials
+
     def partials(self, t, theta, theta_dot, z):
-        """(dtau/dtheta, dtau/dtheta_dot, dtau/dz), shapes (nv, nv), (nv, nv), (nv, n_internal)."""
-        raise NotImplementedError
+        """(dtau/dtheta, dtau/dtheta_dot, dtau/dz), shapes (nv, nv), (nv, nv), (nv, n_internal).
+
+        By default central differences of :meth:`torque`, with the step
+        ``1e-7 (1 + |x_i|)`` for each state entry x_i.
+        """
+        theta, theta_dot, z = (np.asarray(a, dtype=float) for a in (theta, theta_dot, z))
+        out = []
+        for k, x in enumerate((theta, theta_dot, z)):
+            cols = []
+            for i in range(x.size):
+                h = 1e-7 * (1.0 + abs(x[i]))
+                args = [theta, theta_dot, z]
+                plus, minus = x.copy(), x.copy()
+                plus[i] += h
+                minus[i] -= h
+                args[k] = plus
+                tau_p = np.asarray(self.torque(t, *args), dtype=float)
+                args[k] = minus
+                tau_m = np.asarray(self.torque(t, *args), dtype=float)
+                cols.append((tau_p - tau_m) / (2 * h))
+            out.append(np.stack(cols, axis=1) if cols else np.zeros((theta.size, 0)))
+        return tuple(out)
 
     def internal_rate(self, t, theta, theta_dot, z):
         """dz/dt and its partials (dz/dtheta, dz/dtheta_dot, dz/dz); empty by default."""
@@ -141,8 +171,10 @@ class Controller:
         return e, np.zeros((0, nv)), np.zeros((0, nv)), np.zeros((0, 0))
 
     def describe(self) -> dict:
-        """The readings and gains this controller uses, for metadata."""
-        raise NotImplementedError
+        """The readings and gains this controller uses, for metadata (by default its name and class)."""
+        kind = type(self)
+        return {"controller": self.name, "class": f"{kind.__module__}.{kind.__qualname__}",
+                "partials": "analytic" if self.analytic_partials else "central differences"}
 
     # A controller may have a discrete mode that switches when the state crosses a
     # surface (PDSC's pieces of a merged segment). The simulator locates the crossing

@@ -284,6 +284,8 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
                  engine=engine)
     if reason:
         stats["engine_reason"] = reason
+    if engine == "python" and not getattr(controller, "analytic_partials", True):
+        stats["controller_jacobian"] = "finite differences (central) of the controller's torque"
     if status != "ok":
         message = f"{controller.name} on {trajectory.contour.name}: {message}"
     theta_d, theta_dot_d, _ = trajectory.sample(t_log[:n])
