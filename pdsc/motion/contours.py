@@ -37,6 +37,9 @@ __all__ = [
     "epitrochoid",
     "PAPER_CONTOURS",
     "paper_contour",
+    "read_contour_csv",
+    "contour_to_dict",
+    "contour_from_dict",
 ]
 
 
@@ -280,6 +283,27 @@ class Contour:
         """One segment following ``func(u) -> (N, 3)`` poses, u = r(t / duration) in [0, 1]."""
         return cls(name, (FunctionSegment(func, float(duration), dfunc, ddfunc),), kind)
 
+    @classmethod
+    def arc(cls, center, radius, start, end, duration, phi=1.047, name="arc",
+            kind="nonlinear"):
+        """One segment along the circle of ``radius`` about ``center`` (x, y), from angle ``start`` to ``end`` (rad),
+        at constant orientation ``phi``; its derivatives are analytic."""
+        cx, cy = (float(v) for v in center)
+        r, a0, da = float(radius), float(start), float(end) - float(start)
+        if not (np.isfinite(r) and r > 0) or not (np.isfinite(da) and da != 0):
+            raise ContourError(f"arc {name!r}: radius {radius!r} must be > 0 and end {end!r} differ from start {start!r}")
+
+        def pose(u, order):
+            ang = a0 + da * np.asarray(u, dtype=float)
+            c, s_ = np.cos(ang), np.sin(ang)
+            k = da**order
+            xy = [(c, s_), (-s_, c), (-c, -s_)][order]
+            x = k * r * xy[0] + (cx if order == 0 else 0.0)
+            y = k * r * xy[1] + (cy if order == 0 else 0.0)
+            return np.stack([x, y, np.full_like(ang, phi if order == 0 else 0.0)], axis=1)
+        return cls(name, (FunctionSegment(lambda u: pose(u, 0), float(duration), lambda u: pose(u, 1),
+                                          lambda u: pose(u, 2)),), kind)
+
     # ---------------------------------------------------------------- time
     @property
     def duration(self) -> float:
@@ -387,3 +411,101 @@ def paper_contour(name: str) -> Contour:
     if name not in PAPER_CONTOURS:
         raise ContourError(f"unknown contour {name!r}; the paper's are {', '.join(PAPER_CONTOURS)}")
     return PAPER_CONTOURS[name]()
+
+
+def read_contour_csv(path, name=None, kind="linear", duration=1.0, phi=PHI_LINEAR) -> Contour:
+    """A polyline contour from a CSV file of waypoints in the contour plane.
+
+    Columns ``x,y`` (m) or ``x,y,phi`` (rad), and optionally ``duration`` (s): on row
+    i >= 2, the duration of the segment from row i - 1 to row i (the first row's is
+    ignored). A first line that is not numbers is a header naming the columns.
+
+    Parameters
+    ----------
+    path : str or Path
+    name : str, optional
+        Default the file's stem.
+    kind : {"linear", "nonlinear"}
+        Which of the paper's gain presets a contour of this kind takes.
+    duration : float
+        The duration of every segment when the file has no ``duration`` column.
+    phi : float
+        The orientation when the file has no ``phi`` column.
+
+    Raises
+    ------
+    ContourError
+        Naming the file and line of a value that is not a number, a row of the wrong
+        size, or a file with fewer than two waypoints.
+    """
+    import csv
+    from pathlib import Path
+    path = Path(path)
+    try:
+        rows = [(i + 1, r) for i, r in enumerate(csv.reader(path.read_text().splitlines())) if any(c.strip() for c in r)]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ContourError(f"{path}: cannot read the contour file: {exc}") from None
+    columns = ["x", "y", "phi", "duration"]
+    if rows:
+        try:
+            [float(c) for c in rows[0][1]]
+        except ValueError:
+            columns = [c.strip().lower() for c in rows[0][1]]
+            rows = rows[1:]
+            unknown = sorted(set(columns) - {"x", "y", "phi", "duration"})
+            if unknown or not {"x", "y"} <= set(columns):
+                raise ContourError(f"{path}: line 1: the header {','.join(columns)} must name the columns x, y "
+                                   "and optionally phi and duration") from None
+    values = []
+    for line, row in rows:
+        if not 2 <= len(row) <= len(columns):
+            raise ContourError(f"{path}: line {line}: {len(row)} values; expected 2 to {len(columns)} "
+                               f"({','.join(columns)})")
+        try:
+            values.append((line, {k: float(c) for k, c in zip(columns, row) if c.strip()}))
+        except ValueError:
+            raise ContourError(f"{path}: line {line}: {','.join(row)!r} is not numbers") from None
+    if len(values) < 2:
+        raise ContourError(f"{path}: a contour needs at least two waypoints; the file has {len(values)}")
+    for line, v in values:
+        if "x" not in v or "y" not in v:
+            raise ContourError(f"{path}: line {line}: a waypoint needs x and y")
+    poses = [(v["x"], v["y"], v.get("phi", phi)) for _, v in values]
+    durations = [v.get("duration", duration) for _, v in values[1:]]
+    for (line, _), d in zip(values[1:], durations):
+        if not (np.isfinite(d) and d > 0):
+            raise ContourError(f"{path}: line {line}: the segment's duration {d:g} must be > 0 (s)")
+    if not np.all(np.isfinite(poses)):
+        raise ContourError(f"{path}: every waypoint must be finite")
+    return Contour.polyline(poses, durations, name or path.stem, kind)
+
+
+def contour_to_dict(contour: Contour, n_samples=200) -> dict:
+    """A JSON-able description of ``contour``: its line and trochoid segments exactly, a
+    parametric segment as ``n_samples`` poses (read back as a polyline, ``"sampled": true``)."""
+    segments = []
+    for seg in contour.segments:
+        if isinstance(seg, LineSegment):
+            segments.append({"type": "line", "start": list(seg.start), "end": list(seg.end), "duration": seg.duration})
+        elif isinstance(seg, TrochoidSegment):
+            segments.append({"type": "trochoid", **{k: getattr(seg, k) for k in ("R1", "R2", "d", "a", "b", "phi",
+                                                                                  "duration")}})
+        else:
+            poses = seg.path(np.linspace(0.0, 1.0, n_samples)).p
+            segments.append({"type": "sampled", "poses": poses.tolist(), "duration": seg.duration})
+    return {"name": contour.name, "kind": contour.kind, "segments": segments}
+
+
+def contour_from_dict(d: dict) -> Contour:
+    """The contour of :func:`contour_to_dict` (a sampled segment as straight pieces through its poses)."""
+    segments = []
+    for s in d["segments"]:
+        if s["type"] == "line":
+            segments.append(LineSegment(tuple(s["start"]), tuple(s["end"]), s["duration"]))
+        elif s["type"] == "trochoid":
+            segments.append(TrochoidSegment(*(s[k] for k in ("R1", "R2", "d", "a", "b", "phi", "duration"))))
+        else:
+            poses = np.asarray(s["poses"], dtype=float)
+            piece = s["duration"] / (len(poses) - 1)
+            segments.extend(LineSegment(tuple(a), tuple(b), piece) for a, b in zip(poses[:-1], poses[1:]))
+    return Contour(d["name"], tuple(segments), d["kind"])
