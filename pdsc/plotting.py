@@ -17,6 +17,8 @@ from pathlib import Path
 
 __all__ = [
     "COLORS",
+    "PALETTE",
+    "controller_colors",
     "MAGNIFICATION",
     "DPI",
     "PNG_OPTIONS",
@@ -42,7 +44,25 @@ __all__ = [
 ]
 
 
-COLORS = {"TDC-PD": "tab:blue", "PSC": "tab:orange", "PDC-PD": "tab:green", "PDSC": "tab:red"}
+#: The one palette of pdsc's figures and viewer: each built-in controller's colour, apart from
+#: the bundled arm's blue, orange and green links (in the viewer) and the dark desired contour ...
+COLORS = {"TDC-PD": "#9467bd", "PSC": "#17becf", "PDC-PD": "#e377c2", "PDSC": "#d62728"}
+#: ... and the colours of other controllers (a user's), given in the order they first appear.
+PALETTE = ("#8c564b", "#bcbd22", "#7f7f7f", "#393b79", "#ad494a", "#637939")
+
+
+def controller_colors(labels) -> dict:
+    """Label -> colour: :data:`COLORS` for the built-in controllers, :data:`PALETTE` (cycled) for the
+    others in the order they first appear in ``labels`` (as the viewer gives them, :mod:`pdsc.viz.scene`)."""
+    out, others = {}, 0
+    for label in labels:
+        if label not in out:
+            if label in COLORS:
+                out[label] = COLORS[label]
+            else:
+                out[label] = PALETTE[others % len(PALETTE)]
+                others += 1
+    return out
 
 #: Factor by which the path figures (and, by default, the Meshcat viewer) magnify the
 #: distance of the actual path from the desired contour.
@@ -241,9 +261,10 @@ def error_figure(cases, quantity, title, fig=None):
     if len(fig.axes) != len(joints):
         raise ValueError(f"error_figure: {len(joints)} joints to draw, the figure has {len(fig.axes)} subplots")
     axes = [[ax] for ax in fig.axes]
+    colors = controller_colors([c.controller for c in cases])
     for c, s in zip(cases, series):
         for i, j in enumerate(s.joints):
-            axes[joints.index(j)][0].plot(c.metrics.t, s.values[:, i], lw=0.8, color=COLORS.get(c.controller),
+            axes[joints.index(j)][0].plot(c.metrics.t, s.values[:, i], lw=0.8, color=colors[c.controller],
                                           label=c.controller)
     unit = "m" if quantity == "contour_error" else "rad"
     for i, j in enumerate(joints):
@@ -279,13 +300,14 @@ def path_figure(cases, contour, amplification=MAGNIFICATION, ax=None):
     fig = ax.figure
     path = contour.sample_path()
     ax.plot(path[:, 0], path[:, 1], "k-", lw=1.5, label="desired")
+    colors = controller_colors([c.controller for c in cases])
     for c in cases:
         actual = c.metrics.ee_plane
         # The nearest points found with the contour error, where they are of this contour.
         known = c.metrics.ee_nearest is not None and getattr(c, "geometry", None) == contour
         near = c.metrics.ee_nearest if known else contour.project(actual)
         amplified = near + amplification * (actual - near)
-        ax.plot(amplified[:, 0], amplified[:, 1], lw=0.9, color=COLORS.get(c.controller), label=c.controller)
+        ax.plot(amplified[:, 0], amplified[:, 1], lw=0.9, color=colors[c.controller], label=c.controller)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")

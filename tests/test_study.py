@@ -18,6 +18,7 @@ from pdsc.experiments.case import prepare
 from pdsc.experiments.config import StudyConfig
 from pdsc.experiments.outputs import write_outputs
 from pdsc.experiments.study import run_study
+from pdsc.plotting import COLORS
 from independent import ee_plane_points, polyline_distance
 
 CONTOURS = ("zigzag", "diamond", "circle", "epitrochoid")
@@ -27,7 +28,6 @@ T_END = 0.5
 V_MIN = 0.06
 CORNERS = {"zigzag": [(0.50, 0.10), (0.60, 0.40), (0.70, 0.10), (0.80, 0.40), (0.90, 0.10)],
            "diamond": [(0.70, 0.70), (0.90, 0.50), (0.70, 0.30), (0.50, 0.50), (0.70, 0.70)]}
-COLORS = {"TDC-PD": "#1f77b4", "PSC": "#ff7f0e", "PDC-PD": "#2ca02c", "PDSC": "#d62728"}
 
 
 @pytest.fixture(scope="module")

@@ -45,7 +45,8 @@ from pdsc.viz.server import network_exposure
 W, H = 800, 600
 # Every test here checks that it leaves no server or browser process behind (conftest.py).
 pytestmark = pytest.mark.usefixtures("no_leftover_processes")
-RED, PURPLE = "#d62728", "#9467bd"
+#: The colours of PDSC, TDC-PD and PSC, in the figures and the viewer alike (pdsc.plotting.COLORS).
+RED, PURPLE, CYAN = "#d62728", "#9467bd", "#17becf"
 
 
 # ---------------------------------------------------------------------- fixtures
@@ -660,14 +661,14 @@ def test_runs_get_their_own_colours_and_earlier_arms_are_hidden(robot):
             observer.on_start(robot, ee_path(robot, theta[::50]), label)
             observer.on_log(t, theta)
             observer.on_finish(t, theta)
-        assert scene.legend() == {"PDSC": RED, "TDC-PD": "#000080", "PSC": PURPLE}
+        assert scene.legend() == {"PDSC": RED, "TDC-PD": "#000080", "PSC": CYAN}
         commands = scene_commands(scene.static_html())
     hidden = {c["path"] for c in commands if c["type"] == "set_property" and c["property"] == "visible"
               and c["value"] is False and c["path"].endswith("/robot")}
     assert hidden == {"/meshcat/pdsc/runs/TDC-PD/robot", "/meshcat/pdsc/runs/PSC/robot"}
     colours = {c["path"].split("/")[4]: c["object"]["materials"][0]["color"] for c in commands
                if c["type"] == "set_object" and "/trace/" in c["path"]}
-    assert colours == {"PDSC": 0xD62728, "TDC-PD": 0x000080, "PSC": 0x9467BD}
+    assert colours == {"PDSC": 0xD62728, "TDC-PD": 0x000080, "PSC": 0x17BECF}
 
 
 def test_a_study_draws_each_contour_as_a_group_with_one_colour_per_controller(robot):

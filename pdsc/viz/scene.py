@@ -42,14 +42,15 @@ from pinocchio.visualize import MeshcatVisualizer
 from pdsc.errors import PdscError
 from pdsc.util.files import write_text
 from pdsc.viz.camera import CameraFrame, CameraView
+from pdsc.plotting import COLORS, PALETTE
 from pdsc.viz.geometry import color_hex, color_rgb, magnify, parse_color, tube_mesh
 from pdsc.viz.server import MeshcatServer, MeshcatServerError
 
 __all__ = ["DEFAULT_PALETTE", "ROOT", "SceneStyle", "RunTrace", "MeshcatScene"]
 
-#: Trace colours, chosen apart from the bundled arm's blue, orange and green links
-#: and from the dark desired contour.
-DEFAULT_PALETTE = ("#d62728", "#9467bd", "#17becf", "#e377c2", "#8c564b", "#bcbd22")
+#: Trace colours of labels other than the built-in controllers (whose colours are
+#: :data:`pdsc.plotting.COLORS`): the figures' palette, so that a run has one colour in both.
+DEFAULT_PALETTE = PALETTE
 
 ROOT = "pdsc"
 
@@ -70,9 +71,10 @@ class SceneStyle:
     desired_color : str
         Colour of the desired contour.
     palette : tuple of str
-        Trace colours, given to labels in the order they first appear (cycled).
+        Trace colours of the other labels, given in the order they first appear (cycled).
     colors : mapping of str to str
-        Fixed colours for some labels, taking precedence over the palette.
+        Fixed colours for some labels, taking precedence over the built-in controllers'
+        colours of the figures (:data:`pdsc.plotting.COLORS`) and the palette.
     background : str
         Background colour (Meshcat's default sky gradient hides light traces).
     show_grid, show_axes : bool
@@ -396,8 +398,10 @@ class MeshcatScene:
         if label not in self._colors:
             if label in self.style.colors:
                 c = parse_color(self.style.colors[label], f"colour of {label!r}")
+            elif label in COLORS:
+                c = parse_color(COLORS[label])
             else:
-                used = len([lab for lab in self._colors if lab not in self.style.colors])
+                used = len([lab for lab in self._colors if lab not in self.style.colors and lab not in COLORS])
                 c = parse_color(self.style.palette[used % len(self.style.palette)])
             self._colors[label] = c
         return color_hex(self._colors[label])
