@@ -4,7 +4,11 @@ Every error names the file, joint, time or value at fault, so that a user can
 fix the input without reading the code.
 """
 
+import contextlib
+
 __all__ = [
+    "advice_for",
+    "setting",
     "PdscError",
     "RobotModelError",
     "ContourError",
@@ -15,6 +19,30 @@ __all__ = [
     "OutputError",
     "FolderBusyError",
 ]
+
+
+#: Who reads pdsc's advice: ``"python"`` (the default: keywords of the Python API) or
+#: ``"cli"`` (the ``pdsc`` command sets it: its options). One per process, so that the
+#: threads and forked workers of a command advise as the command does.
+_AUDIENCE = ["python"]
+
+
+@contextlib.contextmanager
+def advice_for(audience):
+    """Within the block, advice in messages names ``audience``'s spelling: ``"python"`` or ``"cli"``."""
+    if audience not in ("python", "cli"):
+        raise ValueError(f"audience must be 'python' or 'cli', got {audience!r}")
+    before, _AUDIENCE[0] = _AUDIENCE[0], audience
+    try:
+        yield
+    finally:
+        _AUDIENCE[0] = before
+
+
+def setting(python, cli):
+    """How to name a setting in advice: its Python spelling (``task_kind='position'``) or,
+    under :func:`advice_for` ``("cli")``, its command-line option (``--task position``)."""
+    return cli if _AUDIENCE[0] == "cli" else python
 
 
 class PdscError(ValueError):

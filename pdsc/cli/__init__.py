@@ -17,7 +17,7 @@ import warnings
 
 import pdsc
 
-from pdsc.errors import PdscError
+from pdsc.errors import PdscError, advice_for
 
 __all__ = ["build_parser", "main", "entry_point"]
 
@@ -66,7 +66,8 @@ def main(argv=None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     formatwarning, warnings.formatwarning = warnings.formatwarning, _warning_line
     try:
-        return int(args.func(args) or 0)
+        with advice_for("cli"):
+            return int(args.func(args) or 0)
     except PdscError as exc:
         print(f"pdsc {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -7,28 +7,37 @@ checked by reason and returns the :class:`~pdsc.errors.PlacementError` it raises
 
 from __future__ import annotations
 
-from pdsc.errors import PlacementError
+from pdsc.errors import PlacementError, setting
 
 __all__ = ["placement_error"]
 
 _FEWER = {"pose": "position", "planar": "planar_position"}
 
 
-def _hint(reason, kind):
-    """What to try when the check ``reason`` fails."""
-    fewer = f"the {_FEWER[kind]!r} task (--task {_FEWER[kind]})" if kind in _FEWER else None
+def _hint(reason, kind, fixed_scale=False):
+    """What to try when the check ``reason`` fails, in the caller's spelling (:func:`pdsc.errors.setting`)."""
+    fewer = None
+    if kind in _FEWER:
+        fewer = f"the {_FEWER[kind]!r} task ({setting(f'task_kind={_FEWER[kind]!r}', f'--task {_FEWER[kind]}')})"
+    own_plane = setting("a plane of your own (placement='given', task=Task(kind, Placement(origin, rotation)))",
+                        "a plane of your own (--placement given --origin X Y Z --plane-x ... --plane-y ...)")
     if reason.startswith(("beyond the reach", "full trajectory")):
-        return "a smaller contour (--max-scale)"
+        if fixed_scale:
+            return "a smaller scale (" + setting("placement_search=PlacementSearch(scale=...)", "--scale") + \
+                ") or the search of the largest that fits (" + \
+                setting("PlacementSearch(scale=None)", "without --scale") + ")"
+        return "a smaller contour (" + setting("placement_search=PlacementSearch(max_scale=...)", "--max-scale") + ")"
     if reason.startswith("IK failed"):
-        return "a plane of your own (--placement given --origin X Y Z --plane-x ... --plane-y ...)"
+        return own_plane
     if reason.startswith("joint limit"):
-        return fewer or "a plane of your own (--placement given --origin X Y Z ...)"
+        return fewer or own_plane
     if reason.startswith("near a singularity"):
-        return fewer or "another plane (--plane-x ... --plane-y ...)"
-    return "another master joint (--master)"
+        return fewer or ("another plane (" + setting("PlacementSearch(rotation=...)", "--plane-x ... --plane-y ...")
+                         + ")")
+    return "another master joint (" + setting("master=", "--master") + ")"
 
 
-def placement_error(robot, contour, kind, tried, failures, scales) -> PlacementError:
+def placement_error(robot, contour, kind, tried, failures, scales, fixed_scale=False) -> PlacementError:
     """The report of a search that found nothing: checks most often failed, closest candidates, what to try."""
     tally = {}
     for f in failures:
@@ -42,7 +51,7 @@ def placement_error(robot, contour, kind, tried, failures, scales) -> PlacementE
             seen.add(f.reason)
             closest.append({"progress": round(float(f.progress), 3), "option": f.option, "reason": f.reason,
                             "message": str(f)})
-    tips = list(dict.fromkeys(_hint(r, kind) for r in [c["reason"] for c in closest] + [t["reason"] for t in table]))
+    tips = list(dict.fromkeys(_hint(r, kind, fixed_scale) for r in [c["reason"] for c in closest] + [t["reason"] for t in table]))
     lines = [(f"no placement of contour {contour.name!r} on {robot.name} ({kind} task, master "
               f"{robot.joint_names[robot.master]!r}): {tried} candidates failed, scales {min(scales):.3g}.."
               f"{max(scales):.3g}"), "checks failed most often (candidates), with an example:"]

@@ -334,7 +334,8 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     attempts = _Attempts(_context(robot, contour, kind, search, ik, lookup_margin))
     attempts.search_grid()
     if attempts.best is None:
-        raise placement_error(robot, contour, kind, attempts.tried, attempts.failures, attempts.scales_tried)
+        raise placement_error(robot, contour, kind, attempts.tried, attempts.failures, attempts.scales_tried,
+                              fixed_scale=search.scale is not None)
     return replace(attempts.refine(), candidates=attempts.tried)
 
 
