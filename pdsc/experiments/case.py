@@ -17,9 +17,10 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from pdsc.control.laws import Gains, make_controller
-from pdsc.errors import SimulationError
-from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig
+from pdsc.control.laws import Controller, Gains, make_controller
+from pdsc.errors import PdscError, SimulationError
+from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig, controller_label
+from pdsc.experiments.run_file import read_run, write_run
 from pdsc.model.robot import load_robot, urdf_file
 from pdsc.motion.contours import paper_contour
 from pdsc.motion.placement.search import PlacementResult
@@ -30,7 +31,7 @@ from pdsc.sim.metrics import compute_metrics
 from pdsc.util.files import file_digests
 
 __all__ = ["CaseResult", "PreparedCase", "prepare", "prepared_case", "cached", "run_case", "has_stability", "case_stability", "run_with_stability",
-           "save_run", "run_file"]
+           "save_run", "run_file", "run_file_name", "load_run"]
 
 
 @dataclass
@@ -152,8 +153,10 @@ def run_case(config: StudyConfig, contour_name, controller_name, observers=(), p
         The run's settings: floor, PSC coupling, friction, solver, ``t_end``,
         metrics sampling, and tuned gains (which replace ``prepared``'s).
     contour_name : str or Contour
-    controller_name : str
-        One of :data:`pdsc.control.laws.CONTROLLERS`.
+    controller_name : str or callable
+        One of :data:`pdsc.control.laws.CONTROLLERS`, or a factory called with the
+        :class:`PreparedCase` that returns a :class:`~pdsc.control.laws.Controller`
+        (its runs are named by :func:`pdsc.experiments.config.controller_label`).
     observers : sequence
         Simulation observers (e.g. a live viewer).
     prepared : PreparedCase or tuple, optional
@@ -179,12 +182,18 @@ def run_case(config: StudyConfig, contour_name, controller_name, observers=(), p
     else:
         (gains, gain_info), placed = config.case_gains(robot, contour, trajectory), None
     floor = config.floor
-    if config.tuned is not None:
+    if config.tuned is not None and isinstance(controller_name, str):
         gains, v_min, entry = config.tuned.lookup(controller_name, contour.kind, config.execution_name)
         floor = replace(floor, v_min=v_min) if v_min is not None else floor
         gain_info = {"source": "tuned", "file": config.tuned.source, "execution": config.execution_name,
                      "trial": entry["best"].get("trial"), "gains": gains.to_dict(), "v_min": floor.v_min}
-    ctrl = make_controller(controller_name, gains, trajectory, reference, floor, config.psc_coupling)
+    if isinstance(controller_name, str):
+        ctrl = make_controller(controller_name, gains, trajectory, reference, floor, config.psc_coupling)
+    else:
+        case = prepared if isinstance(prepared, PreparedCase) else \
+            PreparedCase(robot, contour, trajectory, reference, placed, gains, gain_info)
+        ctrl = _user_controller(controller_name, case)
+        controller_name = controller_label(controller_name)
     applied, friction = ctrl, config.friction
     if perturbation is None:
         plant = robot
@@ -200,6 +209,19 @@ def run_case(config: StudyConfig, contour_name, controller_name, observers=(), p
                               ctrl.sync_over, config.pd_sampling, nearest=keep_nearest) if len(sim.t) > 1 else None
     return CaseResult(contour.name, controller_name, sim, metrics, time.perf_counter() - t0, ctrl.describe(), contour,
                       error, placed, gains, gain_info)
+
+
+def _user_controller(factory, case):
+    """``factory(case)``, checked to be a :class:`~pdsc.control.laws.Controller`, named after the factory
+    when it has no name of its own."""
+    label = controller_label(factory)
+    ctrl = factory(case)
+    if not isinstance(ctrl, Controller):
+        raise PdscError(f"controller factory {label!r} returned {type(ctrl).__name__}, not a pdsc.Controller "
+                        "(subclass pdsc.Controller and define torque(t, theta, theta_dot, z))")
+    if ctrl.name == Controller.name:
+        ctrl.name = label
+    return ctrl
 
 
 def has_stability(case) -> bool:
@@ -231,13 +253,23 @@ def run_with_stability(config, contour_name, controller_name, prepared, stabilit
     return case
 
 
+def load_run(path) -> CaseResult:
+    """The run that :func:`save_run` (:func:`pdsc.experiments.run_file.write_run`) wrote to ``path``."""
+    return CaseResult(**read_run(path))
+
+
 def save_run(case, runs_dir) -> Path:
-    """``runs_dir/<contour>_<controller>.npz``: the 1 kHz log of one run (:meth:`SimulationResult.save_npz`)."""
+    """``runs_dir/<contour>_<controller>.npz``: the 1 kHz log, error series and set-up of one run
+    (:func:`pdsc.experiments.run_file.write_run`, named by :func:`run_file`)."""
     path = Path(runs_dir) / run_file(case.contour, case.controller)
     path.parent.mkdir(parents=True, exist_ok=True)
-    return case.simulation.save_npz(path)
+    return write_run(case, path)
 
 
 def run_file(contour, controller) -> str:
-    """The file name of a run's log in a study's ``runs/`` (:func:`save_run`)."""
-    return f"{contour}_{controller}.npz"
+    """The file name of a run's log in a study's ``runs/`` (:func:`save_run`; a ``/`` of a name becomes ``_``)."""
+    return f"{contour}_{controller}".replace("/", "_").replace("\\", "_") + ".npz"
+
+
+#: The name :func:`run_file` has in the public results (:meth:`pdsc.Study.load`).
+run_file_name = run_file

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from pdsc.control.gain_rule import GainRule, derive_gains, is_paper_arm, override_gains
-from pdsc.control.laws import CONTROLLERS, PSC_COUPLINGS, MasterRateFloor, gain_preset
+from pdsc.control.laws import CONTROLLERS, PSC_COUPLINGS, Controller, MasterRateFloor, gain_preset
 from pdsc.errors import GainError, PdscError
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import TASKS, Task
@@ -29,10 +29,26 @@ from pdsc.motion.trajectory import IKOptions
 from pdsc.sim.engine import SolverOptions
 from pdsc.util.validation import check_choice, check_number, optional, positive
 
-__all__ = ["POSITION_DOMAIN", "StudyConfig"]
+__all__ = ["POSITION_DOMAIN", "controller_label", "contour_label", "StudyConfig"]
 
 
 POSITION_DOMAIN = ("PDC-PD", "PDSC")
+
+
+def controller_label(controller) -> str:
+    """The name of a study's controller: a built-in's name (:data:`pdsc.control.laws.CONTROLLERS`), or
+    a factory's: its ``name`` attribute (a :class:`~pdsc.control.laws.Controller` subclass's), else its ``__name__``."""
+    if isinstance(controller, str):
+        return controller
+    name = getattr(controller, "name", None)
+    if isinstance(name, str) and name != Controller.name:
+        return name
+    return getattr(controller, "__name__", type(controller).__name__)
+
+
+def contour_label(contour) -> str:
+    """The name of a study's contour: a paper contour's name, or a :class:`~pdsc.motion.contours.Contour`'s ``name``."""
+    return contour if isinstance(contour, str) else contour.name
 
 
 @dataclass(frozen=True)
@@ -140,7 +156,16 @@ class StudyConfig:
             if isinstance(c, str):
                 check_choice("contour", c, PAPER_CONTOURS)
         for c in self.controllers:
-            check_choice("controller", c, CONTROLLERS)
+            if isinstance(c, str):
+                check_choice("controller", c, CONTROLLERS)
+            elif not callable(c):
+                raise PdscError(f"a controller is one of {', '.join(CONTROLLERS)} or a factory (a class or function "
+                                f"called with the prepared case, returning a pdsc.Controller); got {c!r}")
+        for what, labels in (("controller", [controller_label(c) for c in self.controllers]),
+                             ("contour", [contour_label(c) for c in self.contours])):
+            twice = sorted({n for n in labels if labels.count(n) > 1})
+            if twice:
+                raise PdscError(f"two {what}s of the study are named {', '.join(map(repr, twice))}: give each its own name")
         check_choice("psc_coupling", self.psc_coupling, PSC_COUPLINGS)
         check_choice("pd_sampling", self.pd_sampling, ("master", "time"))
         object.__setattr__(self, "lookup_margin", positive("lookup_margin", self.lookup_margin))

@@ -27,23 +27,29 @@ def summary_rows(results):
     return rows
 
 
-def format_tables(results) -> str:
-    """One table per contour, like the paper's: contour error and joint errors per controller."""
+def format_tables(results, joint_names=None) -> str:
+    """One table per contour, like the paper's: contour error and joint errors per controller.
+
+    ``joint_names``: the arm's joints (the URDF's names), heading the joint columns
+    (default ``e1``, ``e2``, ...)."""
     out = []
     for contour in dict.fromkeys(c.contour for c in results):
         cases = [c for c in results if c.contour == contour and c.metrics is not None]
         if not cases:
             continue
         nv = cases[0].metrics.tracking_error.values.shape[1]
-        head = f"{'controller':<8} {'contour mean':>12} {'contour SD':>11} {'contour max':>11}"
-        head += "".join(f" {'|e' + str(j + 1) + '| mean':>12}" for j in range(nv))
+        names = list(joint_names) if joint_names is not None else [f"e{j + 1}" for j in range(nv)]
+        width = max(8, *(len(c.controller) for c in cases))
+        head = f"{'controller':<{width}} {'contour mean':>12} {'contour SD':>11} {'contour max':>11}"
+        widths = [max(12, len(n) + 7) for n in names]
+        head += "".join(f" {'|' + n + '| mean':>{w}}" for n, w in zip(names, widths))
         head += "  sync |eps| mean (joints)"
         lines = [f"\n{contour} (contour error in mm, joint errors in mrad)", head, "-" * len(head)]
         for c in cases:
             m = c.metrics
             ce = m.contour_error
-            line = f"{c.controller:<8} {ce.mean[0] * 1e3:12.4f} {ce.sd[0] * 1e3:11.4f} {ce.max[0] * 1e3:11.4f}"
-            line += "".join(f" {v * 1e3:12.4f}" for v in m.tracking_error.mean)
+            line = f"{c.controller:<{width}} {ce.mean[0] * 1e3:12.4f} {ce.sd[0] * 1e3:11.4f} {ce.max[0] * 1e3:11.4f}"
+            line += "".join(f" {v * 1e3:{w}.4f}" for v, w in zip(m.tracking_error.mean, widths))
             line += "  " + ", ".join(f"{v * 1e3:.4f}" for v in m.sync_error.mean)
             line += f" ({','.join(str(j) for j in m.sync_error.joints)})"
             if c.error:
@@ -75,7 +81,8 @@ def write_summary(results, path) -> Path:
     return Path(path)
 
 
-def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True, folder=None) -> Path:
+def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True, folder=None, provenance=None,
+                  robot=None) -> Path:
     """Write summary.csv, metadata.json, stability.json, runs/*.npz (unless ``runs`` is False:
     written by :func:`run_study`'s ``runs_dir``) and figures/*.png to ``out_dir``.
 
@@ -83,19 +90,25 @@ def write_outputs(config: StudyConfig, results, out_dir, figures=True, runs=True
     :class:`~pdsc.util.folder.OutputFolder` of ``out_dir`` the caller holds, to record the
     files in; default: one entered here (the folder locked while it is written, and the
     files of an earlier study there that this one does not write again removed).
+    ``provenance``: :func:`pdsc.experiments.provenance.provenance`, stored as
+    ``metadata.json``'s ``"provenance"``. ``robot``: the arm, for the stability of runs
+    that do not carry it (default loaded from ``config``).
     """
     if folder is None:
         with OutputFolder(out_dir, "pdsc study") as own:
-            return write_outputs(config, results, out_dir, figures, runs, own)
+            return write_outputs(config, results, out_dir, figures, runs, own, provenance, robot)
     out = Path(out_dir)
     write_summary(results, folder.path("summary.csv"))
     for case in results if runs else ():
         folder.record(save_run(case, out / "runs"))
-    write_json(folder.path("metadata.json"), metadata(config, results), indent=2, default=str)
+    meta = metadata(config, results)
+    if provenance is not None:
+        meta["provenance"] = provenance
+    write_json(folder.path("metadata.json"), meta, indent=2, default=str)
     if figures:
         with plotting.PngWriter(opener=atomic_write) as writer:
             folder.record(*plotting.study_figures(results, config, out / "figures", writer))
-    stability_section(config, results, out, figures, folder)
+    stability_section(config, results, out, figures, folder, robot)
     return out
 
 
@@ -121,7 +134,7 @@ def metadata(config: StudyConfig, results) -> dict:
     }
 
 
-def stability_section(config: StudyConfig, results, out_dir, figures=True, folder=None) -> list:
+def stability_section(config: StudyConfig, results, out_dir, figures=True, folder=None, robot=None) -> list:
     """``stability.json`` (and a figure per run): the theorem along each PDSC run; returns its entries.
 
     For each PDSC run: the conditions of Eq. (15) along the desired trajectory
@@ -138,7 +151,8 @@ def stability_section(config: StudyConfig, results, out_dir, figures=True, folde
             if not has_stability(case):
                 continue
             if case.stability is None:
-                case.stability = case_stability(config, case, prepare(config, case.geometry, placement=case.placement))
+                case.stability = case_stability(config, case, prepare(config, case.geometry, robot,
+                                                                      placement=case.placement))
             entries.append(case.stability["entry"])
             if figures:
                 path = plotting.stability_figure(case, out / "figures", writer)
