@@ -11,7 +11,8 @@ from __future__ import annotations
 from pdsc.errors import PdscError
 from pdsc.util.files import write_json
 from pdsc.model.properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
-from pdsc.model.robot import REGISTRY, load_robot
+from pdsc.model.robot import load_robot
+from pdsc.cli.study import add_arm_argument
 from pdsc.cli._args import master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
 
 __all__ = ["register", "run"]
@@ -24,9 +25,9 @@ def register(subparsers):
                     "blocks, P1 (M symmetric positive definite), P2 (dM/dt - 2C skew-symmetric) and P3 "
                     "(dM/dt = C + C^T), with dM/dt computed independently of C. Exit status 0 if all "
                     "hold within the tolerance, 1 otherwise, 2 on bad input.")
-    parser.add_argument("robot", nargs="?", default=None, metavar="URDF_OR_NAME",
-                        help=f"a URDF file or a registry name ({', '.join(sorted(REGISTRY))}); "
-                             "default: the bundled planar_3r arm")
+    parser.add_argument("positional_arm", nargs="?", default=None, metavar="NAME_OR_URDF",
+                        help="the arm, as --arm (kept for the earlier spelling `pdsc check ARM`)")
+    add_arm_argument(parser)
     parser.add_argument("--samples", type=positive_int, default=200, help="number of random states (default 200)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     parser.add_argument("--speed", type=nonnegative_float, default=2.0,
@@ -48,7 +49,10 @@ def register(subparsers):
 
 
 def run(args) -> int:
-    robot = load_robot(args.robot, ee_frame=args.ee_frame, master=args.master)
+    if args.positional_arm is not None and args.arm is not None and args.positional_arm != args.arm:
+        raise PdscError(f"two arms given: {args.positional_arm} and --arm {args.arm}; give one")
+    robot = load_robot(args.arm or args.positional_arm, ee_frame=args.ee_frame, master=args.master,
+                       locked_joints=args.locked_joints)
     report = check_properties(robot, n_samples=args.samples, seed=args.seed, tol=args.tol, speed=args.speed,
                               dmdt_method=args.dmdt, fd_step=args.fd_step)
     print(report.to_text())

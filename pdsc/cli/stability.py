@@ -17,12 +17,13 @@ import numpy as np
 from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
 from pdsc.control.laws import GAIN_PRESETS, gain_preset
 from pdsc.errors import GainError
-from pdsc.model.robot import REGISTRY, load_robot
+from pdsc.model.robot import load_robot
 from pdsc.control.stability import CONDITIONS, READINGS, SHARP, conditions_along
 from pdsc.motion.trajectory import IKOptions, JointTrajectory
 from pdsc.util.files import atomic_write
 from pdsc.util.validation import make_dir
 from pdsc.cli._args import creatable_dir, positive_float
+from pdsc.cli.study import add_arm_argument
 
 __all__ = ["register", "check_contour", "run"]
 
@@ -58,9 +59,7 @@ def register(subparsers):
                         help="form of conditions 2, 4, 5: derived from Eqs. (26), (28) (default) or as printed")
     parser.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
                         help="samples per second of the desired trajectory (default 1000)")
-    parser.add_argument("--robot", default=None, metavar="URDF_OR_NAME",
-                        help=f"a URDF file or a registry name ({', '.join(sorted(REGISTRY))}); "
-                             "default: the bundled planar_3r arm")
+    add_arm_argument(parser)
     parser.add_argument("--elbow", type=int, choices=(1, -1), default=1,
                         help="elbow branch of the inverse kinematics (sign of q2; default +1)")
     parser.add_argument("--out", type=creatable_dir, default=None, metavar="DIR",
@@ -91,7 +90,7 @@ def _table(rows):
 
 def run(args) -> int:
     K = _K_value(args.K)
-    robot = load_robot(args.robot)
+    robot = load_robot(args.arm, locked_joints=args.locked_joints)
     if args.out is not None:
         make_dir(args.out, "--out")
     rows = []

@@ -22,8 +22,8 @@ from pdsc.sim.engine import ENGINES, SolverOptions
 from pdsc.experiments.config import StudyConfig
 from pdsc.motion.trajectory import IKOptions
 from pdsc.control.gain_rule import GainRule
-from pdsc.cli._args import (creatable_dir, finite_float, master_joint, nonnegative_float, positive_float,
-                    positive_int)
+from pdsc.cli._args import (creatable_dir, existing_file, finite_float, master_joint, nonnegative_float,
+                            positive_float, positive_int)
 from pdsc.cli._viewer import add_viewer_arguments, close_viewer, export_viewer, viewer
 
 __all__ = [
@@ -31,6 +31,8 @@ __all__ = [
     "register",
     "add_run_arguments",
     "add_arm_arguments",
+    "add_arm_argument",
+    "study_contours",
     "DEFAULT_TUNED",
     "gain_source",
     "config_from_args",
@@ -61,15 +63,34 @@ def register(sub):
     add_run_arguments(p, list(PAPER_CONTOURS))
     add_viewer_arguments(p)
     add_arm_arguments(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, default_contours=list(PAPER_CONTOURS))
+
+
+def add_arm_argument(p, locks=True):
+    """``--arm NAME_OR_URDF`` (old spellings ``--urdf``, ``--robot``) and ``--locked-joints`` (``--lock``)."""
+    p.add_argument("--arm", "--urdf", "--robot", dest="arm", default=None, metavar="NAME_OR_URDF",
+                   help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled 3R arm)")
+    if locks:
+        p.add_argument("--locked-joints", "--lock", dest="locked_joints", nargs="+", default=[], metavar="JOINT",
+                       help="joints of the URDF locked at their neutral angle (e.g. a gripper's)")
+
+
+def study_contours(args, default):
+    """The contours of ``--contour`` and ``--contour-file`` (default ``default``): names and Contours."""
+    from pdsc.motion.contours import read_contour_csv
+    names = args.contour if args.contour is not None else ([] if args.contour_file else list(default))
+    return tuple(names) + tuple(read_contour_csv(f) for f in args.contour_file)
 
 
 def add_run_arguments(p, contours):
     """Which runs, on which arm, with which readings and solver; shared with ``pdsc view``."""
-    p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=contours)
+    p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=None,
+                   help=f"the paper's contours to run (default: {' '.join(contours)}, or none with --contour-file)")
+    p.add_argument("--contour-file", nargs="+", type=existing_file, default=[], metavar="CSV",
+                   help="a contour of your own: waypoints x,y or x,y,phi in the contour plane (m, rad), optionally "
+                        "a duration column (s per segment, on the row it ends at)")
     p.add_argument("--controller", nargs="+", choices=list(CONTROLLERS), default=list(CONTROLLERS))
-    p.add_argument("--urdf", default=None,
-                   help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled 3R arm)")
+    add_arm_argument(p)
     p.add_argument("--ee-frame", default=None)
     p.add_argument("--master", type=master_joint, default=0, help="master joint: index (0-based) or name")
     p.add_argument("--engine", default=SolverOptions.engine, choices=list(ENGINES),
@@ -192,7 +213,8 @@ def config_from_args(args):
     overrides = {name: getattr(args, f"override_{name}") for name in ("Kp", "Kd", "Ks", "B")
                  if getattr(args, f"override_{name}") is not None}
     config = StudyConfig(
-        contours=tuple(args.contour), controllers=tuple(args.controller), urdf=args.urdf, ee_frame=args.ee_frame,
+        contours=study_contours(args, getattr(args, "default_contours", PAPER_CONTOURS)),
+        controllers=tuple(args.controller), urdf=args.arm, ee_frame=args.ee_frame,
         master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol,
                                                  zoh_rate=args.rate, engine=args.engine),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
@@ -209,7 +231,7 @@ def config_from_args(args):
     if tuned is not None:  # every run's entry checked before the first run
         from pdsc.motion.contours import paper_contour
         for controller in config.controllers:
-            for kind in dict.fromkeys(paper_contour(c).kind for c in config.contours):
+            for kind in dict.fromkeys((paper_contour(c) if isinstance(c, str) else c).kind for c in config.contours):
                 tuned.lookup(controller, kind, config.execution_name)
     return config
 
@@ -247,24 +269,27 @@ def _stability_table(entries) -> str:
 
 
 def run(args):
+    from pdsc.experiments.config import contour_label
     from pdsc.experiments.outputs import format_tables, stability_entries
+    from pdsc.model.robot import load_robot
     config = config_from_args(args)
+    robot = load_robot(config.urdf, config.ee_frame, config.master, locked_joints=args.locked_joints)
     n = len(config.contours) * len(config.controllers)
     out = Path(args.out)
     args.outputs_written = False
     scene = None
     try:
         with OutputFolder(out, "pdsc study") as folder:
-            print(f"pdsc study: {n} runs ({', '.join(config.contours)} x {', '.join(config.controllers)}), "
-                  f"{config.jobs} worker(s); writing to {args.out}", flush=True)
+            print(f"pdsc study: {n} runs ({', '.join(map(contour_label, config.contours))} x "
+                  f"{', '.join(config.controllers)}), {config.jobs} worker(s); writing to {args.out}", flush=True)
             t0 = time.perf_counter()
             scene, observers_for = viewer(args)
-            results = _run_and_write(args, config, folder, observers_for)
+            results = _run_and_write(args, config, folder, observers_for, robot)
             export_viewer(args, scene)
         args.outputs_written = True
         # Printed once every file is written (a closed stdout then loses nothing), from this run's results.
         if results:
-            print(format_tables(results))
+            print(format_tables(results, robot.joint_names))
             print(_describe_setup(results))
         if results.skipped:
             print("\n" + results.skipped_table())
@@ -282,24 +307,27 @@ def run(args):
     return 3 if results.skipped else 0
 
 
-def _run_and_write(args, config, folder, observers_for):
-    """The study's runs, and every file of it written into ``folder`` (the runs' logs and figures
-    by the processes that made them); returns the results."""
+def _run_and_write(args, config, folder, observers_for, robot):
+    """The study's runs on ``robot``, and every file of it written into ``folder`` (the runs' logs and
+    figures by the processes that made them, the provenance in metadata.json); returns the results."""
     from pdsc.experiments.case import run_file
+    from pdsc.experiments.config import contour_label
     from pdsc.experiments.outputs import write_outputs
+    from pdsc.experiments.provenance import command_line, provenance
     from pdsc.experiments.study import run_study
     out = folder.root
     # Listed before the workers write them: a study killed meanwhile leaves them listed.
-    folder.record(*(f"runs/{run_file(c, k)}" for c in config.contours for k in config.controllers))
+    folder.record(*(f"runs/{run_file(contour_label(c), k)}" for c in config.contours for k in config.controllers))
     folder.checkpoint()
     with progress_bar(len(config.contours) * len(config.controllers), "pdsc study", enabled=not args.quiet) as bar:
         # Figures are drawn as each contour's runs finish (in the workers, when there are some).
         # So are the runs' logs, each in the process that ran it.
-        results = run_study(config, study_callback(bar), observers_for,
+        results = run_study(config, study_callback(bar), observers_for, robot=robot,
                             figures_dir=None if args.no_figures else out / "figures", runs_dir=out / "runs")
     folder.written.clear()
     folder.record(*(f"runs/{run_file(c.contour, c.controller)}" for c in results))
     if not args.no_figures:
         folder.record(*(f"figures/{name}" for name in plotting.figure_names(results)))
-    write_outputs(config, results, out, figures=False, runs=False, folder=folder)
+    write_outputs(config, results, out, figures=False, runs=False, folder=folder,
+                  provenance=provenance(robot, command_line()), robot=robot)
     return results

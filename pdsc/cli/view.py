@@ -16,6 +16,7 @@ def register(sub):
                                    "then keep the viewer up until Ctrl-C (--no-serve: exit at once, e.g. with "
                                    "--html). Nothing else is written.")
     add_run_arguments(p, ["circle"])
+    p.set_defaults(default_contours=["circle"])
     add_viewer_arguments(p)
     p.add_argument("--no-serve", action="store_true", help="do not keep the viewer up after the runs")
     add_quiet_argument(p)
@@ -28,13 +29,15 @@ def run(args):
     from pdsc.experiments.study import run_study
     from pdsc.viz import LiveDrawing, study_observers
     args.meshcat = not args.no_serve
+    from pdsc.model.robot import load_robot
     config = config_from_args(args)
+    robot = load_robot(config.urdf, config.ee_frame, config.master, locked_joints=args.locked_joints)
     scene, observers_for = study_observers(new_scene(args), live=LiveDrawing(realtime=args.realtime))
     try:
         with progress_bar(len(config.contours) * len(config.controllers), "pdsc view",
                           enabled=not args.quiet) as bar:
-            results = run_study(config, study_callback(bar), observers_for)
-        print(format_tables(results))
+            results = run_study(config, study_callback(bar), observers_for, robot=robot)
+        print(format_tables(results, robot.joint_names))
     finally:
         close_viewer(args, scene)
     return 1 if any(c.error for c in results) else 0
