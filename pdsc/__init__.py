@@ -3,7 +3,7 @@
 The public API, in a flat namespace (see :mod:`pdsc.api`)::
 
     import pdsc
-    arm = pdsc.load_robot("planar_3r")          # a registry name or a URDF path
+    arm = pdsc.load_robot("planar_3r")          # a registry name, a URDF path or a pinocchio.Model
     run = pdsc.run(arm, "zigzag", "PDSC")       # one closed-loop run -> pdsc.Run
     study = pdsc.compare(arm)                   # contours x controllers -> pdsc.Study
     pdsc.check(arm)                             # properties P1-P3 of the dynamics
@@ -17,7 +17,7 @@ imported on first use.
 
 from __future__ import annotations
 
-__all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
+__all__ = ["load_robot", "run", "compare", "check", "Run", "Study", "Contour", "Controller", "read_contour_csv"]
 # The gain search (pdsc.experiments.tune.search), imported on first use like the rest.
 _GAIN_SEARCH = ("tune", "TuneResult", "ExecutionModel", "Objective", "SearchSpace", "ZohLimits")
 

@@ -14,6 +14,7 @@ import pytest
 
 import pdsc
 import pdsc.api
+import pdsc.api.results
 import pdsc.util.progress
 from pdsc.control.laws import gain_preset
 from pdsc.errors import PdscError
@@ -32,14 +33,17 @@ def _run_doctests(module):
     return tests, runner.summarize(verbose=False)
 
 
-@pytest.mark.parametrize("module", [pdsc.api, pdsc.util.progress], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("module", [pdsc.api, pdsc.api.results, pdsc.util.progress], ids=lambda m: m.__name__)
 def test_docstring_examples_run(module):
     tests, result = _run_doctests(module)
     assert result.attempted > 0 and result.failed == 0, f"{result.failed} of {result.attempted} examples failed"
-    # Every public name has an example of its own that runs (not one skipped as a whole).
+    # Every public function and class of the module has an example of its own that runs (not
+    # one skipped as a whole); names it re-exports have theirs where they are defined.
     with_examples = {t.name.split(".")[-1] for t in tests
                      if any(not e.options.get(doctest.SKIP) for e in t.examples)}
-    assert set(module.__all__) <= with_examples, sorted(set(module.__all__) - with_examples)
+    own = {n for n in module.__all__ if callable(getattr(module, n))
+           and getattr(getattr(module, n), "__module__", None) == module.__name__}
+    assert own <= with_examples, sorted(own - with_examples)
 
 
 def test_the_flat_namespace_is_the_api_and_import_is_light():
@@ -100,11 +104,15 @@ def test_bad_controller_and_arm_are_named():
         pdsc.load_robot("nope.urdf")
 
 
-def test_an_arm_that_cannot_be_reloaded_is_refused():
+def test_an_arm_that_cannot_be_loaded_again_runs_in_workers_too():
+    # No file or registry name loads it again: the runs and the worker processes are given the arm itself.
     from pdsc.model.robot import Robot, bundled_urdf
     arm = Robot.from_xml(bundled_urdf().read_text(), ee_frame="ee", name="mine")
-    with pytest.raises(PdscError, match="mine .from <URDF string>. cannot be loaded again"):
-        pdsc.run(arm, "zigzag", "PDSC", t_end=0.1)
+    serial = pdsc.compare(arm, "zigzag", ["TDC-PD", "PDSC"], t_end=0.2, progress=False)
+    parallel = pdsc.compare(arm, "zigzag", ["TDC-PD", "PDSC"], t_end=0.2, progress=False, jobs=2)
+    assert serial.config.urdf == "<URDF string>"
+    for a, b in zip(serial, parallel):
+        np.testing.assert_array_equal(a.simulation.theta, b.simulation.theta)
 
 
 def test_study_results_and_reprs(tmp_path):
@@ -113,7 +121,7 @@ def test_study_results_and_reprs(tmp_path):
     assert list(table.index) == [("zigzag", "TDC-PD"), ("zigzag", "PDSC"), ("circle", "TDC-PD"), ("circle", "PDSC")]
     for r in s.runs:
         row = table.loc[(r.contour.name, r.controller)]
-        assert row["contour mean [mm]"] == pytest.approx(r.metrics.contour_error.mean[0] * 1e3, rel=1e-12)
+        assert row["contour mean [mm]"] == pytest.approx(r.metrics.contour_error.mean * 1e3, rel=1e-12)
         assert row["status"] == "ok"
     assert "<table" in s._repr_html_() and "<table" in s["circle", "PDSC"]._repr_html_()
     assert repr(s).count("(contour error in mm, joint errors in mrad)") == 2

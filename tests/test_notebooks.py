@@ -28,7 +28,11 @@ EXPECTED = {
     "02_paper_study.ipynb",
     "03_swap_urdf.ipynb",
     "04_meshcat_live.ipynb",
+    "05_your_own.ipynb",
 }
+
+#: Notebooks whose figures must show without a ``%matplotlib`` magic (pyplot-managed figures).
+WITHOUT_MAGIC = {"05_your_own.ipynb"}
 
 KERNEL = "python3"
 
@@ -92,6 +96,9 @@ def test_notebook_runs_top_to_bottom(path, monkeypatch):
     kinds = {key for cell in nb.cells if cell.cell_type == "code"
              for out in cell.outputs if out.output_type in ("display_data", "execute_result") for key in out.data}
     assert kinds & set(RICH), f"{path.name} displayed no figure or scene (output types: {sorted(kinds)})"
+    if path.name in WITHOUT_MAGIC:
+        assert not any("%matplotlib" in cell.source for cell in nb.cells if cell.cell_type == "code")
+        assert "image/png" in kinds, f"{path.name}: its pyplot figures did not show (output types: {sorted(kinds)})"
     if any("MeshcatScene(" in cell.source for cell in nb.cells if cell.cell_type == "code"):
         # A notebook that starts a viewer must stop its server itself (the kernel's exit
         # would too, later): its last cell reports the server's state after close().

@@ -18,8 +18,22 @@ any field of :class:`pdsc.experiments.config.StudyConfig`
     ``task``, ``task_kind``, ``placement_search``, ``gain_source``, ``gain_rule``,
     ``pd_sampling``, ``jobs``, ...
 
+What you bring (see ``docs/your-own.md``):
+
+arm
+    A registry name, a URDF path, a :class:`pdsc.model.robot.Robot`, a ``pinocchio.Model``
+    (with its geometry as a pair ``(model, visual_model)``) or a ``RobotWrapper``;
+    ``locked_joints=[...]`` locks joints at their neutral angle.
+contour
+    A paper contour's name or a :class:`pdsc.Contour` (``Contour.polyline``, ``Contour.arc``,
+    ``Contour.parametric``, :func:`pdsc.read_contour_csv`).
+controller
+    A built-in's name or a factory (a :class:`pdsc.Controller` subclass or a function)
+    called with the prepared case (``case.trajectory``, ``case.reference``, ``case.gains``,
+    ``case.robot``) that returns a :class:`pdsc.Controller`.
+
 Results are objects, not tuples: :class:`Run` and :class:`Study` print readably,
-show as tables in Jupyter, and have ``plot``, ``to_frame`` and (runs) ``show``.
+show as tables in Jupyter, and have ``plot``, ``to_frame``, ``save`` and ``load``.
 """
 
 from __future__ import annotations
@@ -29,38 +43,40 @@ from pathlib import Path
 
 import numpy as np
 
-from pdsc.control.laws import CONTROLLERS, Gains
+from pdsc.api.results import Run, Study
+from pdsc.control.laws import CONTROLLERS, Controller, Gains
 from pdsc.errors import PdscError
-from pdsc.plotting import MAGNIFICATION
-from pdsc.util.progress import progress_bar, study_callback
+from pdsc.experiments.case import prepare, run_case
+from pdsc.experiments.config import StudyConfig, contour_label, controller_label
+from pdsc.experiments.study import run_study
 from pdsc.model.robot import PLANAR_NAME, REGISTRY, Robot
 from pdsc.model.robot import load_robot as _load_robot
-from pdsc.experiments.case import prepare, run_case
-from pdsc.experiments.config import StudyConfig
-from pdsc.experiments.outputs import format_tables, summary_rows, write_outputs
-from pdsc.experiments.study import run_study
+from pdsc.motion.contours import PAPER_CONTOURS, Contour, read_contour_csv
 from pdsc.motion.trajectory import IKOptions
+from pdsc.util.progress import progress_bar, study_callback
 
-__all__ = ["load_robot", "run", "compare", "check", "Run", "Study"]
+__all__ = ["load_robot", "run", "compare", "check", "Run", "Study", "Contour", "Controller", "read_contour_csv"]
 
 _ARM_FIELDS = ("contours", "controllers", "urdf", "ee_frame", "master")
 _OPTIONS = tuple(sorted({f.name for f in fields(StudyConfig)} - set(_ARM_FIELDS)))
 _GAIN_NAMES = ("Kp", "Kd", "Ks", "B")
-_PLOTS = ("path", "contour_error", "tracking_error", "sync_error")
 
 
-def load_robot(name_or_path=None, *, ee_frame=None, master=0) -> Robot:
-    """An arm from a registry name or a URDF file (default: the paper's 3R arm).
+def load_robot(arm=None, *, ee_frame=None, master=0, locked_joints=()) -> Robot:
+    """An arm from a registry name, a URDF file or a Pinocchio model (default: the paper's 3R arm).
 
     Parameters
     ----------
-    name_or_path : str or Path, optional
+    arm : str, Path, pinocchio.Model, (Model, GeometryModel), pinocchio.RobotWrapper or Robot, optional
         A registry name (``planar_3r``, ``ur5``, ``panda``, ... and ``planar_<N>r``
-        for N = 2..10, see :data:`pdsc.model.robot.REGISTRY`) or the path of a URDF file.
+        for N = 2..10, see :data:`pdsc.model.robot.REGISTRY`), the path of a URDF file,
+        or a model built in Python (used as it is: the compiled engine receives it).
     ee_frame : str, optional
         End-effector frame; default the registry's, else the chain's last body.
     master : int or str
         The master joint, an index (0-based) or a joint name; default the first.
+    locked_joints : sequence of str
+        Joints locked at their neutral angle (a reduced model, as the registry's panda's fingers).
 
     Returns
     -------
@@ -72,12 +88,20 @@ def load_robot(name_or_path=None, *, ee_frame=None, master=0) -> Robot:
     >>> arm = pdsc.load_robot("planar_3r")
     >>> arm.nv, arm.joint_names[arm.master], arm.ee_frame
     (3, 'joint1', 'ee')
+    >>> pdsc.load_robot("planar_3r", locked_joints=["joint3"]).nv
+    2
     """
-    return _load_robot(None if name_or_path is None else str(name_or_path), ee_frame, master)
+    if isinstance(arm, Robot):
+        if not locked_joints and ee_frame is None and master in (0, arm.master):
+            return arm
+        return Robot.from_model((arm.model, arm._visual if not callable(arm._visual) else arm.visual_model),
+                                ee_frame=ee_frame or arm.ee_frame, master=master, locked_joints=locked_joints,
+                                name=arm.name)
+    return _load_robot(arm, ee_frame, master, locked_joints)
 
 
-def _arm(arm) -> Robot:
-    return arm if isinstance(arm, Robot) else load_robot(arm)
+def _arm(arm, locked_joints=()) -> Robot:
+    return load_robot(arm, locked_joints=locked_joints)
 
 
 def _same_model(a: Robot, b: Robot) -> bool:
@@ -90,7 +114,10 @@ def _same_model(a: Robot, b: Robot) -> bool:
 
 
 def _source(arm: Robot) -> str:
-    """The name or path that loads ``arm`` again (for the config, its metadata and worker processes)."""
+    """The name or path that loads ``arm`` again, else the arm's own description of its source.
+
+    Every run of :func:`run` and :func:`compare` is given the arm itself (worker processes
+    a copy of it), so an arm built in Python needs no file."""
     candidates = []
     if arm.name in REGISTRY or PLANAR_NAME.fullmatch(arm.name or ""):
         candidates.append(arm.name)
@@ -99,8 +126,28 @@ def _source(arm: Robot) -> str:
     for candidate in candidates:
         if _same_model(_load_robot(candidate, arm.ee_frame, arm.master), arm):
             return candidate
-    raise PdscError(f"{arm.name} (from {arm.source}) cannot be loaded again by name or path; load the arm with "
-                    "pdsc.load_robot (a registry name or a URDF file) or write its URDF to a file first")
+    return arm.source
+
+
+def _contours(contours):
+    """A contour or a sequence of them (names or Contours), as a tuple."""
+    if contours is None:
+        return tuple(StudyConfig().contours)
+    if isinstance(contours, (str, Contour)):
+        return (contours,)
+    contours = tuple(contours)
+    for c in contours:
+        if not isinstance(c, (str, Contour)):
+            raise PdscError(f"a contour is a name ({', '.join(PAPER_CONTOURS)}) or a pdsc.Contour, got {c!r}")
+    return contours
+
+
+def _controllers(controllers):
+    if controllers is None:
+        return tuple(CONTROLLERS)
+    if isinstance(controllers, str) or not isinstance(controllers, (list, tuple)):
+        return (controllers,)
+    return tuple(controllers)
 
 
 def _config(arm: Robot, contours, controllers, options) -> StudyConfig:
@@ -121,26 +168,45 @@ def _config(arm: Robot, contours, controllers, options) -> StudyConfig:
     elif gains is not None and not (isinstance(gains, dict) and set(gains) <= {"linear", "nonlinear"}):
         raise PdscError(f"gains must be a pdsc.control.laws.Gains or a dict with keys from {', '.join(_GAIN_NAMES)}, "
                         f"got {gains!r}")
-    contours = tuple(contours)
-    for c in contours:
-        if not isinstance(c, str):
-            raise PdscError(f"contours are named (zigzag, diamond, circle, epitrochoid), got {c!r}")
-    return StudyConfig(contours=contours, controllers=tuple(controllers), urdf=_source(arm), ee_frame=arm.ee_frame,
+    for c in controllers:
+        if isinstance(c, str) and c not in CONTROLLERS:
+            raise PdscError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}, or give a factory "
+                            "(a pdsc.Controller subclass or a function of the prepared case)")
+    return StudyConfig(contours=contours, controllers=controllers, urdf=_source(arm), ee_frame=arm.ee_frame,
                        master=arm.master, **options)
 
 
-def run(arm=None, contour="zigzag", controller="PDSC", **options) -> Run:
+def _call(function, arm, *args, **options) -> dict:
+    """The Python call, for the provenance of ``metadata.json``."""
+    def show(value):
+        if isinstance(value, (tuple, list)):
+            return "[" + ", ".join(show(v) for v in value) + "]"
+        if isinstance(value, (str, int, float, type(None))):
+            return repr(value)
+        if isinstance(value, Contour):
+            return f"<Contour {value.name!r}>"
+        if callable(value) and not isinstance(value, Gains):
+            return f"<controller {controller_label(value)!r}>"
+        return repr(value)
+    parts = [show(arm.name)] + [show(a) for a in args] + [f"{k}={show(v)}" for k, v in options.items()]
+    return {"api_call": f"pdsc.{function}({', '.join(parts)})"}
+
+
+def run(arm=None, contour="zigzag", controller="PDSC", *, locked_joints=(), **options) -> Run:
     """One closed-loop run: ``controller`` tracking ``contour`` on ``arm``.
 
     Parameters
     ----------
-    arm : Robot or str, optional
-        An arm from :func:`load_robot`, or its registry name or URDF path; default
-        the paper's 3R arm.
-    contour : str
-        ``"zigzag"``, ``"diamond"``, ``"circle"`` or ``"epitrochoid"``.
-    controller : str
-        ``"TDC-PD"``, ``"PSC"``, ``"PDC-PD"`` or ``"PDSC"``.
+    arm : Robot, str, Path, pinocchio.Model or RobotWrapper, optional
+        As :func:`load_robot`; default the paper's 3R arm.
+    contour : str or Contour
+        ``"zigzag"``, ``"diamond"``, ``"circle"``, ``"epitrochoid"`` or a :class:`pdsc.Contour`.
+    controller : str or callable
+        ``"TDC-PD"``, ``"PSC"``, ``"PDC-PD"``, ``"PDSC"``, or a factory called with the
+        prepared case that returns a :class:`pdsc.Controller` (its ``name``, else the
+        factory's, names the run).
+    locked_joints : sequence of str
+        Joints of ``arm`` locked at their neutral angle.
     **options
         ``elbow``, ``gains`` and the fields of :class:`pdsc.experiments.config.StudyConfig`
         (see :mod:`pdsc.api`); e.g. ``t_end=0.5`` cuts the run at 0.5 s.
@@ -157,30 +223,34 @@ def run(arm=None, contour="zigzag", controller="PDSC", **options) -> Run:
     >>> r = pdsc.run(arm, "zigzag", "PDSC", t_end=0.2)
     >>> r.ok, r.controller, r.contour.name
     (True, 'PDSC', 'zigzag')
-    >>> bool(0 < r.metrics.contour_error.mean[0] < 1e-3)   # metres
+    >>> 0 < r.metrics.contour_error.mean < 1e-3              # metres, a float
     True
     >>> r.gains.Kp                                         # the paper's gains on the paper's arm
     (9090.0, 8300.0, 6720.0)
     """
-    arm = _arm(arm)
-    if controller not in CONTROLLERS:
-        raise PdscError(f"unknown controller {controller!r}; choose from {', '.join(CONTROLLERS)}")
+    arm = _arm(arm, locked_joints)
+    contour, = _contours(contour)
     config = _config(arm, (contour,), (controller,), options)
     case = run_case(config, contour, controller, prepared=prepare(config, contour, robot=arm))
-    return Run(case, arm, config)
+    return Run(case, arm, config, _call("run", arm, contour_label(contour), controller, **options))
 
 
-def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=None, live=None, **options) -> Study:
+def compare(arm=None, contours=None, controllers=None, *, locked_joints=(), progress=True, viewer=None, live=None,
+            **options) -> Study:
     """The paper's study on ``arm``: every contour with every controller, side by side.
 
     (Named ``compare`` because ``pdsc.experiments.study`` is the module that does the work.)
 
     Parameters
     ----------
-    arm : Robot or str, optional
-        Default the paper's 3R arm.
-    contours, controllers : sequences of str, optional
-        Default all four of each.
+    arm : Robot, str, Path, pinocchio.Model or RobotWrapper, optional
+        As :func:`load_robot`; default the paper's 3R arm.
+    contours : str, Contour or a sequence of them, optional
+        Default the paper's four; one name (``"zigzag"``) is one contour.
+    controllers : str, callable or a sequence of them, optional
+        Names and factories as for :func:`run`; default the four built-in laws.
+    locked_joints : sequence of str
+        Joints of ``arm`` locked at their neutral angle.
     progress : bool
         A progress bar (terminal or notebook).
     viewer : pdsc.viz.MeshcatScene, optional
@@ -199,7 +269,7 @@ def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=
     Examples
     --------
     >>> import pdsc
-    >>> s = pdsc.compare("planar_3r", ["zigzag"], ["TDC-PD", "PDSC"], t_end=0.2, progress=False)
+    >>> s = pdsc.compare("planar_3r", "zigzag", ["TDC-PD", "PDSC"], t_end=0.2, progress=False)
     >>> [r.controller for r in s.runs]
     ['TDC-PD', 'PDSC']
     >>> s["zigzag", "PDSC"].ok
@@ -207,9 +277,8 @@ def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=
     >>> list(s.table().columns[:3])
     ['contour mean [mm]', 'contour SD [mm]', 'contour max [mm]']
     """
-    arm = _arm(arm)
-    base = StudyConfig()
-    config = _config(arm, contours or base.contours, controllers or base.controllers, options)
+    arm = _arm(arm, locked_joints)
+    config = _config(arm, _contours(contours), _controllers(controllers), options)
     observers_for = None
     if viewer is not None:
         import io
@@ -218,16 +287,18 @@ def compare(arm=None, contours=None, controllers=None, *, progress=True, viewer=
         _, observers_for = study_observers(viewer, live or LiveDrawing(), stream=io.StringIO())
     with progress_bar(len(config.contours) * len(config.controllers), "pdsc.compare", enabled=progress) as bar:
         results = run_study(config, study_callback(bar), observers_for, robot=arm)
-    return Study([Run(case, arm, config) for case in results], config)
+    call = _call("compare", arm, [contour_label(c) for c in config.contours], list(config.controllers), **options)
+    return Study([Run(case, arm, config) for case in results], config, call)
 
 
-def check(arm=None, **options):
+def check(arm=None, *, locked_joints=(), **options):
     """Properties P1-P3 of the arm's dynamics at random states (:func:`pdsc.model.properties.check_properties`).
 
     Parameters
     ----------
-    arm : Robot or str, optional
-        Default the paper's 3R arm.
+    arm : Robot, str, Path, pinocchio.Model or RobotWrapper, optional
+        As :func:`load_robot`; default the paper's 3R arm.
+    locked_joints : sequence of str
     **options
         ``n_samples`` (200), ``seed``, ``tol``, ``speed``, ``dmdt_method``, ...
 
@@ -248,261 +319,4 @@ def check(arm=None, **options):
     all properties hold within the tolerance
     """
     from pdsc.model.properties import check_properties
-    return check_properties(_arm(arm), **options)
-
-
-def _check_plot(kind):
-    if kind not in _PLOTS:
-        raise PdscError(f"unknown plot {kind!r}; choose from {', '.join(_PLOTS)}")
-
-
-class Run:
-    """One closed-loop run and its error measures (made by :func:`run` and :func:`compare`).
-
-    Attributes
-    ----------
-    robot : pdsc.model.robot.Robot
-    controller : str
-    contour : pdsc.motion.contours.Contour
-        The contour as placed for the arm.
-    simulation : pdsc.sim.engine.SimulationResult
-        The 1 kHz log (``simulation.to_frame()`` for a table of it).
-    metrics : pdsc.sim.metrics.RunMetrics or None
-        ``metrics.contour_error.mean`` (m), ``tracking_error``, ``sync_error`` (rad), ...
-    gains : pdsc.control.laws.Gains
-    gain_info : dict
-        Where the gains came from (the paper's preset, or the rule's derivation:
-        ``rule``, ``inertia``, ``effective_inertia``, ``disturbance``).
-    placement : pdsc.motion.placement.search.PlacementResult
-    config : pdsc.experiments.config.StudyConfig
-        Every reading and setting of the run.
-    error : str or None
-        Why the run stopped early (diverged or stalled), else None.
-
-    Examples
-    --------
-    >>> import pdsc
-    >>> r = pdsc.run("planar_3r", "circle", "TDC-PD", t_end=0.2)
-    >>> r                                                  # doctest: +ELLIPSIS
-    Run(TDC-PD on circle, planar_3r: contour error mean ... mm, max ... mm; 0.20 s simulated, ok)
-    >>> sorted(set(r.to_frame()["quantity"]))
-    ['contour_error', 'sync_error', 'tracking_error']
-    >>> r.plot("contour_error").axes[0].get_ylabel()
-    'distance [m]'
-    """
-
-    def __init__(self, case, robot, config):
-        self._case = case
-        self.robot = robot
-        self.config = config
-        self.controller = case.controller
-        self.contour = case.geometry
-        self.simulation = case.simulation
-        self.metrics = case.metrics
-        self.gains = case.gains
-        self.gain_info = case.gain_info
-        self.placement = case.placement
-        self.error = case.error
-
-    @property
-    def ok(self) -> bool:
-        """True if the run reached its end."""
-        return self.error is None
-
-    @property
-    def wall_time(self) -> float:
-        """Seconds the run took."""
-        return self._case.wall_time
-
-    def to_frame(self):
-        """Mean, SD and max of |error| per quantity and joint, as a pandas DataFrame (SI units)."""
-        import pandas as pd
-        rows = self.metrics.rows() if self.metrics is not None else []
-        return pd.DataFrame(rows, columns=["contour", "controller", "quantity", "joint", "mean", "sd", "max"])
-
-    def plot(self, kind="path", magnify=MAGNIFICATION):
-        """A matplotlib figure of the run.
-
-        Parameters
-        ----------
-        kind : {"path", "contour_error", "tracking_error", "sync_error"}
-            The end-effector path against the contour (its distance magnified by
-            ``magnify``), or an error over time.
-        magnify : float
-        """
-        from pdsc.plotting import error_figure, path_figure
-        _check_plot(kind)
-        if self.metrics is None:
-            raise PdscError(f"{self.controller} on {self.contour.name} logged too little to plot: {self.error}")
-        if kind == "path":
-            return path_figure([self._case], self.contour, magnify)
-        return error_figure([self._case], kind, f"{self.contour.name}, {self.controller}: {kind.replace('_', ' ')}")
-
-    def scene(self, magnify=MAGNIFICATION, scene=None):
-        """A :class:`pdsc.viz.MeshcatScene` with this run drawn (its own server; close it when done)."""
-        from pdsc.viz import MeshcatTrace, viewer_scene
-        scene = scene if scene is not None else viewer_scene(magnify)
-        trace = MeshcatTrace(scene, group=self.contour.name)
-        path = self.placement.task.placement.to_world(self.contour.sample_path())
-        trace.on_start(self.robot, path, self.controller)
-        trace.on_finish(self.simulation.t, self.simulation.theta)
-        return scene
-
-    def show(self, magnify=MAGNIFICATION, height=450):
-        """The run in a Meshcat viewer embedded in the notebook (a static copy of the scene).
-
-        Each trace is drawn as desired + ``magnify`` x (actual - desired), beside the
-        desired contour; the replay is in the viewer's Animations panel.
-        """
-        with self.scene(magnify) as scene:
-            return scene.static_cell(height=height)
-
-    def _summary(self) -> str:
-        status = "ok" if self.ok else f"DIVERGED: {self.error}"
-        t_end = self.simulation.t[-1] if len(self.simulation.t) else 0.0
-        if self.metrics is None:
-            return f"{self.controller} on {self.contour.name}, {self.robot.name}: no metrics; {status}"
-        ce = self.metrics.contour_error
-        return (f"{self.controller} on {self.contour.name}, {self.robot.name}: contour error mean "
-                f"{ce.mean[0] * 1e3:.4f} mm, max {ce.max[0] * 1e3:.4f} mm; {t_end:.2f} s simulated, {status}")
-
-    def __repr__(self):
-        return f"Run({self._summary()})"
-
-    def _repr_html_(self):
-        import html
-        return f"<p><b>Run</b> {html.escape(self._summary())}</p>" + _table([self]).to_html(float_format="%.4f")
-
-
-def _table(runs):
-    """One row per run: contour error (mm), mean |joint errors| and mean |sync errors| (mrad)."""
-    import pandas as pd
-    rows, index = [], []
-    for r in runs:
-        row = {}
-        if r.metrics is not None:
-            m = r.metrics
-            ce = m.contour_error
-            row.update({"contour mean [mm]": ce.mean[0] * 1e3, "contour SD [mm]": ce.sd[0] * 1e3,
-                        "contour max [mm]": ce.max[0] * 1e3})
-            row.update({f"|e{j}| mean [mrad]": v * 1e3 for j, v in zip(m.tracking_error.joints, m.tracking_error.mean)})
-            row.update({f"sync {j} mean [mrad]": v * 1e3 for j, v in zip(m.sync_error.joints, m.sync_error.mean)})
-        row["status"] = "ok" if r.ok else "DIVERGED"
-        rows.append(row)
-        index.append((r.contour.name, r.controller))
-    return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["contour", "controller"]))
-
-
-class Study:
-    """Runs of contours x controllers on one arm (made by :func:`compare`).
-
-    Attributes
-    ----------
-    runs : list of Run
-    config : pdsc.experiments.config.StudyConfig
-
-    Examples
-    --------
-    >>> import pdsc
-    >>> s = pdsc.compare(contours=["circle"], controllers=["PSC", "PDSC"], t_end=0.2, progress=False)
-    >>> s                                                  # doctest: +ELLIPSIS
-    Study(planar_3r: 2 runs, circle x PSC, PDSC)
-    circle (contour error in mm, joint errors in mrad)
-    ...
-    >>> import tempfile
-    >>> out = s.save(tempfile.mkdtemp(), figures=False)
-    >>> (out / "summary.csv").is_file() and (out / "metadata.json").is_file()
-    True
-    >>> fig = s.plot("contour_error")
-    >>> len(s.to_frame()) == sum(len(r.to_frame()) for r in s.runs)
-    True
-    """
-
-    def __init__(self, runs, config):
-        self.runs = list(runs)
-        self.config = config
-
-    @property
-    def robot(self) -> Robot:
-        return self.runs[0].robot
-
-    def __getitem__(self, key) -> Run:
-        contour, controller = key
-        for r in self.runs:
-            if r.contour.name == contour and r.controller == controller:
-                return r
-        raise KeyError(f"no run of {controller!r} on {contour!r}; runs: "
-                       + ", ".join(f"({r.contour.name!r}, {r.controller!r})" for r in self.runs))
-
-    def __iter__(self):
-        return iter(self.runs)
-
-    def __len__(self):
-        return len(self.runs)
-
-    def table(self):
-        """One row per run: contour error (mm) and mean absolute joint and synchronization errors (mrad)."""
-        return _table(self.runs)
-
-    def to_frame(self):
-        """Mean, SD and max of |error| per run, quantity and joint (SI units), as in ``summary.csv``."""
-        import pandas as pd
-        return pd.DataFrame(summary_rows([r._case for r in self.runs]),
-                            columns=["contour", "controller", "quantity", "joint", "mean", "sd", "max"])
-
-    def plot(self, kind="path", contour=None, magnify=MAGNIFICATION):
-        """A matplotlib figure: one panel per contour (``"path"``, ``"contour_error"``) or per joint.
-
-        Parameters
-        ----------
-        kind : {"path", "contour_error", "tracking_error", "sync_error"}
-        contour : str, optional
-            Only this contour; needed for the per-joint kinds when the study has several.
-        magnify : float
-            Magnification of the distance from the contour (``"path"``).
-        """
-        from pdsc.plotting import _figure, error_figure, path_figure
-        _check_plot(kind)
-        names = [contour] if contour is not None else list(dict.fromkeys(r.contour.name for r in self.runs))
-        groups = {n: [r for r in self.runs if r.contour.name == n and r.metrics is not None] for n in names}
-        if not all(groups.values()):
-            raise PdscError(f"nothing to plot for {', '.join(n for n, g in groups.items() if not g)}; the study has "
-                            + ", ".join(dict.fromkeys(r.contour.name for r in self.runs)))
-        if kind in ("tracking_error", "sync_error"):
-            if len(names) > 1:
-                raise PdscError(f"{kind} has a panel per joint: choose one contour (contour=...) of {', '.join(names)}")
-            return error_figure([r._case for r in groups[names[0]]], kind, f"{names[0]}: {kind.replace('_', ' ')}")
-        fig = _figure(figsize=(5 * len(names), 5 if kind == "path" else 3.2))
-        axes = fig.subplots(1, len(names), squeeze=False)[0]
-        for ax, name in zip(axes, names):
-            runs = groups[name]
-            if kind == "path":
-                path_figure([r._case for r in runs], runs[0].contour, magnify, ax=ax)
-                continue
-            for r in runs:
-                ax.plot(r.metrics.t, r.metrics.contour_error.values[:, 0] * 1e3, lw=0.8, label=r.controller,
-                        color=_color(r.controller))
-            ax.set(title=f"{name}: contour error", xlabel="t [s]", ylabel="contour error [mm]")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-        fig.tight_layout()
-        return fig
-
-    def save(self, out_dir, figures=True) -> Path:
-        """Write ``summary.csv``, ``metadata.json``, ``stability.json``, ``runs/`` and ``figures/`` (as ``pdsc study``)."""
-        return write_outputs(self.config, [r._case for r in self.runs], out_dir, figures=figures)
-
-    def __repr__(self):
-        contours = ", ".join(dict.fromkeys(r.contour.name for r in self.runs))
-        controllers = ", ".join(dict.fromkeys(r.controller for r in self.runs))
-        head = f"Study({self.robot.name}: {len(self.runs)} runs, {contours} x {controllers})"
-        return head + format_tables([r._case for r in self.runs])
-
-    def _repr_html_(self):
-        import html
-        return f"<p><b>{html.escape(repr(self).splitlines()[0])}</b></p>" + self.table().to_html(float_format="%.4f")
-
-
-def _color(controller):
-    from pdsc.plotting import COLORS
-    return COLORS.get(controller)
+    return check_properties(_arm(arm, locked_joints), **options)
