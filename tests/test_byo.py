@@ -309,10 +309,28 @@ def test_metadata_records_where_the_results_came_from(tmp_path):
 def test_a_study_of_a_generated_urdf_exits_quietly(tmp_path):
     from pdsc.model.urdf_gen import PlanarArmParameters, write_planar_arm_urdf
     urdf = write_planar_arm_urdf(PlanarArmParameters.paper(4), tmp_path / "my4r.urdf")
-    out = _cli("study", "--arm", str(urdf), "--contour", "zigzag", "--controller", "TDC-PD", "PDSC",
-               "--t-end", "0.3", "--out", str(tmp_path / "o"), "--no-figures", "--quiet", cwd=tmp_path)
+    (tmp_path / "vee.csv").write_text("x,y\n0.6,0.1\n0.7,0.3\n0.8,0.1\n")
+    out = _cli("study", "--arm", str(urdf), "--contour", "zigzag", "--contour-file", "vee.csv",
+               "--controller", "TDC-PD", "PDSC", "--t-end", "0.3", "--out", str(tmp_path / "o"), "--no-figures",
+               "--quiet", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert "leaked" not in out.stderr and "reference counting" not in out.stderr, out.stderr
     meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
+    assert [(r["contour"], r["controller"]) for r in meta["runs"]] == [
+        ("zigzag", "TDC-PD"), ("zigzag", "PDSC"), ("vee", "TDC-PD"), ("vee", "PDSC")]
     assert meta["provenance"]["arm"]["urdf"] == str(urdf.resolve())
     assert meta["provenance"]["call"]["command_line"][1:3] == ["study", "--arm"]
+
+
+# ---------------------------------------------------------------- the documentation's workflow
+def test_the_your_own_page_runs_as_it_stands(monkeypatch, tmp_path):
+    import re
+    text = (ROOT / "docs" / "your-own.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) >= 4
+    monkeypatch.chdir(tmp_path)
+    namespace = {"__name__": "your_own"}
+    exec(compile("\n".join(blocks), "docs/your-own.md", "exec"), namespace)
+    study = namespace["study"]
+    assert [r.controller for r in study] == ["PDSC", "my PD"] and study.robot.nv == 2
+    assert [r.controller for r in namespace["again"]] == ["PDSC", "my PD"]
