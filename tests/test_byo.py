@@ -274,6 +274,7 @@ def test_the_arm_is_one_option_everywhere(tmp_path, spelling):
     for command in (["study"], ["view"], ["check"], ["stability"]):
         args = parser.parse_args(command + [spelling, str(URDF), "--lock", "joint3"])
         assert args.arm == str(URDF) and args.locked_joints == ["joint3"]
+    assert parser.parse_args(["tune", "--controller", "PDSC", spelling, "ur5"]).arm == "ur5"
     out = _cli("check", spelling, str(URDF), "--lock", "joint3", "--samples", "5")
     assert out.returncode == 0, out.stderr
     assert "planar_3r" in out.stdout

@@ -223,7 +223,7 @@ def test_contours_that_cannot_be_placed_get_a_clear_error():
     reasons = {f["reason"] for f in err.failures}
     assert "beyond the reach" in reasons and len(reasons) > 1
     assert f"  {err.failures[0]['reason']} ({counts[0]}): {err.failures[0]['example']}" in lines
-    assert lines[-1].startswith("try ") and "another master joint (--master)" in lines[-1]
+    assert lines[-1].startswith("try ") and "another master joint (master=...)" in lines[-1]
     # The closest candidates got furthest along the path; each names its scale, height, centre and IK start.
     assert err.closest and all(0 < c["progress"] <= 1 for c in err.closest)
     assert all(re.match(r"scale [\d.]+, plane height [+-][\d.]+ m, centre .*, IK start guess \d+$", c["option"])

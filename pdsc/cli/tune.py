@@ -10,6 +10,7 @@ from pdsc.control.laws import CONTROLLERS
 from pdsc.errors import PdscError
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.cli._args import nonnegative_float, nonnegative_int, positive_float, positive_int
+from pdsc.cli.study import add_arm_argument
 
 __all__ = ["register", "run"]
 
@@ -74,6 +75,8 @@ def register(sub):
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--report", action="store_true",
                    help="with --all: write table.md from OUT/gains.json without tuning (what is finished)")
+    # The trials load the arm by name or path in each worker, so no joints are locked here.
+    add_arm_argument(p, locks=False)
     add_quiet_argument(p)
     p.set_defaults(func=run)
 
@@ -93,7 +96,7 @@ def _settings(args):
     space = SearchSpace(args.low_decades, args.high_decades,
                         v_min_range=tuple(args.tune_v_min) if args.tune_v_min else None,
                         sampled_box=args.sampled_box, zoh_decades=tuple(args.zoh_decades))
-    config = StudyConfig(t_end=args.t_end)
+    config = StudyConfig(urdf=args.arm, t_end=args.t_end)
     if args.v_min is not None:
         config = replace(config, floor=replace(config.floor, v_min=args.v_min))
 

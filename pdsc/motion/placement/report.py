@@ -34,7 +34,7 @@ def _hint(reason, kind, fixed_scale=False):
     if reason.startswith("near a singularity"):
         return fewer or ("another plane (" + setting("PlacementSearch(rotation=...)", "--plane-x ... --plane-y ...")
                          + ")")
-    return "another master joint (" + setting("master=", "--master") + ")"
+    return "another master joint (" + setting("master=...", "--master") + ")"
 
 
 def placement_error(robot, contour, kind, tried, failures, scales, fixed_scale=False) -> PlacementError:
