@@ -100,8 +100,13 @@ void bind_engine(nb::module_& m) {
   m.def("simulate", [](const RunSpec& spec) {
     RunResult r;
     {
+      // The run holds no GIL; every POLL_STEPS steps it takes it back to look for a
+      // signal (Ctrl-C), whose Python exception (KeyboardInterrupt) then ends the run.
       nb::gil_scoped_release release;
-      r = simulate(spec);
+      r = simulate(spec, [] {
+        nb::gil_scoped_acquire acquire;
+        if (PyErr_CheckSignals() != 0) throw nb::python_error();
+      });
     }
     return result_dict(r);
   }, "spec"_a, "Run the closed loop; the log and why it stopped (pdsc.sim.native words the message).");

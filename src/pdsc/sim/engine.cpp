@@ -15,8 +15,8 @@ namespace {
 
 class Runner {
  public:
-  explicit Runner(const RunSpec& s)
-      : spec(s), loop(s), nv(loop.nv()), nx(loop.nx()), xd(nx), tau_log(nv), held(nv), qd(nv), vd(nv), ad(nv) {
+  Runner(const RunSpec& s, const Poll& p)
+      : spec(s), poll(p), loop(s), nv(loop.nv()), nx(loop.nx()), xd(nx), tau_log(nv), held(nv), qd(nv), vd(nv), ad(nv) {
     if (s.x0.size() != nx) throw std::invalid_argument("x0 has the wrong size for this model and controller");
     integ = s.integrator == IntegratorKind::Rosenbrock4 ? make_rosenbrock4(loop, nx, s.rtol, s.atol) : make_radau5(loop, nx, s.rtol, s.atol);
     const Eigen::Index N = s.t_log.size();
@@ -58,6 +58,11 @@ class Runner {
       }
       ++res.n_logged;
     }
+  }
+
+  // One solver step more; every POLL_STEPS steps, the caller's poll (which may throw).
+  void count_step() {
+    if (++steps % POLL_STEPS == 0 && poll) poll();
   }
 
   void fail(Failure f, double tf, const Eigen::VectorXd& xf, int joint = -1, double value = 0) {
@@ -108,7 +113,7 @@ class Runner {
         while (true) {
           std::string why;
           const bool ok = integ->step(why);
-          ++steps;
+          count_step();
           if (!ok) {
             fail(Failure::SolverStalled, integ->t, integ->y);
             res.solver_message = why;
@@ -153,10 +158,11 @@ class Runner {
       while (true) {
         std::string why;
         const bool ok = integ->step(why);
-        ++steps;
+        count_step();
         if (ok) log_until(integ->t, true);
         if (!ok) { fail(Failure::ZohFailed, integ->t, integ->y); break; }
         if (check(integ->t, integ->y)) break;
+        if (steps >= spec.max_steps) { fail(Failure::MaxSteps, integ->t, integ->y); break; }
         if (integ->t >= t_next) break;
       }
       loop.hold(nullptr);
@@ -166,6 +172,7 @@ class Runner {
   }
 
   const RunSpec& spec;
+  const Poll& poll;
   ClosedLoop loop;
   Eigen::Index nv, nx;
   std::unique_ptr<Integrator> integ;
@@ -177,6 +184,6 @@ class Runner {
 
 }  // namespace
 
-RunResult simulate(const RunSpec& spec) { return Runner(spec).run(); }
+RunResult simulate(const RunSpec& spec, const Poll& poll) { return Runner(spec, poll).run(); }
 
 }  // namespace pdsc

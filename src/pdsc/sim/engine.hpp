@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <string>
 
 #include "pdsc/sim/run_spec.hpp"
@@ -29,6 +30,11 @@ struct RunResult {
   long steps = 0, rhs_evaluations = 0, jacobian_evaluations = 0, events = 0;
 };
 
-RunResult simulate(const RunSpec& spec);
+// Called every POLL_STEPS solver steps (both loops) if given: it may throw to end the run
+// (the bindings check for Ctrl-C there).
+constexpr long POLL_STEPS = 256;
+using Poll = std::function<void()>;
+
+RunResult simulate(const RunSpec& spec, const Poll& poll = {});
 
 }  // namespace pdsc
