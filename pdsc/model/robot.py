@@ -307,6 +307,10 @@ class Robot:
                 raise RobotModelError(
                     f"{self.source}: joint {m.names[j]!r} is {kind}; the method needs a serial chain of "
                     "1-DOF revolute joints (lock or remove prismatic, floating and multi-DOF joints)")
+        if m.njoints < 3:
+            raise RobotModelError(
+                f"{self.source}: the arm has one joint ({m.names[1]!r}); the method synchronizes slave joints to "
+                "a master joint, so it needs at least two (a master and at least one slave)")
 
     def _resolve_ee_frame(self, ee_frame):
         m = self.model

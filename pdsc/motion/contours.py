@@ -258,6 +258,15 @@ class Contour:
         for i, s in enumerate(self.segments):
             if not (np.isfinite(s.duration) and s.duration > 0):
                 raise ContourError(f"contour {self.name!r}: segment {i + 1} has duration {s.duration}; it must be > 0")
+            if isinstance(s, LineSegment):
+                a, b = np.asarray(s.start, dtype=float), np.asarray(s.end, dtype=float)
+                if a.shape != (3,) or b.shape != (3,) or not (np.isfinite(a).all() and np.isfinite(b).all()):
+                    raise ContourError(f"contour {self.name!r}: segment {i + 1} must run between two finite poses "
+                                       f"(x, y, phi); got {s.start} to {s.end}")
+                # 1e-12 (m, rad): far below any contour's scale, so a segment shorter is a repeated point.
+                if np.abs(b - a).max() <= 1e-12:
+                    raise ContourError(f"contour {self.name!r}: segment {i + 1} has zero length (its start and end "
+                                       f"are the same pose {tuple(a.tolist())}); remove the repeated point")
         object.__setattr__(self, "boundaries", np.concatenate([[0.0], np.cumsum([s.duration for s in self.segments])]))
 
     # ---------------------------------------------------------------- construction
