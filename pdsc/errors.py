@@ -6,6 +6,7 @@ fix the input without reading the code.
 
 __all__ = [
     "PdscError",
+    "PdscTypeError",
     "RobotModelError",
     "ContourError",
     "SegmentError",
@@ -19,6 +20,10 @@ __all__ = [
 
 class PdscError(ValueError):
     """Base class of the errors pdsc raises for bad input."""
+
+
+class PdscTypeError(PdscError, TypeError):
+    """An argument of the wrong type: a :class:`TypeError` and a :class:`PdscError` both."""
 
 
 class RobotModelError(PdscError):

@@ -98,7 +98,10 @@ def add_run_arguments(p, contours):
                    help="f_t of Eq. (42) as the Stribeck velocity (|qd| / f_t) or as a multiplier (f_t |qd|)")
     p.add_argument("--no-friction", action="store_true", help="diagnostic: a plant without friction")
     p.add_argument("--no-gravity", action="store_true", help="diagnostic: a plant without gravity")
-    p.add_argument("--t-end", type=positive_float, default=None, help="cut every run at this time (a shortened study)")
+    p.add_argument("--t-end", type=positive_float, default=None,
+                   help="cut every run at this time (a shortened study; past the contour's end only with --hold)")
+    p.add_argument("--hold", type=nonnegative_float, default=0.0, metavar="SECONDS",
+                   help="hold each contour's end for SECONDS after it (default 0: runs end with the contour)")
     p.add_argument("--rate", type=positive_float, default=None, metavar="HZ",
                    help="run the controller sampled at HZ behind a zero-order hold (default: continuous time)")
 
@@ -197,7 +200,7 @@ def config_from_args(args):
                                                  zoh_rate=args.rate, engine=args.engine),
         floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
         ik=replace(IKOptions(), elbow=args.elbow, engine=args.ik_engine), pd_sampling=args.pd_sampling,
-        t_end=args.t_end,
+        t_end=args.t_end, hold=args.hold,
         lookup_margin=args.lookup_margin, merge_segments=args.merge_segments,
         reversal_blend=args.reversal_blend, gravity=not args.no_gravity,
         friction=(NoFriction() if args.no_friction else

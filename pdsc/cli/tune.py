@@ -70,7 +70,10 @@ def register(sub):
     p.add_argument("--tune-v-min", type=positive_float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                    help="also search v_min (rad/s) of PDC-PD and PDSC in [LOW, HIGH]")
     p.add_argument("--v-min", type=positive_float, default=None, help="v_min of the runs (rad/s; default the study's)")
-    p.add_argument("--t-end", type=positive_float, default=None, help="cut every run at this time (s)")
+    p.add_argument("--t-end", type=positive_float, default=None,
+                   help="cut every run at this time (s; past the contour's end only with --hold)")
+    p.add_argument("--hold", type=nonnegative_float, default=0.0, metavar="SECONDS",
+                   help="hold each contour's end for SECONDS after it (default 0)")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--report", action="store_true",
                    help="with --all: write table.md from OUT/gains.json without tuning (what is finished)")
@@ -93,7 +96,7 @@ def _settings(args):
     space = SearchSpace(args.low_decades, args.high_decades,
                         v_min_range=tuple(args.tune_v_min) if args.tune_v_min else None,
                         sampled_box=args.sampled_box, zoh_decades=tuple(args.zoh_decades))
-    config = StudyConfig(t_end=args.t_end)
+    config = StudyConfig(t_end=args.t_end, hold=args.hold)
     if args.v_min is not None:
         config = replace(config, floor=replace(config.floor, v_min=args.v_min))
 

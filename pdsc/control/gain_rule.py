@@ -45,7 +45,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pdsc.control.laws import GAIN_PRESETS, Gains
+from pdsc.control.laws import GAIN_PRESETS, Gains, gain_values
 from pdsc.model.dynamics import gravity, mass_matrix
 from pdsc.errors import GainError
 from pdsc.model.friction import StribeckFriction
@@ -243,9 +243,12 @@ def override_gains(gains: Gains, robot=None, **values) -> Gains:
         current = np.array(getattr(gains, name), dtype=float)
         if isinstance(value, dict):
             for joint, v in value.items():
-                current[_joint_index(joint, robot, gains.n, name)] = float(v)
+                one = gain_values(f"{name}[{joint!r}]", v)
+                if one.size != 1:
+                    raise GainError(f"gain {name}[{joint!r}] must be one number, got {v!r}")
+                current[_joint_index(joint, robot, gains.n, name)] = one[0]
         else:
-            arr = np.atleast_1d(np.asarray(value, dtype=float))
+            arr = gain_values(name, value)
             if arr.size == 1:
                 current[:] = arr[0]
             elif arr.size == gains.n:

@@ -20,9 +20,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pdsc.errors import GainError
+from pdsc.util.validation import MAX_MAGNITUDE
 
 __all__ = [
     "synchronization_matrix",
+    "gain_values",
     "Gains",
     "GAIN_PRESETS",
     "gain_preset",
@@ -51,6 +53,23 @@ def synchronization_matrix(n: int) -> np.ndarray:
     return np.eye(n) - np.roll(np.eye(n), 1, axis=1)
 
 
+def gain_values(name, value) -> np.ndarray:
+    """The gain ``name`` as a 1-D float array: a number (every joint) or one number per joint.
+
+    Raises :class:`~pdsc.errors.GainError` naming the gain for anything else (a
+    string, a nested list, a number past :data:`pdsc.util.validation.MAX_MAGNITUDE`).
+    """
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.ndim != 1 or isinstance(value, (str, bytes, dict)):
+        raise GainError(f"gain {name} must be a number or a list of one number per joint, got {value!r}")
+    if np.isfinite(arr).all() and np.abs(arr).max(initial=0.0) > MAX_MAGNITUDE:
+        raise GainError(f"gain {name} = {value!r} is past {MAX_MAGNITUDE:g} (its square must stay finite)")
+    return arr
+
+
 @dataclass(frozen=True)
 class Gains:
     """Diagonal gains per joint (index 0 = the master for the position-domain laws).
@@ -66,10 +85,10 @@ class Gains:
     B: tuple
 
     def __post_init__(self):
-        n = len(self.Kp)
+        n = len(gain_values("Kp", self.Kp))
         for name in ("Kp", "Kd", "Ks", "B"):
-            v = np.asarray(getattr(self, name), dtype=float)
-            object.__setattr__(self, name, tuple(float(x) for x in np.atleast_1d(v)))
+            v = gain_values(name, getattr(self, name))
+            object.__setattr__(self, name, tuple(float(x) for x in v))
             if len(getattr(self, name)) != n:
                 raise GainError(f"gain {name} has {len(getattr(self, name))} entries; Kp has {n}")
             # PD gains must be positive; Ks and B may be 0 (no coupling: PDC-PD is PDSC with B = 0).

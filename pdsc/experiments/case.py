@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from pdsc.control.laws import Gains, make_controller
+from pdsc.control.laws import Gains, MasterRateFloor, make_controller
 from pdsc.errors import SimulationError
 from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig
 from pdsc.model.robot import load_robot, urdf_file
@@ -25,7 +25,7 @@ from pdsc.motion.contours import paper_contour
 from pdsc.motion.placement.search import PlacementResult
 from pdsc.motion.reference import PositionDomainReference
 from pdsc.motion.trajectory import JointTrajectory
-from pdsc.sim.engine import simulate
+from pdsc.sim.engine import SolverOptions, simulate
 from pdsc.sim.metrics import compute_metrics
 from pdsc.util.files import file_digests
 
@@ -104,7 +104,8 @@ _local = threading.local()
 
 #: The fields of a :class:`StudyConfig` that :func:`prepare` does not read: configs that
 #: differ only in them share a prepared case.
-_RUN_ONLY = {"contours": ("zigzag",), "controllers": ("PDSC",), "solver": None, "floor": None, "t_end": None,
+_RUN_ONLY = {"contours": ("zigzag",), "controllers": ("PDSC",), "solver": SolverOptions(), "floor": MasterRateFloor(),
+             "t_end": None, "hold": 0.0,
              "jobs": 1, "tuned": None, "psc_coupling": "proportional", "pd_sampling": "master", "strict": False}
 
 
@@ -192,7 +193,8 @@ def run_case(config: StudyConfig, contour_name, controller_name, observers=(), p
         plant, applied, friction = perturbation.apply(robot, ctrl, config.friction, plant)
     error = None
     try:
-        sim = simulate(plant, applied, trajectory, friction, config.solver, observers, t_end=config.t_end)
+        sim = simulate(plant, applied, trajectory, friction, config.solver, observers, t_end=config.t_end,
+                       hold=config.hold)
     except SimulationError as exc:
         sim, error = exc.result, str(exc)
     pd = controller_name in POSITION_DOMAIN

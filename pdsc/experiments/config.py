@@ -12,12 +12,12 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from pdsc.control.gain_rule import GainRule, derive_gains, is_paper_arm, override_gains
-from pdsc.control.laws import CONTROLLERS, PSC_COUPLINGS, MasterRateFloor, gain_preset
-from pdsc.errors import GainError, PdscError
-from pdsc.model.friction import StribeckFriction
+from pdsc.control.gain_rule import GAIN_NAMES, GainRule, derive_gains, is_paper_arm, override_gains
+from pdsc.control.laws import CONTROLLERS, PSC_COUPLINGS, Gains, MasterRateFloor, gain_preset, gain_values
+from pdsc.errors import GainError, PdscError, PdscTypeError
+from pdsc.model.friction import NoFriction, StribeckFriction
 from pdsc.model.kinematics import TASKS, Task
-from pdsc.motion.contours import PAPER_CONTOURS
+from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
 from pdsc.motion.placement.search import (
     PlacementResult,
     PlacementSearch,
@@ -26,8 +26,8 @@ from pdsc.motion.placement.search import (
     place_contour,
 )
 from pdsc.motion.trajectory import IKOptions
-from pdsc.sim.engine import SolverOptions
-from pdsc.util.validation import check_choice, check_number, optional, positive
+from pdsc.sim.engine import SolverOptions, run_span
+from pdsc.util.validation import check_choice, check_number, nonnegative, optional, options_of, positive
 
 __all__ = ["POSITION_DOMAIN", "StudyConfig"]
 
@@ -69,7 +69,11 @@ class StudyConfig:
         zero). The controllers are model-free, so only the plant changes; the gains,
         contours and references stay as they are.
     t_end : float or None
-        Cut every run at this time (a shortened study, e.g. for tests).
+        Cut every run at this time (a shortened study, e.g. for tests); at most the
+        contour's duration plus ``hold`` (:func:`pdsc.sim.engine.run_span`).
+    hold : float
+        Seconds to hold each contour's end after it (0, the default: the run ends
+        with the contour).
     task : Task
         With ``placement="given"``, the task and placement used as they are.
     jobs : int
@@ -122,6 +126,7 @@ class StudyConfig:
     reversal_blend: float = 0.0
     gravity: bool = True
     t_end: float | None = None
+    hold: float = 0.0
     task: Task = field(default_factory=Task)
     jobs: int = 1
     placement: str = "auto"
@@ -134,6 +139,7 @@ class StudyConfig:
     strict: bool = False
 
     def __post_init__(self):
+        self._check_types()
         if not self.contours or not self.controllers:
             raise PdscError("a study needs at least one contour and one controller")
         for c in self.contours:
@@ -146,6 +152,11 @@ class StudyConfig:
         object.__setattr__(self, "lookup_margin", positive("lookup_margin", self.lookup_margin))
         object.__setattr__(self, "reversal_blend", check_number("reversal_blend", self.reversal_blend, low=0.0))
         object.__setattr__(self, "t_end", optional(positive, "t_end", self.t_end))
+        object.__setattr__(self, "hold", nonnegative("hold", self.hold))
+        # Each named contour's run span and budgets, refused here rather than when its run starts.
+        for c in self.contours:
+            if isinstance(c, str):
+                run_span(paper_contour(c).duration, self.solver, self.t_end, self.hold)
         object.__setattr__(self, "jobs", check_number("jobs", self.jobs, low=1, integer=True))
         if self.placement not in ("auto", "given"):
             raise PdscError(f"unknown placement {self.placement!r}; choose 'auto' or 'given'")
@@ -153,6 +164,30 @@ class StudyConfig:
             raise PdscError(f"unknown task {self.task_kind!r}; choose one of {', '.join(TASKS)}")
         if self.gain_source not in ("auto", "paper", "rule"):
             raise PdscError(f"unknown gain source {self.gain_source!r}; choose 'auto', 'paper' or 'rule'")
+
+    def _check_types(self):
+        """Settings of the wrong type, refused by name before any work (a dict of fields is converted)."""
+        for name, cls in (("solver", SolverOptions), ("floor", MasterRateFloor), ("ik", IKOptions),
+                          ("placement_search", PlacementSearch), ("gain_rule", GainRule), ("task", Task)):
+            object.__setattr__(self, name, options_of(name, getattr(self, name), cls))
+        if not isinstance(self.friction, NoFriction):
+            object.__setattr__(self, "friction", options_of("friction", self.friction, StribeckFriction))
+        for name in ("merge_segments", "gravity", "strict"):
+            if not isinstance(getattr(self, name), bool):
+                raise PdscTypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.gains is not None:
+            if not isinstance(self.gains, dict) or not all(isinstance(g, Gains) for g in self.gains.values()):
+                raise PdscTypeError(f"gains must be a dict from contour kind (linear, nonlinear) to "
+                                    f"pdsc.control.laws.Gains, got {self.gains!r}")
+        if self.gain_overrides is not None:
+            if not isinstance(self.gain_overrides, dict):
+                raise PdscTypeError(f"gain_overrides must be a dict from gain ({', '.join(GAIN_NAMES)}) to values, "
+                                    f"got {self.gain_overrides!r}")
+            for name, value in self.gain_overrides.items():
+                check_choice("gain", name, GAIN_NAMES, error=GainError)
+                for joint, v in (value.items() if isinstance(value, dict) else [(None, value)]):
+                    if gain_values(name if joint is None else f"{name}[{joint!r}]", v).size != 1 and joint is not None:
+                        raise GainError(f"gain {name}[{joint!r}] must be one number, got {v!r}")
 
     def task_kind_for(self, robot) -> str:
         """The task kind of the automatic placement on ``robot`` (see ``task_kind``)."""
@@ -226,6 +261,7 @@ class StudyConfig:
             "solver": self.solver.to_dict(),
             "task": {"kind": self.task.kind, "placement": asdict(self.task.placement)},
             "t_end": self.t_end,
+            "hold_s": self.hold,
             "placement": {"mode": self.placement, "search": self.placement_search.to_dict()},
             "task_kind": self.task_kind,
             "gain_source": self.gain_source,

@@ -26,18 +26,20 @@ import numpy as np
 
 from pdsc.sim import native
 from pdsc.sim.closed_loop import ClosedLoop
-from pdsc.errors import SimulationError
+from pdsc.errors import PdscError, SimulationError
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_positions
 from pdsc.util import compiled
 from pdsc.util.files import atomic_write
-from pdsc.util.validation import check_choice, check_number, optional, positive
+from pdsc.util.validation import check_choice, check_number, nonnegative, optional, positive
 
 __all__ = [
     "SOLVERS",
     "ENGINES",
     "NATIVE_INTEGRATORS",
     "NATIVE_LOG_CHUNK",
+    "MAX_LOG_BYTES",
+    "run_span",
     "SolverOptions",
     "SimulationResult",
     "simulate",
@@ -51,6 +53,8 @@ ENGINES = ("native", "python")
 NATIVE_INTEGRATORS = tuple(compiled.native.Integrator.__members__) if compiled.has("Integrator") else ()
 #: Samples per ``on_log`` call of the native engine.
 NATIVE_LOG_CHUNK = 50
+#: The most memory (bytes) a run's log (states and torques at the log rate) may take.
+MAX_LOG_BYTES = 2 * 2**30
 
 
 @dataclass(frozen=True)
@@ -213,8 +217,62 @@ def _stalled(t, theta, why):
     return f"the solver stopped at t = {t:.6f} s: {why}; state theta = {np.array2string(theta, precision=5)}"
 
 
+def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> float:
+    """The time a run lasts, refused unless it means something; raises :class:`PdscError`.
+
+    A run follows the contour (``duration`` s) and then, if ``hold`` > 0, holds its
+    end for ``hold`` s more; ``t_end`` cuts it earlier. A ``t_end`` past the contour's
+    end is refused unless a hold covers it, and a run must log at least one step
+    after its start (``t_end >= 1 / log_rate``). Two budgets are checked before
+    anything is allocated: the log (``n_logged_values`` floats per sample) within
+    :data:`MAX_LOG_BYTES`, and, under a zero-order hold, the samples within
+    ``options.max_steps`` (each takes at least one solver step).
+
+    Parameters
+    ----------
+    duration : float
+        The contour's duration (s).
+    options : SolverOptions
+    t_end : float, optional
+    hold : float
+        Seconds to hold the contour's end after it (0: none).
+    n_logged_values : int
+        Floats logged per sample (states and torques).
+
+    Returns
+    -------
+    float
+        The run's end time.
+    """
+    hold = nonnegative("hold", hold)
+    # Hold and t_end each stay below 1e6 s (11.6 days): past that the time grid loses its resolution.
+    check_number("hold", hold, high=1e6)
+    last = duration + hold
+    if t_end is None:
+        t_end = last
+    else:
+        t_end = check_number("t_end", t_end, low=0.0, low_open=True, high=1e6)
+        if t_end > last + 1e-9:
+            what = f"the contour's end ({duration:g} s)" if hold == 0 else f"its end plus the hold ({last:g} s)"
+            raise PdscError(f"t_end = {t_end:g} s is past {what}; to hold the contour's end after it, ask for "
+                            f"hold = {t_end - duration:g} s (--hold)")
+    step = 1.0 / options.log_rate
+    if t_end < step:
+        raise PdscError(f"t_end = {t_end:g} s is shorter than one log step (1 / log_rate = {step:g} s)")
+    n_log = t_end * options.log_rate + 1
+    if n_log * n_logged_values * 8 > MAX_LOG_BYTES:
+        raise PdscError(f"a run of {t_end:g} s logged at {options.log_rate:g} Hz needs "
+                        f"{n_log * n_logged_values * 8 / 2**30:.3g} GiB (more than {MAX_LOG_BYTES / 2**30:g} GiB); "
+                        f"shorten t_end or lower log_rate")
+    if options.zoh_rate is not None and t_end * options.zoh_rate > options.max_steps:
+        raise PdscError(f"zoh_rate = {options.zoh_rate:g} Hz over {t_end:g} s is {t_end * options.zoh_rate:.3g} "
+                        f"samples, more than max_steps = {options.max_steps} (each sample takes at least one "
+                        f"solver step); lower the rate or raise max_steps")
+    return float(t_end)
+
+
 def simulate(robot, controller, trajectory, friction=StribeckFriction(), options: SolverOptions = SolverOptions(),
-             observers=(), t_end=None, raise_on_failure=True) -> SimulationResult:
+             observers=(), t_end=None, raise_on_failure=True, hold=0.0) -> SimulationResult:
     """Run the closed loop from rest on the desired initial configuration.
 
     The loop runs on ``options.engine``: ``"native"`` (default, the compiled loop of
@@ -239,17 +297,20 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
         native engine hands its log over after the run, :data:`NATIVE_LOG_CHUNK`
         samples at a time) and ``on_finish(t, theta)``.
     t_end : float, optional
-        Stop earlier than the contour's end.
+        Stop earlier than the contour's end (later only with a ``hold``; :func:`run_span`).
     raise_on_failure : bool
         Raise :class:`SimulationError` (with ``.result``) on divergence or stall;
         otherwise return the partial result with its status set.
+    hold : float
+        Seconds to hold the contour's end after it (the run then lasts its duration
+        plus ``hold``, or ``t_end``).
 
     Returns
     -------
     SimulationResult
     """
     nv, nz = robot.nv, controller.n_internal
-    t_end = trajectory.duration if t_end is None else positive("t_end", t_end)
+    t_end = run_span(trajectory.duration, options, t_end, hold, 3 * nv + nz)
     th0, _, _ = trajectory.at(0.0)
     x0 = np.concatenate([th0, np.zeros(nv), np.zeros(nz)])
     t_log = np.arange(0.0, t_end + 0.5 / options.log_rate, 1.0 / options.log_rate)
@@ -406,6 +467,9 @@ def _run_python(robot, controller, trajectory, friction, options, observers, x0,
                 bad = check(solver.t, solver.y)
                 if bad or solver.status == "failed":
                     status, message = "diverged", bad or f"the solver failed at t = {solver.t:.6f} s"
+                    break
+                if n_steps >= options.max_steps:
+                    status, message = "stalled", f"{n_steps} solver steps by t = {solver.t:.6f} s (max_steps)"
                     break
             x, t = solver.y, solver.t
         x_last, t_last = x, t

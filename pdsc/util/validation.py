@@ -14,7 +14,7 @@ import os
 from numbers import Integral, Real
 from pathlib import Path
 
-from pdsc.errors import PdscError
+from pdsc.errors import PdscError, PdscTypeError
 
 __all__ = [
     "check_number",
@@ -22,10 +22,18 @@ __all__ = [
     "nonnegative",
     "optional",
     "check_choice",
+    "MAX_MAGNITUDE",
+    "options_of",
+    "check_document_size",
     "creatable_dir",
     "make_dir",
     "writable_file",
 ]
+
+
+#: The largest magnitude a user-given number may have: its square and the product of two
+#: such numbers stay finite in double precision (1e150**2 = 1e300 < 1.8e308).
+MAX_MAGNITUDE = 1e150
 
 
 def _range_text(low, high, low_open, high_open) -> str:
@@ -62,6 +70,9 @@ def check_number(name, value, low=None, high=None, low_open=False, high_open=Fal
     value = int(value) if integer else float(value)
     if not math.isfinite(value):
         raise error(f"{name} must be {want}, got {value!r}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise error(f"{name} must be {want} and of magnitude at most {MAX_MAGNITUDE:g} (so that its square "
+                    f"stays finite), got {value!r}")
     if low is not None and (value <= low if low_open else value < low):
         raise error(f"{name} must be {want}, got {value!r}")
     if high is not None and (value >= high if high_open else value > high):
@@ -90,6 +101,49 @@ def check_choice(name, value, choices, error=PdscError):
     if value not in choices:
         raise error(f"unknown {name} {value!r}; choose one of {', '.join(map(str, choices))}")
     return value
+
+
+def options_of(name, value, cls):
+    """``value`` as a ``cls`` (a dataclass of settings): one already, or a dict of its fields.
+
+    Raises :class:`~pdsc.errors.PdscTypeError` for another type and
+    :class:`~pdsc.errors.PdscError` for a dict with a key that is not a field,
+    both naming ``name`` and what it accepts.
+    """
+    if isinstance(value, cls):
+        return value
+    known = [f for f in getattr(cls, "__dataclass_fields__", {}) if getattr(cls.__dataclass_fields__[f], "init", True)]
+    if isinstance(value, dict):
+        unknown = sorted(str(k) for k in value if k not in known)
+        if unknown:
+            raise PdscError(f"{name}: unknown field(s) {', '.join(unknown)}; {cls.__name__} has {', '.join(known)}")
+        return cls(**value)
+    raise PdscTypeError(f"{name} must be a {cls.__module__}.{cls.__name__} or a dict of its fields "
+                        f"({', '.join(known)}), got {type(value).__name__} {value!r}")
+
+
+def check_document_size(where, doc, max_items=100_000):
+    """``doc`` (parsed YAML or JSON) if, expanded, it has at most ``max_items`` values; else a :class:`PdscError`.
+
+    YAML aliases share one object however often they are used, so a 1 KB file can
+    stand for a document of billions of values (an "alias bomb") that blows up only
+    when it is copied or written out. This walk counts a shared object at each of
+    its uses, and stops at the budget (so it takes at most ``max_items`` steps, and
+    a self-referencing document is refused too).
+    """
+    stack, count = [doc], 0
+    while stack:
+        item = stack.pop()
+        count += 1
+        if count > max_items:
+            raise PdscError(f"{where}: the document expands to more than {max_items} values (YAML aliases "
+                            "repeated inside each other?); write the values out or shorten it")
+        if isinstance(item, dict):
+            stack.extend(item.keys())
+            stack.extend(item.values())
+        elif isinstance(item, (list, tuple)):
+            stack.extend(item)
+    return doc
 
 
 def creatable_dir(path, name="output folder") -> Path:

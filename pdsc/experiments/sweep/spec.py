@@ -54,9 +54,13 @@ from pdsc.sim.perturbations import (
     TorqueLimit,
 )
 from pdsc.util.files import file_digests
-from pdsc.util.validation import check_number
+from pdsc.util.validation import check_document_size, check_number
 
-__all__ = ["RunParams", "SweepSpec"]
+__all__ = ["MAX_SPEC_BYTES", "RunParams", "SweepSpec"]
+
+#: The largest sweep spec file read (bytes); what it expands to is bounded too
+#: (:func:`pdsc.util.validation.check_document_size`).
+MAX_SPEC_BYTES = 1024 * 1024
 
 #: Ranges of the numeric parameters: (low, low excluded, high, high excluded); None for none.
 POSITIVE, NONNEGATIVE, OPEN_UNIT = (0.0, True, None, False), (0.0, False, None, False), (0.0, True, 1.0, True)
@@ -289,6 +293,7 @@ class SweepSpec:
     def from_dict(cls, spec: dict, source="<dict>") -> "SweepSpec":
         if not isinstance(spec, dict):
             raise PdscError(f"{source}: a sweep spec is a mapping with 'base', 'grid' and/or 'sweeps'")
+        check_document_size(source, spec)
         extra = [k for k in spec if k not in ("name", "description", "base", "grid", "sweeps")]
         if extra:
             raise PdscError(f"{source}: unknown spec key {extra[0]!r}; a spec has name, description, base, grid, sweeps")
@@ -347,6 +352,10 @@ class SweepSpec:
             return cls.from_dict(namespace["SPEC"], str(path))
         if path.suffix not in (".yaml", ".yml"):
             raise PdscError(f"{path}: a sweep spec is a .yaml, .yml or .py file")
+        size = path.stat().st_size
+        if size > MAX_SPEC_BYTES:
+            raise PdscError(f"{path}: a sweep spec may be at most {MAX_SPEC_BYTES // 1024} KiB, this one is "
+                            f"{size / 1024:.0f} KiB")
         import yaml
         try:
             data = yaml.safe_load(path.read_text())

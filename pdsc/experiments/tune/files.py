@@ -48,9 +48,7 @@ class TunedGains:
         if not isinstance(entries, list):
             raise PdscError(f"{path}: \"entries\" must be a list")
         for i, e in enumerate(entries):
-            for key in ("controller", "kinds", "execution", "best"):
-                if key not in e:
-                    raise PdscError(f"{path}: entries[{i}] has no {key!r}")
+            _check_entry(path, i, e)
         return cls(entries, str(path))
 
     def save(self, path) -> Path:
@@ -82,6 +80,34 @@ class TunedGains:
         have = sorted({f"{e['controller']}/{'+'.join(e['kinds'])}/{e['execution']['name']}" for e in self.entries})
         raise GainError(f"{self.source} has no tuned gains for {controller} on {kind} contours ({execution}); "
                         f"it has: {', '.join(have) or 'none'}")
+
+
+def _check_entry(path, i, e):
+    """An entry of a tuned-gains file, checked for the shape :meth:`TunedGains.lookup` reads (one error line)."""
+    where = f"{path}: entries[{i}]"
+    if not isinstance(e, dict):
+        raise PdscError(f"{where} must be an object, got {type(e).__name__}")
+    for key in ("controller", "kinds", "execution", "best"):
+        if key not in e:
+            raise PdscError(f"{where} has no {key!r}")
+    if e["controller"] not in CONTROLLERS:
+        raise PdscError(f"{where}: controller must be one of {', '.join(CONTROLLERS)}, got {e['controller']!r}")
+    if not (isinstance(e["kinds"], list) and all(isinstance(k, str) for k in e["kinds"])):
+        raise PdscError(f"{where}: kinds must be a list of contour kinds, got {e['kinds']!r}")
+    if not (isinstance(e["execution"], dict) and isinstance(e["execution"].get("name"), str)):
+        raise PdscError(f"{where}: execution must be an object with a \"name\", got {e['execution']!r}")
+    best = e["best"]
+    if best is None:
+        return
+    if not (isinstance(best, dict) and isinstance(best.get("gains"), dict)):
+        raise PdscError(f"{where}: best must be null or an object with \"gains\", got {best!r}")
+    try:
+        Gains(**best["gains"])
+    except (GainError, TypeError) as exc:
+        raise PdscError(f"{where}: best.gains: {exc}") from None
+    v_min = best.get("v_min")
+    if v_min is not None and (isinstance(v_min, bool) or not isinstance(v_min, (int, float))):
+        raise PdscError(f"{where}: best.v_min must be a number or null, got {v_min!r}")
 
 
 def _cell(runs, contour) -> str:

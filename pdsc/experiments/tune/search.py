@@ -278,7 +278,7 @@ def _evaluate(task: TrialTask) -> dict:
                 continue
         case = run_case(config, contour, task.controller, prepared=prepared, perturbation=perturbation)
         sim = case.simulation
-        t_end = float(config.t_end if config.t_end is not None else prepared.trajectory.duration)
+        t_end = float(config.t_end if config.t_end is not None else prepared.trajectory.duration + config.hold)
         t_reached = float(sim.t[-1]) if len(sim.t) else 0.0
         run = {"status": sim.status, "error": case.error, "t_reached": t_reached, "t_end": t_end,
                "wall_time": case.wall_time}
