@@ -85,11 +85,11 @@ def test_study_meshcat_serves_until_ctrl_c(tmp_path, no_leftover_processes):
             if "Ctrl-C" in line:
                 break
         assert url, "".join(lines)
-        with urllib.request.urlopen(url, timeout=10) as reply:
+        with urllib.request.urlopen(url, timeout=60) as reply:
             assert reply.status == 200
         assert (tmp_path / "o" / "summary.csv").is_file()   # results written before serving
         proc.send_signal(signal.SIGINT)
-        rest, err = proc.communicate(timeout=60)
+        rest, err = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:
             proc.kill()

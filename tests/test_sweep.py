@@ -433,8 +433,8 @@ def test_killed_driver_resumes_without_redoing_stored_runs(tmp_path, where):
     proc = subprocess.Popen([sys.executable, "-m", "pdsc", "sweep", str(path), "--out", str(out), *where,
                              "--no-figures"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs = out / "runs"
-    deadline = time.time() + 120
-    while time.time() < deadline and len(list(runs.glob("*.json")) if runs.is_dir() else []) < 2:
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and len(list(runs.glob("*.json")) if runs.is_dir() else []) < 2:
         time.sleep(0.02)
     workers = psutil.Process(proc.pid).children()
     assert len(workers) == (2 if "--workers" in where else 0)

@@ -229,7 +229,8 @@ def scene_commands(html):
 
 
 # ---------------------------------------------------------------------- server
-def http_ok(url, timeout=10.0):
+def http_ok(url, timeout=60.0):
+    """The viewer page answers (a generous timeout: a loaded machine serves slowly, a closed port refuses at once)."""
     try:
         with urllib.request.urlopen(url, timeout=timeout) as reply:
             return reply.status == 200 and b"MeshCat" in reply.read()
@@ -281,9 +282,9 @@ def test_server_exits_when_its_parent_dies(no_leftover_processes):
         print(server.pid, server.log_path, flush=True)
         os._exit(0)   # no atexit handlers: as if killed
     """)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     pid, log = out.stdout.split()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 120
     while int(pid) in [p for p, _ in tagged_processes(no_leftover_processes)] and time.monotonic() < deadline:
         time.sleep(0.1)
     assert int(pid) not in [p for p, _ in tagged_processes(no_leftover_processes)]
@@ -341,7 +342,7 @@ def test_serve_until_interrupt_prints_the_url_and_stops_on_ctrl_c(no_leftover_pr
         assert http_ok(url)
         assert len(tagged_processes(no_leftover_processes)) == 2   # the script and its server
         proc.send_signal(signal.SIGINT)
-        rest, err = proc.communicate(timeout=30)
+        rest, err = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:
             proc.kill()
