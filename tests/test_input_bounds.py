@@ -91,6 +91,12 @@ def test_the_cli_refuses_t_end_1e9(tmp_path, capsys):
     assert "t_end" in capsys.readouterr().err
 
 
+def test_a_sweep_run_past_its_contour_is_refused_when_the_spec_is_read():
+    with pytest.raises(PdscError, match=r"<dict>: run with t_end=8: t_end = 8 s is past the contour's end \(4 s\)"):
+        SweepSpec.from_dict({"base": {"contour": "zigzag"}, "grid": {"t_end": [1.0, 8]}})
+    assert len(SweepSpec.from_dict({"base": {"contour": "zigzag"}, "grid": {"t_end": [1.0, 4.0]}}).runs) == 2
+
+
 # ---------------------------------------------------------------- rule 6: step budgets
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_sample_rate_past_the_step_budget_is_refused_before_the_run(robot, short, engine):
@@ -174,6 +180,43 @@ def test_ctrl_c_stops_the_compiled_loop_promptly(tmp_path):
             proc.communicate()
     assert proc.returncode == 130 and rest == "interrupted\n", err
     assert waited < 10.0
+
+
+def test_ctrl_c_stops_pdsc_study_at_a_high_rate(tmp_path):
+    # The case through the command: a zero-order hold at 200 kHz over the zigzag
+    # (8e5 samples: within max_steps, minutes of compiled work). SIGINT a few seconds
+    # after the study started must end it within seconds: "interrupted", status 130,
+    # and no summary written.
+    import threading
+    proc = subprocess.Popen([sys.executable, "-m", "pdsc", "study", "--contour", "zigzag", "--controller", "TDC-PD",
+                             "--rate", "2e5", "--no-figures", "--out", str(tmp_path / "o")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    err, started = [], threading.Event()
+
+    def read():
+        for chunk in iter(lambda: proc.stderr.read(1), ""):
+            err.append(chunk)
+            if "0/1" in "".join(err[-40:]):
+                started.set()
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert started.wait(600), "".join(err)      # the study's progress bar: its run has begun
+        time.sleep(3.0)
+        assert proc.poll() is None, "".join(err)
+        proc.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        proc.wait(timeout=120)
+        waited = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(10)
+    text = "".join(err)
+    assert proc.returncode == 130 and "pdsc study: interrupted" in text, text
+    assert waited < 10.0
+    assert not (tmp_path / "o" / "summary.csv").exists()
 
 
 # ---------------------------------------------------------------- rule 6: finite values, spec size

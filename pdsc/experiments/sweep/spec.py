@@ -37,9 +37,9 @@ from pdsc.control.laws import CONTROLLERS, Gains, MasterRateFloor
 from pdsc.errors import PdscError
 from pdsc.experiments.config import StudyConfig
 from pdsc.model.robot import PLANAR_NAME, REGISTRY, urdf_file
-from pdsc.motion.contours import PAPER_CONTOURS
+from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
 from pdsc.motion.trajectory import IKOptions
-from pdsc.sim.engine import ENGINES, SOLVERS, SolverOptions
+from pdsc.sim.engine import ENGINES, SOLVERS, SolverOptions, run_span
 from pdsc.sim.perturbations import (
     SATURATIONS,
     VELOCITY_ESTIMATES,
@@ -174,7 +174,8 @@ class RunParams:
 
     def check(self, where="<run>"):
         """Check the arm is known, and build the run's parts that need no robot (perturbation, solver,
-        floor): their own checks refuse combinations that each value alone cannot show."""
+        floor, the run's span on its contour): their own checks refuse combinations that each value
+        alone cannot show."""
         if self.urdf is not None and not (self.urdf in REGISTRY or PLANAR_NAME.fullmatch(self.urdf)
                                           or os.path.isfile(self.urdf)):
             raise PdscError(f"{where}: parameter urdf = {self.urdf!r} is neither a URDF file nor an arm's name "
@@ -183,6 +184,8 @@ class RunParams:
             self.perturbation()
             self.solver()
             MasterRateFloor(self.v_min, self.floor_form)
+            if self.t_end is not None:
+                run_span(paper_contour(self.contour).duration, self.solver(), self.t_end)
         except PdscError as exc:
             raise PdscError(f"{where}: {exc}") from None
 
