@@ -10,6 +10,7 @@ __all__ = [
     "advice_for",
     "setting",
     "PdscError",
+    "PdscTypeError",
     "RobotModelError",
     "ContourError",
     "SegmentError",
@@ -48,6 +49,10 @@ def setting(python, cli):
 
 class PdscError(ValueError):
     """Base class of the errors pdsc raises for bad input."""
+
+
+class PdscTypeError(PdscError, TypeError):
+    """An argument of the wrong type: a :class:`TypeError` and a :class:`PdscError` both."""
 
 
 class RobotModelError(PdscError):

@@ -37,9 +37,9 @@ from pdsc.control.laws import CONTROLLERS, Gains, MasterRateFloor
 from pdsc.errors import PdscError
 from pdsc.experiments.config import StudyConfig
 from pdsc.model.robot import PLANAR_NAME, REGISTRY, urdf_file
-from pdsc.motion.contours import PAPER_CONTOURS
+from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
 from pdsc.motion.trajectory import IKOptions
-from pdsc.sim.engine import ENGINES, SOLVERS, SolverOptions
+from pdsc.sim.engine import ENGINES, SOLVERS, SolverOptions, run_span
 from pdsc.sim.perturbations import (
     SATURATIONS,
     VELOCITY_ESTIMATES,
@@ -54,9 +54,13 @@ from pdsc.sim.perturbations import (
     TorqueLimit,
 )
 from pdsc.util.files import file_digests
-from pdsc.util.validation import check_number
+from pdsc.util.validation import check_document_size, check_number
 
-__all__ = ["RunParams", "SweepSpec"]
+__all__ = ["MAX_SPEC_BYTES", "RunParams", "SweepSpec"]
+
+#: The largest sweep spec file read (bytes); what it expands to is bounded too
+#: (:func:`pdsc.util.validation.check_document_size`).
+MAX_SPEC_BYTES = 1024 * 1024
 
 #: Ranges of the numeric parameters: (low, low excluded, high, high excluded); None for none.
 POSITIVE, NONNEGATIVE, OPEN_UNIT = (0.0, True, None, False), (0.0, False, None, False), (0.0, True, 1.0, True)
@@ -170,7 +174,8 @@ class RunParams:
 
     def check(self, where="<run>"):
         """Check the arm is known, and build the run's parts that need no robot (perturbation, solver,
-        floor): their own checks refuse combinations that each value alone cannot show."""
+        floor, the run's span on its contour): their own checks refuse combinations that each value
+        alone cannot show."""
         if self.urdf is not None and not (self.urdf in REGISTRY or PLANAR_NAME.fullmatch(self.urdf)
                                           or os.path.isfile(self.urdf)):
             raise PdscError(f"{where}: parameter urdf = {self.urdf!r} is neither a URDF file nor an arm's name "
@@ -179,6 +184,8 @@ class RunParams:
             self.perturbation()
             self.solver()
             MasterRateFloor(self.v_min, self.floor_form)
+            if self.t_end is not None:
+                run_span(paper_contour(self.contour).duration, self.solver(), self.t_end)
         except PdscError as exc:
             raise PdscError(f"{where}: {exc}") from None
 
@@ -289,6 +296,7 @@ class SweepSpec:
     def from_dict(cls, spec: dict, source="<dict>") -> "SweepSpec":
         if not isinstance(spec, dict):
             raise PdscError(f"{source}: a sweep spec is a mapping with 'base', 'grid' and/or 'sweeps'")
+        check_document_size(source, spec)
         extra = [k for k in spec if k not in ("name", "description", "base", "grid", "sweeps")]
         if extra:
             raise PdscError(f"{source}: unknown spec key {extra[0]!r}; a spec has name, description, base, grid, sweeps")
@@ -347,6 +355,10 @@ class SweepSpec:
             return cls.from_dict(namespace["SPEC"], str(path))
         if path.suffix not in (".yaml", ".yml"):
             raise PdscError(f"{path}: a sweep spec is a .yaml, .yml or .py file")
+        size = path.stat().st_size
+        if size > MAX_SPEC_BYTES:
+            raise PdscError(f"{path}: a sweep spec may be at most {MAX_SPEC_BYTES // 1024} KiB, this one is "
+                            f"{size / 1024:.0f} KiB")
         import yaml
         try:
             data = yaml.safe_load(path.read_text())
