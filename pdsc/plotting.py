@@ -39,6 +39,7 @@ __all__ = [
     "draw_figure",
     "stability_figure",
     "stability_axes",
+    "pareto_figure",
 ]
 
 
@@ -391,3 +392,49 @@ def stability_axes(pyplot=True):
         fig = _figure(figsize=(8, 9))
     fig.subplots(4, 1, sharex=True)
     return set_margins(fig, left=0.86, right=0.045, top=0.32, bottom=0.48, gap=0.13)
+
+
+def pareto_figure(fronts, path, title, others=None, seeds=None):
+    """Pareto fronts of contour error against RMS joint torque, on log axes, written to ``path``.
+
+    Parameters
+    ----------
+    fronts : dict
+        Label (a controller) -> array (n, 2) of front points (contour error in m, RMS torque in N m),
+        drawn as a staircase with markers, coloured by :data:`COLORS` where the label is a controller.
+    path : path
+        The PNG to write.
+    title : str
+    others : array (m, 2), optional
+        The other feasible trials, drawn as grey dots.
+    seeds : dict, optional
+        Label -> list of arrays (n, 2): each seed's front, drawn faint behind the label's front.
+    """
+    import numpy as np
+    fig = _figure(figsize=(6.4, 4.2), dpi=DPI)
+    ax = fig.add_subplot()
+    if others is not None and len(others):
+        o = np.asarray(others, dtype=float)
+        ax.scatter(o[:, 1], o[:, 0] * 1e3, s=8, color="0.7", label="other feasible trials", zorder=1)
+    for label, points in fronts.items():
+        color = COLORS.get(label)
+        for p in (seeds or {}).get(label, ()):
+            p = np.asarray(p, dtype=float)[np.argsort(np.asarray(p, dtype=float)[:, 1])]
+            ax.step(p[:, 1], p[:, 0] * 1e3, where="post", color=color, alpha=0.3, lw=0.8)
+        p = np.asarray(points, dtype=float)
+        if not len(p):
+            continue
+        p = p[np.argsort(p[:, 1])]
+        ax.step(p[:, 1], p[:, 0] * 1e3, where="post", color=color, lw=1.6, zorder=3)
+        ax.plot(p[:, 1], p[:, 0] * 1e3, "o", ms=4, color=color, label=f"{label} ({len(p)} points)", zorder=4)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("RMS joint torque [N m]")
+    ax.set_ylabel("mean contour error [mm]")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    set_margins(fig, 0.8, 0.2, 0.4, 0.6)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    save_png(fig, path)
+    return fig

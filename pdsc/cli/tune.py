@@ -1,4 +1,5 @@
-"""``pdsc tune``: search a controller's gains with Optuna; ``--all`` tunes the four the same way."""
+"""``pdsc tune``: search a controller's gains with Optuna; ``--all`` tunes the four the same way;
+``--pareto`` searches the front of contour error against RMS torque (:mod:`pdsc.experiments.tune.front`)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,10 @@ from pdsc.errors import PdscError
 from pdsc.util.progress import add_quiet_argument, progress_bar
 from pdsc.cli._args import nonnegative_float, nonnegative_int, positive_float, positive_int
 
-__all__ = ["register", "run"]
+__all__ = ["PARETO_SAMPLER", "register", "run"]
+
+#: Sampler of ``--pareto`` (chosen by the hypervolume reached on a small budget: docs/pareto.md).
+PARETO_SAMPLER = "nsga2"
 
 
 def register(sub):
@@ -21,7 +25,11 @@ def register(sub):
                     "contour error under constraints (no divergence, keeping pace, torque limit, optionally the "
                     "stability theorem), with Optuna's TPE or CMA-ES. Every trial is stored in --out (optuna.db); "
                     "--resume continues an interrupted tuning. Writes gains.json (for pdsc study --gains tuned:FILE), "
-                    "trials.csv/.parquet and figures per tuning; --all also writes table.md.")
+                    "trials.csv/.parquet and figures per tuning; --all also writes table.md. --pareto minimises "
+                    "the contour error and the RMS joint torque together and writes each tuning's front "
+                    "(pareto.csv, figures/front.png; gains.json names its points as tuned:FILE#trial=N or "
+                    "tuned:FILE#max_torque_rms=NM); --all --pareto compares the four fronts over the --seed values "
+                    "(pareto.md, pareto.csv, figures/front_*.png).")
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--controller", choices=list(CONTROLLERS))
     what.add_argument("--all", action="store_true",
@@ -39,20 +47,28 @@ def register(sub):
     p.add_argument("--noise", type=nonnegative_float, default=0.0, metavar="RAD",
                    help="RMS measurement noise on each joint angle (pdsc.sim.perturbations)")
     p.add_argument("--encoder-bits", type=positive_int, default=None, help="encoder quantisation (counts = 2**BITS)")
+    p.add_argument("--pareto", action="store_true",
+                   help="two objectives, the mean contour error and the RMS joint torque: write the Pareto front "
+                        "(the torque limit defaults to the URDF's effort limits)")
+    p.add_argument("--urdf", default=None, help="URDF file or registry name (as pdsc study; default the paper's arm)")
     p.add_argument("--objective", choices=["mean", "max", "weighted"], default="mean",
                    help="mean contour error over the contours (default), the largest, or mean + W * RMS torque")
     p.add_argument("--torque-weight", type=nonnegative_float, default=1e-3, metavar="W",
                    help="mm per N m of RMS torque (--objective weighted)")
     p.add_argument("--torque-limit", type=positive_float, nargs="+", default=None, metavar="NM",
-                   help="per-joint limit on |tau| (one value or one per joint)")
+                   help="per-joint limit on |tau| (one value or one per joint; with --pareto the default is the "
+                        "URDF's effort limits)")
     p.add_argument("--max-lag", type=positive_float, default=0.01, metavar="M",
                    help="limit on the end effector's distance from the desired point at the same time (m)")
     p.add_argument("--stability", nargs="*", default=None, metavar="C",
                    help="PDSC/PDC-PD: require these conditions of the theorem along the desired motion "
                         "(no value: C1 C2 C4 C5)")
-    p.add_argument("--sampler", choices=["tpe", "cmaes"], default="tpe")
+    p.add_argument("--sampler", choices=["tpe", "cmaes", "nsga2"], default=None,
+                   help=f"Optuna's sampler (default tpe; with --pareto {PARETO_SAMPLER}, see docs/pareto.md)")
     p.add_argument("--trials", type=positive_int, default=50, help="budget per tuning, the starting gains included")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, nargs="+", default=[0],
+                   help="seed of the sampler and the noise; with --pareto, several: one tuning each (the spread "
+                        "over seeds in pareto.md)")
     p.add_argument("--batch", type=positive_int, default=4, help="trials asked at once (the result depends on it)")
     p.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler (as pdsc sweep)")
@@ -85,34 +101,99 @@ def _settings(args):
     from pdsc.experiments.config import StudyConfig
     if args.scheduler and args.workers > 1:
         raise PdscError("--workers sizes the local pool; it does not go with --scheduler")
+    if len(args.seed) > 1 and not args.pareto:
+        raise PdscError(f"several --seed values ({' '.join(map(str, args.seed))}) go with --pareto")
+    if args.pareto and args.objective != "mean":
+        raise PdscError(f"--objective {args.objective} does not go with --pareto (its objectives are the mean "
+                        "contour error and the RMS torque)")
+    args.sampler = args.sampler or (PARETO_SAMPLER if args.pareto else "tpe")
     stability = None
     if args.stability is not None:
         stability = tuple(args.stability) or ("C1", "C2", "C4", "C5")
-    objective = Objective(args.objective, args.torque_weight,
-                          None if args.torque_limit is None else tuple(args.torque_limit), args.max_lag, stability)
+    config = StudyConfig(t_end=args.t_end, urdf=args.urdf)
+    torque_limit = None if args.torque_limit is None else tuple(args.torque_limit)
+    if args.pareto and torque_limit is None:
+        from pdsc.experiments.case import prepared_case
+        from pdsc.experiments.tune.front import effort_limits
+        torque_limit = effort_limits(prepared_case(config, (args.contour or ["zigzag"])[0]).robot)
+    objective = Objective("pareto" if args.pareto else args.objective, args.torque_weight, torque_limit,
+                          args.max_lag, stability)
     space = SearchSpace(args.low_decades, args.high_decades,
                         v_min_range=tuple(args.tune_v_min) if args.tune_v_min else None,
                         sampled_box=args.sampled_box, zoh_decades=tuple(args.zoh_decades))
-    config = StudyConfig(t_end=args.t_end)
     if args.v_min is not None:
         config = replace(config, floor=replace(config.floor, v_min=args.v_min))
 
-    def execution(rate):
-        return ExecutionModel(rate, args.noise, encoder_bits=args.encoder_bits, seed=args.seed)
+    def execution(rate, seed):
+        return ExecutionModel(rate, args.noise, encoder_bits=args.encoder_bits, seed=seed)
     return config, objective, space, execution
 
 
 def _jobs(args, execution):
-    """(controller, contours, execution model) of every tuning the command runs."""
+    """(seed, controller, contours, execution model) of every tuning the command runs."""
     if not args.all:
-        return [(args.controller, tuple(args.contour or ["zigzag"]), execution(args.rate))]
+        return [(seed, args.controller, tuple(args.contour or ["zigzag"]), execution(args.rate, seed))
+                for seed in args.seed]
     contours = args.contour or list(PAPER_CONTOURS)
     groups = {}
     for c in contours:
         groups.setdefault(paper_contour(c).kind, []).append(c)
     rates = [r for name, r in (("continuous", None), ("sampled", args.all_rate)) if name in args.executions]
-    return [(ctrl, tuple(group), execution(rate)) for rate in rates
+    return [(seed, ctrl, tuple(group), execution(rate, seed)) for seed in args.seed for rate in rates
             for ctrl in CONTROLLERS for group in groups.values()]
+
+
+def _root(args, seed) -> Path:
+    """The folder of one seed's tunings and gains.json: --out, or --out/seed<N> with several seeds."""
+    return Path(args.out) if len(args.seed) == 1 else Path(args.out) / f"seed{seed}"
+
+
+def _tune_one(args, job, config, objective, space):
+    """Run one tuning, write its folder and merge its entry into its seed's gains.json;
+    returns (seed, TuneResult, ParetoFront or None)."""
+    from pdsc.experiments.tune.files import TunedGains
+    from pdsc.experiments.tune.front import ParetoFront
+    from pdsc.experiments.tune.search import tune
+    seed, controller, contours, exe = job
+    root = _root(args, seed)
+    folder = root / exe.name / f"{controller}_{'+'.join(contours)}"
+    label = f"{controller} {'+'.join(contours)} {exe.name}" + (f" seed {seed}" if len(args.seed) > 1 else "")
+    with progress_bar(args.trials, label, enabled=not args.quiet, unit="trial") as bar:
+        def progress(done, total, record, bar=bar):
+            bar.update_to(done, postfix=f"value {record['value']:.4g}")
+        result = tune(controller, contours, config=config, execution=exe, objective=objective, space=space,
+                      sampler=args.sampler, n_trials=args.trials, seed=seed, batch_size=args.batch,
+                      out=folder, resume=args.resume, workers=args.workers, scheduler=args.scheduler,
+                      progress=progress)
+    front = ParetoFront.from_result(result) if args.pareto else None
+    written = front or result
+    for note in written.write(folder, figures=not args.no_figures):
+        print(f"  note: {note}")
+    print(written.summary(), flush=True)
+    gains_file = root / "gains.json"
+    stored = TunedGains.load(gains_file) if gains_file.is_file() else TunedGains([])
+    stored.merged(TunedGains([written.entry()])).save(gains_file)
+    return seed, result, front
+
+
+def _write_fronts(args, done):
+    """``pareto.csv`` of every front in --out; with --all, ``pareto.md`` and ``figures/front_*.png``."""
+    from pdsc.experiments.tune.front import compare_fronts, comparison_figures, write_front_csv
+    from pdsc.util.files import write_text
+    out = Path(args.out)
+    fronts = [(seed, front) for seed, _, front in done]
+    write_front_csv([row for seed, f in fronts for row in f.rows(seed if len(args.seed) > 1 else None)],
+                    out / "pareto.csv")
+    if not args.all:
+        return
+    table = (f"Pareto fronts of mean contour error against RMS joint torque; each controller tuned with "
+             f"{args.sampler.upper()}, {args.trials} trials per (controller, contour kind, execution model, seed).\n\n"
+             + compare_fronts(fronts))
+    write_text(out / "pareto.md", table)
+    print("\n" + table)
+    if not args.no_figures:
+        for path in comparison_figures(fronts, out / "figures"):
+            print(f"  figure: {path}")
 
 
 def run(args):
@@ -125,48 +206,34 @@ def run(args):
 
 
 def _run(args):
-    from pdsc.experiments.tune.search import tune
-    from pdsc.experiments.tune.files import TunedGains
     from pdsc.util.files import write_json, write_text
     config, objective, space, execution = _settings(args)
     jobs = _jobs(args, execution)
     out = Path(args.out)
-    gains_file = out / "gains.json"
     if args.report:
-        from pdsc.experiments.tune.files import comparison_table
-        if not args.all:
-            raise PdscError("--report goes with --all")
-        table = comparison_table(TunedGains.load(gains_file).entries, args.trials, args.seed, args.sampler)
+        from pdsc.experiments.tune.files import TunedGains, comparison_table
+        if not args.all or args.pareto:
+            raise PdscError("--report goes with --all, without --pareto")
+        table = comparison_table(TunedGains.load(out / "gains.json").entries, args.trials, args.seed[0],
+                                 args.sampler)
         write_text(out / "table.md", table)
         print(table)
         return 0
-    print(f"pdsc tune: {len(jobs)} tuning(s) of {args.trials} trials ({args.sampler}, seed {args.seed}, batch "
-          f"{args.batch}, objective {args.objective}); writing to {out}", flush=True)
+    what = "pareto (contour error, RMS torque)" if args.pareto else args.objective
+    print(f"pdsc tune: {len(jobs)} tuning(s) of {args.trials} trials ({args.sampler}, seed "
+          f"{' '.join(map(str, args.seed))}, batch {args.batch}, objective {what}); writing to {out}", flush=True)
     t0 = time.perf_counter()
-    results = []
-    for controller, contours, exe in jobs:
-        folder = out / exe.name / f"{controller}_{'+'.join(contours)}"
-        with progress_bar(args.trials, f"{controller} {'+'.join(contours)} {exe.name}", enabled=not args.quiet,
-                          unit="trial") as bar:
-            def progress(done, total, record, bar=bar):
-                bar.update_to(done, postfix=f"value {record['value']:.4g}")
-            result = tune(controller, contours, config=config, execution=exe, objective=objective, space=space,
-                          sampler=args.sampler, n_trials=args.trials, seed=args.seed, batch_size=args.batch,
-                          out=folder, resume=args.resume, workers=args.workers, scheduler=args.scheduler,
-                          progress=progress)
-        for note in result.write(folder, figures=not args.no_figures):
-            print(f"  note: {note}")
-        print(result.summary(), flush=True)
-        results.append(result)
-        stored = TunedGains.load(gains_file) if gains_file.is_file() else TunedGains([])
-        stored.merged(TunedGains([result.entry()])).save(gains_file)
-    if args.all:
+    done = [_tune_one(args, job, config, objective, space) for job in jobs]
+    if args.pareto:
+        _write_fronts(args, done)
+    elif args.all:
         from pdsc.experiments.tune.files import comparison_table
-        table = comparison_table([r.entry() for r in results], args.trials, args.seed, args.sampler)
+        table = comparison_table([r.entry() for _, r, _ in done], args.trials, args.seed[0], args.sampler)
         write_text(out / "table.md", table)
         print("\n" + table)
     argv = {k: v for k, v in vars(args).items() if k != "outputs_written"} | {"func": None}
     write_json(out / "command.json", {"argv": argv, "wall_time_s": time.perf_counter() - t0}, indent=1, default=str)
+    gains_file = _root(args, args.seed[0]) / "gains.json"
     print(f"\nwall time {time.perf_counter() - t0:.1f} s; best gains in {gains_file} "
           f"(pdsc study --gains tuned:{gains_file})")
-    return 0 if all(r.best_trial is not None for r in results) else 1
+    return 0 if all(r.best_trial is not None for _, r, _ in done) else 1

@@ -4,7 +4,12 @@ A tuned-gains file is what :func:`pdsc.experiments.tune.search.tune` writes and
 ``pdsc study --gains tuned:FILE`` (``StudyConfig.tuned``) reads: JSON
 ``{"format": "pdsc-tuned-gains", "version": 1, "entries": [...]}``, one entry per
 tuning (controller, contour kinds, execution model), with the starting and best
-gains and the runs of both trials.
+gains and the runs of both trials. The entry of a Pareto tuning
+(:mod:`pdsc.experiments.tune.front`) also has ``front``, its non-dominated trials;
+``best`` is the front's lowest contour error, and a *point* names another
+(:func:`parse_point`): ``FILE#trial=12`` (trial 12 of each tuning, which must be
+on its front) or ``FILE#max_torque_rms=50`` (the lowest contour error with an RMS
+joint torque of at most 50 N m).
 """
 
 from __future__ import annotations
@@ -17,9 +22,35 @@ from pdsc.control.laws import CONTROLLERS, Gains
 from pdsc.errors import GainError, PdscError
 from pdsc.util.files import write_json
 
-__all__ = ["TUNED_FORMAT", "TunedGains", "comparison_table"]
+__all__ = ["TUNED_FORMAT", "POINT_KEYS", "parse_point", "TunedGains", "comparison_table"]
 
 TUNED_FORMAT = "pdsc-tuned-gains"
+POINT_KEYS = ("trial", "max_torque_rms")
+
+
+def parse_point(text):
+    """``FILE`` or ``FILE#KEY=VALUE`` as (FILE, point): point None, ``("trial", int)`` or
+    ``("max_torque_rms", float)`` (N m).
+
+    Raises
+    ------
+    PdscError
+        For another key or a value that is not a number (a trial: an integer >= 0; a torque: > 0).
+    """
+    path, sep, point = str(text).partition("#")
+    if not sep:
+        return path, None
+    key, eq, value = point.partition("=")
+    if key not in POINT_KEYS or not eq:
+        raise PdscError(f"{text}: name a point of the front as #trial=N or #max_torque_rms=NM, not #{point}")
+    try:
+        number = int(value) if key == "trial" else float(value)
+    except ValueError:
+        number = None
+    if number is None or not (number >= 0 if key == "trial" else 0 < number < float("inf")):
+        raise PdscError(f"{text}: {key} must be {'an integer >= 0' if key == 'trial' else 'a torque > 0 (N m)'}, "
+                        f"not {value!r}")
+    return path, (key, number)
 
 
 @dataclass
@@ -32,9 +63,12 @@ class TunedGains:
 
     entries: list
     source: str = "<memory>"
+    point: tuple | None = None
 
     @classmethod
     def load(cls, path) -> "TunedGains":
+        """Read ``path``, which may name a point of Pareto fronts (``FILE#trial=N``, :func:`parse_point`)."""
+        path, point = parse_point(path)
         path = Path(path)
         if not path.is_file():
             raise PdscError(f"tuned-gains file not found: {path} (write one with pdsc tune)")
@@ -51,7 +85,7 @@ class TunedGains:
             for key in ("controller", "kinds", "execution", "best"):
                 if key not in e:
                     raise PdscError(f"{path}: entries[{i}] has no {key!r}")
-        return cls(entries, str(path))
+        return cls(entries, str(path), point)
 
     def save(self, path) -> Path:
         """The file, written whole or not at all (:mod:`pdsc.util.files`); returns its path."""
@@ -78,10 +112,33 @@ class TunedGains:
                 if e["best"] is None:
                     raise GainError(f"{self.source}: the tuning of {controller} on {kind} contours ({execution}) "
                                     "found no feasible gains")
+                if self.point is not None:
+                    e = {**e, "best": self._front_point(e)}
                 return Gains(**e["best"]["gains"]), e["best"].get("v_min"), e
         have = sorted({f"{e['controller']}/{'+'.join(e['kinds'])}/{e['execution']['name']}" for e in self.entries})
         raise GainError(f"{self.source} has no tuned gains for {controller} on {kind} contours ({execution}); "
                         f"it has: {', '.join(have) or 'none'}")
+
+
+    def _front_point(self, e) -> dict:
+        """The point of ``e``'s front that :attr:`point` names."""
+        key, value = self.point
+        what = f"{self.source}: the tuning of {e['controller']} on {'+'.join(e['kinds'])} contours " \
+               f"({e['execution']['name']})"
+        if "front" not in e:
+            raise GainError(f"{what} has no Pareto front (tuned without --pareto): #{key}= names a point of one")
+        if key == "trial":
+            match = [p for p in e["front"] if p["trial"] == value]
+            if not match:
+                raise GainError(f"{what} has no trial {value} on its front; its front's trials: "
+                                f"{', '.join(str(p['trial']) for p in e['front'])}")
+            return match[0]
+        under = [p for p in e["front"] if p["torque_rms_Nm"] <= value]
+        if not under:
+            lowest = min(p["torque_rms_Nm"] for p in e["front"])
+            raise GainError(f"{what} has no point of its front with an RMS torque <= {value:g} N m (the lowest "
+                            f"is {lowest:.4g} N m)")
+        return min(under, key=lambda p: (p["contour_error_mean_m"], p["trial"]))
 
 
 def _cell(runs, contour) -> str:

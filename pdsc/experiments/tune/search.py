@@ -89,8 +89,8 @@ __all__ = [
 ]
 
 PENALTY = 1000.0
-OBJECTIVES = ("mean", "max", "weighted")
-SAMPLERS = ("tpe", "cmaes")
+OBJECTIVES = ("mean", "max", "weighted", "pareto")
+SAMPLERS = ("tpe", "cmaes", "nsga2")
 
 
 # ------------------------------------------------------------------------ settings
@@ -159,7 +159,9 @@ class Objective:
         ``mean``: the mean over the contours of each run's mean contour error (mm);
         ``max``: the largest contour error of any run (mm); ``weighted``: the mean
         plus ``torque_weight`` times the RMS joint torque over all runs (N m), so
-        that gains cannot grow without bound.
+        that gains cannot grow without bound; ``pareto``: two objectives, the
+        ``mean`` and the RMS joint torque over all runs (N m), both minimised
+        (:mod:`pdsc.experiments.tune.front`).
     torque_weight : float
         mm per N m of RMS torque (``weighted`` only).
     torque_limit : float, sequence or None
@@ -326,7 +328,11 @@ def _evaluate(task: TrialTask) -> dict:
                 value += obj.torque_weight * float(np.sqrt(np.mean(np.concatenate(taus) ** 2)))
     else:
         value = PENALTY * (1.0 + violation)
-    return {"number": task.number, "value": float(value), "feasible": feasible, "violation": float(violation),
+    torque = ({"rms": float(np.sqrt(np.mean(np.concatenate(taus) ** 2))),
+               "peak": float(max(np.abs(t).max() for t in taus))} if taus else {"rms": None, "peak": None})
+    values = [float(value)] if obj.kind != "pareto" else [float(value), torque["rms"] if feasible else float(value)]
+    return {"number": task.number, "value": float(value), "values": values, "torque": torque,
+            "feasible": feasible, "violation": float(violation),
             "reasons": reasons, "runs": runs, "stability_K": stability_k, "gains": task.gains.to_dict(),
             "wall_time": time.perf_counter() - t0,
             "t_simulated": float(sum(r.get("t_reached", 0.0) for r in runs.values()))}
@@ -386,6 +392,8 @@ def _batch_seed(seed, first_number) -> int:
 
 def _sampler(settings, seed):
     import optuna
+    if settings["sampler"] == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=settings["population"])
     if settings["sampler"] == "cmaes":
         # CMA-ES starts at the centre of the (log) space, start * 10**((high - low) / 2).
         return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=0, warn_independent_sampling=False)
@@ -398,13 +406,14 @@ def _store(study, trial_number, record, constrained):
     import optuna
     trial_id = study._storage.get_trial_id_from_study_id_trial_number(study._study_id, trial_number)
     trial = optuna.trial.Trial(study, trial_id)
-    for key in ("feasible", "violation", "reasons", "runs", "gains", "wall_time", "t_simulated", "stability_K"):
+    for key in ("feasible", "violation", "reasons", "runs", "gains", "wall_time", "t_simulated", "stability_K",
+                "torque"):
         trial.set_user_attr(key, record[key])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         if constrained:
             trial.set_constraint("violation", record["violation"])
-        study.tell(trial, record["value"])
+        study.tell(trial, record["values"] if len(study.directions) > 1 else record["value"])
 
 
 def _settings(controller, contours, config, execution, objective, space, sampler, seed, batch_size,
@@ -416,6 +425,7 @@ def _settings(controller, contours, config, execution, objective, space, sampler
         "objective": objective.to_dict(), "space": space.to_dict(), "sampler": sampler, "seed": int(seed),
         "batch_size": int(batch_size), "startup_trials": int(startup_trials), "start": start.to_dict(),
         "start_v_min": start_v_min, "zoh_limits": zoh.to_dict() if zoh else None,
+        "population": int(max(batch_size, startup_trials)) if sampler == "nsga2" else None,
         "readings": config.readings(), "inputs": file_digests({"urdf": urdf_file(config.urdf)})}, default=str))
 
 
@@ -436,8 +446,10 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
         Continuous time (default) or sampled at ``execution.rate`` Hz.
     objective : Objective
     space : SearchSpace
-    sampler : {"tpe", "cmaes"}
-        Optuna's TPE (multivariate, with the violation as constraint) or CMA-ES.
+    sampler : {"tpe", "cmaes", "nsga2"}
+        Optuna's TPE (multivariate, with the violation as constraint; its multi-objective
+        form for ``objective.kind == "pareto"``), CMA-ES (one objective), or NSGA-II
+        (the violation as constraint; a population of ``max(batch_size, startup_trials)``).
     n_trials : int
         The budget: completed trials in total, the starting gains' trial included
         (a resumed tuning counts the trials it finds stored).
@@ -470,6 +482,8 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     from pdsc.experiments.config import StudyConfig
 
     contours = _checked_arguments(controller, contours, sampler, n_trials, batch_size, workers, resume, out)
+    if objective.kind == "pareto" and sampler == "cmaes":
+        raise PdscError("the cmaes sampler has one objective; a Pareto tuning needs nsga2 or tpe")
     config = config or StudyConfig()
     first = prepared_case(config, contours[0])
     start = start or first.gains
@@ -495,7 +509,8 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
 def _tune(name, out, resume, settings, start, dists, start_v_min, zoh, controller, contours, config, execution,
           objective, n_trials, seed, batch_size, workers, scheduler, progress):
     """:func:`tune` once its settings are made (and its folder locked)."""
-    study = open_study(name, out, resume, settings, params_from_gains(start, dists, start_v_min, zoh))
+    study = open_study(name, out, resume, settings, params_from_gains(start, dists, start_v_min, zoh),
+                       2 if objective.kind == "pareto" else 1)
 
     def task_of(trial_number, params):
         gains = gains_from_params(params, start, zoh)
@@ -551,7 +566,7 @@ def _search(study, settings, dists, task_of, total, seed, batch_size, runner, pr
                     asked = [study.ask(dists) for _ in range(min(int(batch_size), remaining))]
                 pending = [(t.number, t.params) for t in asked]
             for record in runner.run([task_of(n, p) for n, p in pending]):
-                _store(study, record["number"], record, constrained=settings["sampler"] == "tpe")
+                _store(study, record["number"], record, constrained=settings["sampler"] in ("tpe", "nsga2"))
                 if progress:
                     progress(n_complete(), total, record)
             pending = []
@@ -597,12 +612,12 @@ class TuneResult:
         done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         start_trial = next((t for t in done if t.user_attrs.get("start")), None)
         feasible = [t for t in done if t.user_attrs.get("feasible")]
-        best = min(feasible, key=lambda t: (t.value, t.number)) if feasible else None
+        best = min(feasible, key=lambda t: (t.values[0], t.number)) if feasible else None
         v0 = settings["start_v_min"]
         zoh = ZohLimits.from_dict(settings["zoh_limits"]) if settings.get("zoh_limits") else None
         return cls(study, settings, start, gains_from_params(best.params, start, zoh) if best else None, v0,
                    best.params.get("v_min", v0) if best else None,
-                   start_trial.value if start_trial else float("nan"), best.value if best else float("nan"),
+                   start_trial.values[0] if start_trial else float("nan"), best.values[0] if best else float("nan"),
                    start_trial, best, wall_time)
 
     @property
@@ -619,7 +634,9 @@ class TuneResult:
         import pandas as pd
         rows = []
         for t in self.study.get_trials(deepcopy=False):
-            row = {"number": t.number, "state": t.state.name, "value": t.value,
+            torque = t.user_attrs.get("torque") or {}
+            row = {"number": t.number, "state": t.state.name, "value": t.values[0] if t.values else None,
+                   "torque_rms": torque.get("rms"), "torque_peak": torque.get("peak"),
                    "feasible": t.user_attrs.get("feasible"), "violation": t.user_attrs.get("violation"),
                    "start": bool(t.user_attrs.get("start", False)), "wall_time": t.user_attrs.get("wall_time"),
                    "t_simulated": t.user_attrs.get("t_simulated")}
@@ -695,17 +712,21 @@ class TuneResult:
         ax.set_title(f"{self.controller}: parameter importance (PED-ANOVA)")
         return ax
 
-    def write(self, out, figures=True) -> list:
-        """``gains.json``, ``trials.csv``, ``trials.parquet``, ``tune.json`` and ``figures/``, each
-        written whole or not at all, in ``out`` (locked meanwhile; files of an earlier write there
-        not written again are removed, :class:`~pdsc.util.folder.OutputFolder`); returns notes."""
+    def write(self, out, figures=True, entry=None, extra=None) -> list:
+        """``gains.json`` (with ``entry``, default :meth:`entry`), ``trials.csv``, ``trials.parquet``,
+        ``tune.json`` and ``figures/`` (and what ``extra(folder)`` writes), each written whole or not
+        at all, in ``out`` (locked meanwhile; files of an earlier write there not written again are
+        removed, :class:`~pdsc.util.folder.OutputFolder`); returns notes."""
         with OutputFolder(out, "pdsc tune") as folder:
-            return self._write(folder, figures)
+            notes = self._write(folder, figures, entry or self.entry())
+            if extra is not None:
+                extra(folder)
+            return notes
 
-    def _write(self, folder, figures) -> list:
+    def _write(self, folder, figures, entry) -> list:
         import matplotlib.pyplot as plt
         notes = []
-        TunedGains([self.entry()]).save(folder.path("gains.json"))
+        TunedGains([entry]).save(folder.path("gains.json"))
         frame = self.to_frame()
         with atomic_write(folder.path("trials.csv"), "w", newline="") as fh:
             frame.to_csv(fh, index=False)
@@ -716,7 +737,7 @@ class TuneResult:
         else:
             with atomic_write(folder.path("trials.parquet"), "wb") as fh:
                 frame.to_parquet(fh, index=False)
-        write_json(folder.path("tune.json"), {"settings": self.settings, "entry": self.entry(),
+        write_json(folder.path("tune.json"), {"settings": self.settings, "entry": entry,
                                               "wall_time_last_call_s": self.wall_time}, indent=1, default=str)
         for fname, draw in (("history.png", self.plot), ("importance.png", self.plot_importance))[:2 * figures]:
             try:

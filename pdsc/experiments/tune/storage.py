@@ -53,9 +53,9 @@ def storage_errors(path):
                         "again, or choose another output folder") from None
 
 
-def open_study(name, out, resume, settings, start_params):
-    """The Optuna study ``name``: new (its first trial the starting gains, ``start_params``), or
-    the one stored in ``out/optuna.db`` when resuming, whose settings must be ``settings``."""
+def open_study(name, out, resume, settings, start_params, n_objectives=1):
+    """The Optuna study ``name`` (``n_objectives`` minimised): new (its first trial the starting gains,
+    ``start_params``), or the one stored in ``out/optuna.db`` when resuming, whose settings must be ``settings``."""
     import optuna
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = None
@@ -67,7 +67,8 @@ def open_study(name, out, resume, settings, start_params):
     if name in existing and not resume:
         raise PdscError(f"{Path(out) / 'optuna.db'} already holds the tuning {name!r}; pass --resume (resume=True) "
                         "to continue it, or choose another output folder")
-    study = optuna.create_study(study_name=name, storage=storage, direction="minimize", load_if_exists=True)
+    study = optuna.create_study(study_name=name, storage=storage, directions=["minimize"] * n_objectives,
+                                load_if_exists=True)
     if name in existing:
         stored = study.user_attrs.get("settings", {})
         inputs = _changed_inputs(stored, settings)
@@ -80,7 +81,7 @@ def open_study(name, out, resume, settings, start_params):
             warnings.warn(f"{inputs}: the tuning {name!r} starts again ({len(study.trials)} stored trial(s) "
                           "dropped)", stacklevel=3)
             optuna.delete_study(study_name=name, storage=storage)
-            return open_study(name, out, False, settings, start_params)
+            return open_study(name, out, False, settings, start_params, n_objectives)
     else:
         study.set_user_attr("settings", settings)
         study.enqueue_trial(start_params, user_attrs={"start": True})
