@@ -433,7 +433,10 @@ def pareto_figure(fronts, path, title, others=None, seeds=None):
     ax.set_ylabel("mean contour error [mm]")
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no feasible trial", transform=ax.transAxes, ha="center")
     set_margins(fig, 0.8, 0.2, 0.4, 0.6)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     save_png(fig, path)

@@ -165,18 +165,20 @@ def test_effort_limits_are_the_urdfs_and_unlimited_joints_stay_unlimited():
 
 def test_compare_fronts_tables_hypervolume_and_dominance_over_seeds():
     class _Result:
-        def __init__(self, controller):
+        def __init__(self, controller, execution):
             self.controller = controller
-            self.settings = {"execution": {"name": "continuous"}}
+            self.settings = {"execution": {"name": execution}}
 
         def entry(self):
             return {"kinds": ["linear"]}
 
-    def front(controller, points):
-        return ParetoFront(_Result(controller), [{"contour_error_mean_m": e, "torque_rms_Nm": r} for e, r in points],
-                           np.zeros((0, 2)))
-    fronts = [(0, front("PSC", A)), (0, front("PDSC", B)), (1, front("PSC", A)), (1, front("PDSC", A))]
+    def front(controller, points, execution="continuous"):
+        return ParetoFront(_Result(controller, execution),
+                           [{"contour_error_mean_m": e, "torque_rms_Nm": r} for e, r in points], np.zeros((0, 2)))
+    fronts = [(0, front("PSC", A)), (0, front("PDSC", B)), (1, front("PSC", A)), (1, front("PDSC", A)),
+              (0, front("PSC", [], "1000Hz")), (0, front("PDSC", [], "1000Hz"))]
     table = compare_fronts(fronts)
+    assert "### linear contours, 1000Hz\n\nNo controller has a feasible trial (seeds 0)." in table
     # Reference: max over all points, x 1.1 = (4.4, 4.4); area 19.36. A: (1)(0.4) + (2)(2.4) + (0.4)(3.4) = 6.56.
     hv_a, hv_b = 6.56 / 19.36, ((3 - 1.5) * (4.4 - 1.5) + (4.4 - 3) * (4.4 - 0.5)) / 19.36
     assert f"| PSC | {hv_a:.3f} ± 0.000 | {hv_a:.3f}, {hv_a:.3f} |" in table
@@ -184,3 +186,10 @@ def test_compare_fronts_tables_hypervolume_and_dominance_over_seeds():
     # PSC's front dominated by PDSC's: 2/3 with seed 0, 0 with seed 1.
     assert f"| PSC | - | {np.mean([2 / 3, 0]):.3f} ± {np.std([2 / 3, 0], ddof=1):.3f} |" in table
     assert "| PDSC | 0.000 ± 0.000 | - |" in table
+
+
+def test_a_pareto_tuning_on_two_worker_processes_makes_the_trials_of_one():
+    kwargs = dict(config=StudyConfig(t_end=0.1), objective=Objective("pareto"), n_trials=4, batch_size=2, seed=1)
+    one, two = (tune("PSC", ("zigzag",), workers=w, **kwargs) for w in (1, 2))
+    assert [(t.number, t.params, t.values) for t in two.study.trials] == \
+        [(t.number, t.params, t.values) for t in one.study.trials]

@@ -190,19 +190,24 @@ def compare_fronts(fronts) -> str:
     """
     lines = []
     for (kinds, execution), by in _groups(fronts).items():
-        ref = reference_point([a for seeds in by.values() for a in seeds.values()])
-        area = float(ref[0] * ref[1])
         seeds = sorted({s for per in by.values() for s in per})
-        lines += [f"### {kinds} contours, {execution}", "",
+        lines += [f"### {kinds} contours, {execution}", ""]
+        if not any(len(a) for per in by.values() for a in per.values()):
+            lines += [f"No controller has a feasible trial (seeds {', '.join(map(str, seeds))}).", ""]
+            continue
+        ref = reference_point([a for per in by.values() for a in per.values()])
+        area = float(ref[0] * ref[1])
+        lines += [
                   f"Reference point: contour error {ref[0] * 1e3:.4g} mm, RMS torque {ref[1]:.4g} N m; "
                   f"seeds {', '.join(map(str, seeds))}.", "",
                   "| controller | hypervolume (mean ± SD) | per seed | front points | lowest error (mm) |",
                   "|---|---|---|---|---|"]
         for c, per in by.items():
             hv = [hypervolume(per[s], ref) / area if len(per[s]) else 0.0 for s in seeds if s in per]
-            low = min((a[:, 0].min() for a in per.values() if len(a)), default=float("nan"))
+            low = min((a[:, 0].min() * 1e3 for a in per.values() if len(a)), default=None)
             lines.append(f"| {c} | {_spread(hv)} | {', '.join(f'{x:.3f}' for x in hv)} | "
-                         f"{', '.join(str(len(per[s])) for s in seeds if s in per)} | {low * 1e3:.4g} |")
+                         f"{', '.join(str(len(per[s])) for s in seeds if s in per)} | "
+                         f"{'no feasible trial' if low is None else f'{low:.4g}'} |")
         names = list(by)
         lines += ["", "Share of the row's front dominated by the column's front (mean ± SD over the seeds):", "",
                   "| front of \\ dominated by | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
