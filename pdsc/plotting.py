@@ -395,7 +395,7 @@ def stability_axes(pyplot=True):
 
 
 def pareto_figure(fronts, path, title, others=None, seeds=None):
-    """Pareto fronts of contour error against RMS joint torque, on log axes, written to ``path``.
+    """Pareto fronts of contour error (log axis) against RMS joint torque, written to ``path``.
 
     Parameters
     ----------
@@ -427,7 +427,9 @@ def pareto_figure(fronts, path, title, others=None, seeds=None):
         p = p[np.argsort(p[:, 1])]
         ax.step(p[:, 1], p[:, 0] * 1e3, where="post", color=color, lw=1.6, zorder=3)
         ax.plot(p[:, 1], p[:, 0] * 1e3, "o", ms=4, color=color, label=f"{label} ({len(p)} points)", zorder=4)
-    ax.set_xscale("log")
+    torques = [np.asarray(p, dtype=float)[:, 1] for p in fronts.values() if len(p)]
+    if torques and np.ptp(np.log10(np.concatenate(torques))) > 1:
+        ax.set_xscale("log")  # a linear axis where the fronts span less than a decade of torque
     ax.set_yscale("log")
     ax.set_xlabel("RMS joint torque [N m]")
     ax.set_ylabel("mean contour error [mm]")

@@ -186,7 +186,8 @@ def compare_fronts(fronts) -> str:
     reference point (so 1 would be a front at zero error and zero torque); the
     reference point is the worst error and the worst RMS torque over every front
     of the group (all controllers, all seeds), times 1.1. A dominance cell (row A,
-    column B) is the share of A's front that B's front of the same seed dominates.
+    column B) is the share of A's front that B's front of the same seed dominates, over the
+    seeds where A has a front (their number is given when some have none).
     """
     lines = []
     for (kinds, execution), by in _groups(fronts).items():
@@ -215,7 +216,9 @@ def compare_fronts(fronts) -> str:
             cells = []
             for b in names:
                 shares = [dominated_share(by[a][s], by[b][s]) for s in seeds if s in by[a] and s in by[b]]
-                cells.append("-" if a == b else _spread(shares))
+                shares = [x for x in shares if np.isfinite(x)]  # a seed whose front of A is empty has no share
+                note = f" ({len(shares)} of {len(seeds)} seeds)" if 0 < len(shares) < len(seeds) else ""
+                cells.append("-" if a == b else _spread(shares) + note)
             lines.append(f"| {a} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
