@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from results import save
+from results import table as table_of
 
 from pdsc.experiments.case import prepared_case
 from pdsc.experiments.config import StudyConfig
@@ -55,6 +57,7 @@ def main():
              "(per seed). Reference point per controller, shared by both samplers and all seeds.", "",
              "| controller | sampler | " + " | ".join(f"N = {b}" for b in budgets) + " | wall per tuning [s] |",
              "|---|---|" + "---|" * len(budgets) + "---|"]
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for controller in args.controllers:
             runs = {}
@@ -75,12 +78,16 @@ def main():
                                  f"({', '.join(f'{x:.3f}' for x in hv)})")
                 wall = np.mean([runs[(sampler, s)][1] for s in args.seeds])
                 lines.append(f"| {controller} | {sampler} | " + " | ".join(cells) + f" | {wall:.1f} |")
+                rows.append([controller, sampler, *cells, round(float(wall), 1)])
                 print(lines[-1], flush=True)
     table = "\n".join(lines) + "\n"
     print("\n" + table)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(table)
+    columns = ["controller", "sampler", *(f"hypervolume share, N = {b}" for b in budgets), "wall per tuning [s]"]
+    save("bench_pareto_samplers", "Pareto samplers: hypervolume reached by NSGA-II and multi-objective TPE",
+         [table_of(columns, rows)], notes=lines[0])
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ import time
 from contextlib import ExitStack
 
 from bench_main_job import HERE, ROOT, children_cpu, study_command, worktree
+from results import save, table
 
 #: (name, the A command's arm and extra options, the B command's): A / B is the ratio.
 RATIOS = (("figures", ("planar_3r", ()), ("planar_3r", ("--no-figures",))),
@@ -100,8 +101,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=3, help="pairs of each ratio (default 3)")
     ap.add_argument("--baseline", metavar="REV", help="also measure the code at commit REV")
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "ratios.json"),
-                    help="results file (default benchmarks/results/ratios.json)")
+    ap.add_argument("--out", default=None,
+                    help="also write the raw record (every pair) to this JSON file")
     args = ap.parse_args()
     if args.pairs < 1:
         ap.error(f"--pairs must be >= 1; got {args.pairs}")
@@ -123,6 +124,13 @@ def main():
         cells = [f"{r['ratio_median']:5.2f}x ({r['cpu_a_median_s']:5.2f}, {r['cpu_b_median_s']:5.2f})"
                  for r in per.values()]
         print(f"{label:<10} {commits[label]:<9} " + "  ".join(f"{c:<28}" for c in cells))
+    rows = [[label, commits[label], name, r["ratio_median"], r["cpu_a_median_s"], r["cpu_b_median_s"]]
+            for label, per in results.items() for name, r in per.items()]
+    save("bench_ratios", "CPU ratios: the study with / without its figures, the panda's / the paper arm's",
+         [table(["code", "commit", "ratio", "median A/B", "A CPU [s]", "B CPU [s]"], rows)],
+         notes=f"Median over {args.pairs} interleaved pairs of the CPU of each process tree.")
+    if args.out is None:
+        return
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     record = {"measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "machine": where,
               "pairs": args.pairs, "commits": commits, "ratios": results,

@@ -20,7 +20,7 @@ import pdsc
 from pdsc.errors import ContourError, PdscError, PlacementError, RobotModelError
 
 ROOT = Path(__file__).resolve().parent.parent
-URDF = ROOT / "urdf" / "planar_3r.urdf"
+URDF = ROOT / "pdsc" / "model" / "urdf" / "planar_3r.urdf"
 
 
 class MyPD(pdsc.Controller):
