@@ -69,4 +69,6 @@ nitpick_ignore_regex = [(r"py:.*", r"(?!pdsc\b).*"), (r"py:.*", r"pdsc(\.\w+)*\.
 
 html_theme = "furo"
 html_title = f"pdsc {release}"
-exclude_patterns = ["_build", "_ext", "build.py", "**/.ipynb_checkpoints", "reproduction/figures/README.md"]
+# docs/pareto/ holds the files of the Pareto command, which docs/pareto.md shows pasted.
+exclude_patterns = ["_build", "_ext", "build.py", "**/.ipynb_checkpoints", "reproduction/figures/README.md",
+                    "pareto/*.md", "pareto/**/*.md"]
