@@ -26,7 +26,6 @@ commits.
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -34,8 +33,10 @@ import tempfile
 import time
 from contextlib import ExitStack
 
-from bench_main_job import HERE, ROOT, children_cpu, study_command, worktree
-from results import save, table
+from bench_main_job import ROOT, children_cpu, study_command, worktree
+from results import machine, save, table
+
+from pdsc.util.files import write_text
 
 #: (name, the A command's arm and extra options, the B command's): A / B is the ratio.
 RATIOS = (("figures", ("planar_3r", ()), ("planar_3r", ("--no-figures",))),
@@ -55,18 +56,6 @@ def cpu_of(arm, extra, tree):
         sys.exit(f"bench_ratios: pdsc study {' '.join(extra)} ({arm}) exited {proc.returncode}: "
                  f"{proc.stderr.strip()[-300:]}")
     return cpu
-
-
-def machine():
-    """The processor, its cores and the platform, as the results file names them."""
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
-    except OSError:
-        pass
-    return {"processor": model, "cores": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version()}
 
 
 def commit(tree=None):
@@ -117,7 +106,7 @@ def main():
         t0 = time.perf_counter()
         results = summary(measure(trees, args.pairs))
     where = machine() | {"load_average_before": round(load_before, 2), "load_average_after": round(os.getloadavg()[0], 2)}
-    print(f"\nmachine: {where['processor']}, {where['cores']} cores, load average {load_before:.1f} before, "
+    print(f"\nmachine: {where['cpu']}, {where['cores']} cores, load average {load_before:.1f} before, "
           f"{where['load_average_after']:.1f} after; {time.perf_counter() - t0:.0f} s")
     print(f"{'code':<10} {'commit':<9} " + "  ".join(f"{name + ' A/B (A s, B s)':<28}" for name, _, _ in RATIOS))
     for label, per in results.items():
@@ -137,11 +126,7 @@ def main():
               "commands": {name: {"A": " ".join(study_command(arm_a, 2, "OUT", extra_a)[2:]),
                                   "B": " ".join(study_command(arm_b, 2, "OUT", extra_b)[2:])}
                            for name, (arm_a, extra_a), (arm_b, extra_b) in RATIOS}}
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(record, f, indent=1)
-        f.write("\n")
-    os.replace(tmp, args.out)
+    write_text(args.out, json.dumps(record, indent=1) + "\n")
     print(f"written to {args.out}")
 
 

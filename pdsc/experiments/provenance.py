@@ -21,11 +21,12 @@ _CHECKOUT = Path(__file__).resolve().parents[2]
 def arm_provenance(robot) -> dict:
     """The arm: name, source, URDF path and SHA-256 (when it came from a file), locked joints, model hash."""
     from pdsc.model.robot import model_text
+    from pdsc.util.files import file_digests
     source = Path(robot.source)
     is_file = source.is_file()
     return {"name": robot.name, "source": robot.source,
             "urdf": str(source.resolve()) if is_file else None,
-            "urdf_sha256": hashlib.sha256(source.read_bytes()).hexdigest() if is_file else None,
+            "urdf_sha256": file_digests({"urdf": source})["urdf"]["sha256"] if is_file else None,
             "model_sha256": hashlib.sha256(model_text(robot.model).encode()).hexdigest(),
             "locked_joints": list(robot.locked_joints), "nv": robot.nv, "joint_names": robot.joint_names,
             "ee_frame": robot.ee_frame, "master": robot.joint_names[robot.master]}
