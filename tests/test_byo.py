@@ -294,6 +294,57 @@ def test_advice_names_python_keywords_from_python_and_options_from_the_command_l
     assert "--scale" in advice and "--max-scale" not in advice and "PlacementSearch" not in advice
 
 
+# ---------------------------------------------------------------- a loaded run's viewer
+def _scene_data(run):
+    """What the viewer draws of ``run``: the desired contour, the arm's states and the decoded commands
+    of the static scene, without the ids Meshcat makes up for each object."""
+    import base64
+    import re
+
+    import umsgpack
+
+    uuid = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
+
+    def strip(value):
+        if isinstance(value, str) and uuid.fullmatch(value):
+            return "<uuid>"
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        if isinstance(value, umsgpack.Ext):
+            return (value.type, value.data)
+        return value
+    with run.scene(magnify=1.0) as scene:
+        (key,) = scene.runs
+        html = scene.static_html()
+        desired = np.array(scene.runs[key].desired)
+    commands = [strip(umsgpack.unpackb(base64.b64decode(b)))
+                for b in re.findall(r'data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"', html)]
+    return key, desired, commands
+
+
+@pytest.mark.usefixtures("no_leftover_processes")
+def test_a_loaded_run_shows_the_scene_of_the_run_it_was(tmp_path):
+    s = pdsc.compare("planar_3r", "circle", ["TDC-PD", "PDSC"], t_end=0.2, progress=False)
+    loaded = pdsc.Study.load(s.save(tmp_path / "s", figures=False))
+    for a, b in zip(s.runs, loaded.runs):
+        assert b.placement.to_dict() == json.loads(json.dumps(a.placement.to_dict()))
+        key_a, desired_a, commands_a = _scene_data(a)
+        key_b, desired_b, commands_b = _scene_data(b)
+        assert key_a == key_b
+        np.testing.assert_array_equal(desired_a, desired_b)
+        assert len(commands_a) > 3 and commands_a == commands_b
+    cell = loaded.runs[0].show(magnify=1.0)
+    assert "<iframe srcdoc=" in cell.data
+    # Run.load needs the arm to draw it, and says so.
+    alone = pdsc.Run.load(tmp_path / "s" / "runs" / "circle_PDSC.npz")
+    with pytest.raises(PdscError, match=r"without its arm cannot be drawn; load it with its arm"):
+        alone.show()
+    _, desired, _ = _scene_data(pdsc.Run.load(tmp_path / "s" / "runs" / "circle_PDSC.npz", robot=s.robot))
+    np.testing.assert_array_equal(desired, desired_a)
+
+
 # ---------------------------------------------------------------- 9, 10. provenance, a quiet exit
 def test_metadata_records_where_the_results_came_from(tmp_path):
     out = pdsc.compare(URDF, "zigzag", "TDC-PD", t_end=0.2, progress=False).save(tmp_path / "s", figures=False)

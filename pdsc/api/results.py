@@ -139,7 +139,8 @@ class Run:
         Where the gains came from (the paper's preset, or the rule's derivation:
         ``rule``, ``inertia``, ``effective_inertia``, ``disturbance``).
     placement : pdsc.motion.placement.search.PlacementResult or None
-        None for a loaded run (its ``metadata.json`` keeps it).
+        Where the contour was placed (a loaded run's, from its file, without the joint
+        trajectory); None for a file written before placements were kept.
     config : pdsc.experiments.config.StudyConfig or None
         Every reading and setting of the run (None for a loaded run).
     error : str or None
@@ -218,8 +219,13 @@ class Run:
     def scene(self, magnify=MAGNIFICATION, scene=None):
         """A :class:`pdsc.viz.MeshcatScene` with this run drawn (its own server; close it when done)."""
         from pdsc.viz import MeshcatTrace, viewer_scene
-        if self.placement is None or self.robot is None:
-            raise PdscError("a loaded run has no placement or arm to draw in the viewer; run it again")
+        if self.robot is None:
+            raise PdscError(f"{self.controller} on {self.contour.name}: a loaded run without its arm cannot be drawn; "
+                            "load it with its arm (pdsc.Run.load(path, robot=arm) or pdsc.Study.load(folder, "
+                            "robot=arm))")
+        if self.placement is None:
+            raise PdscError(f"{self.controller} on {self.contour.name}: its file keeps no placement to draw it "
+                            "with (written by an earlier pdsc); run it again")
         scene = scene if scene is not None else viewer_scene(magnify)
         trace = MeshcatTrace(scene, group=self.contour.name)
         path = self.placement.task.placement.to_world(self.contour.sample_path())
@@ -247,8 +253,8 @@ class Run:
     def load(cls, path, robot=None) -> "Run":
         """The run that :meth:`save` (or :meth:`Study.save`, in ``runs/``) wrote to ``path``.
 
-        ``robot``: the arm, for its joint names and the viewer (default None: the
-        joints are then numbered from 1)."""
+        ``robot``: the arm, for its joint names and the viewer (:meth:`show`; default
+        None: the joints are then numbered from 1, and the run cannot be shown)."""
         return cls(load_run(path), robot, None)
 
     def _summary(self) -> str:

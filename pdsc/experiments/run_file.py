@@ -7,10 +7,12 @@ log of :class:`~pdsc.sim.engine.SimulationResult` (``t``, ``theta``, ``theta_dot
 ``contour_error``, ``tracking_error``, ``sync_error``, ``slave_error``), the end-effector
 path in the contour plane (``ee_plane``) and the contour's nearest points to it
 (``ee_nearest``), and, as JSON in ``case_json``, the contour (:func:`pdsc.motion.contours.contour_to_dict`),
-gains, gain derivation, controller description, solver statistics and status. Every
+gains, gain derivation, controller description, solver statistics, status and the placement
+(:meth:`~pdsc.motion.placement.search.PlacementResult.to_dict`: the contour's plane and
+tool in the world, its scale and start, what the viewer draws the run with). Every
 quantity is in SI units (m, rad, s, N m). :func:`read_run` reads the fields of the
-:class:`~pdsc.experiments.case.CaseResult` back from it (without its placement, which the
-study's ``metadata.json`` keeps); :func:`pdsc.experiments.case.load_run` makes the result.
+:class:`~pdsc.experiments.case.CaseResult` back from it (the placement without its joint
+trajectory, which it does not keep); :func:`pdsc.experiments.case.load_run` makes the result.
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ import numpy as np
 
 from pdsc.control.laws import Gains
 from pdsc.errors import PdscError
+from pdsc.model.kinematics import Placement, Task
 from pdsc.motion.contours import contour_from_dict, contour_to_dict
+from pdsc.motion.placement.search import PlacementResult
 from pdsc.sim.engine import SimulationResult
 from pdsc.sim.metrics import ErrorSeries, RunMetrics
 from pdsc.util.files import atomic_write
@@ -47,7 +51,8 @@ def write_run(case, path) -> Path:
             "message": sim.message, "stats": sim.stats, "wall_time": case.wall_time, "description": case.description,
             "error": case.error, "gains": case.gains.to_dict() if case.gains is not None else None,
             "gain_info": case.gain_info,
-            "geometry": contour_to_dict(case.geometry) if case.geometry is not None else None, "metrics": None}
+            "geometry": contour_to_dict(case.geometry) if case.geometry is not None else None, "metrics": None,
+            "placement": case.placement.to_dict() if case.placement is not None else None}
     if m is not None:
         meta["metrics"] = {"contour": m.contour, "controller": m.controller, "sampling": m.sampling,
                            "joints": {s.quantity: list(s.joints) for s in m.series()},
@@ -100,6 +105,18 @@ def read_run(path) -> dict:
                              data["ee_plane"], mm["sampling"], data.get("ee_nearest"))
     geometry = contour_from_dict(meta["geometry"]) if meta["geometry"] is not None else None
     gains = Gains(**meta["gains"]) if meta["gains"] is not None else None
+    placement = meta.get("placement")        # optional in the layout: None without it
+    placement = _placement(placement, geometry) if placement is not None and geometry is not None else None
     return {"contour": meta["contour"], "controller": meta["controller"], "simulation": sim, "metrics": metrics,
             "wall_time": meta["wall_time"], "description": meta["description"], "geometry": geometry,
-            "error": meta["error"], "placement": None, "gains": gains, "gain_info": meta["gain_info"]}
+            "error": meta["error"], "placement": placement, "gains": gains, "gain_info": meta["gain_info"]}
+
+
+def _placement(d, contour) -> PlacementResult:
+    """The :class:`~pdsc.motion.placement.search.PlacementResult` of its ``to_dict()`` and its (placed) contour."""
+    def matrix(rows):
+        return tuple(tuple(float(v) for v in row) for row in rows)
+    task = Task(d["task"], Placement(tuple(float(v) for v in d["origin"]), matrix(d["rotation"]), matrix(d["tool"])))
+    return PlacementResult(contour, task, float(d["scale"]), tuple(d["theta0"]), d["mode"],
+                           float(d["min_singular_value"]), float(d["limit_clearance_rad"]),
+                           int(d["candidates_checked"]), elbow=d["elbow"])
