@@ -9,6 +9,7 @@ import contextlib
 __all__ = [
     "advice_for",
     "setting",
+    "keyword",
     "PdscError",
     "PdscTypeError",
     "RobotModelError",
@@ -43,8 +44,35 @@ def advice_for(audience):
 
 def setting(python, cli):
     """How to name a setting in advice: its Python spelling (``task_kind='position'``) or,
-    under :func:`advice_for` ``("cli")``, its command-line option (``--task position``)."""
+    under :func:`advice_for` ``("cli")``, its command-line option (``--task-kind position``)."""
     return cli if _AUDIENCE[0] == "cli" else python
+
+
+def keyword(name, value=None, python_value=None):
+    """A setting named by its keyword in the caller's spelling (:func:`setting`).
+
+    Every long option of the command is its Python keyword with ``-`` for ``_``
+    (``docs/cli.md``), so one name gives both: ``keyword("resume", True)`` is
+    ``resume=True`` from Python and ``--resume`` from the command line,
+    ``keyword("max_scale", "S")`` is ``max_scale=S`` and ``--max-scale S``. ``value``
+    is written as given (``repr`` of a string in Python, unless ``python_value``
+    spells it there, e.g. a placeholder); without one, the bare ``name=`` and ``--name``.
+
+    Examples
+    --------
+    >>> keyword("task_kind", "position")
+    "task_kind='position'"
+    >>> with advice_for("cli"):
+    ...     keyword("task_kind", "position"), keyword("resume", True)
+    ('--task-kind position', '--resume')
+    """
+    option = "--" + name.replace("_", "-")
+    if value is None:
+        return setting(f"{name}=", option)
+    if python_value is None:
+        python_value = repr(value) if isinstance(value, str) else value
+    cli = option if value is True else f"{option} {value}"
+    return setting(f"{name}={python_value}", cli)
 
 
 class PdscError(ValueError):

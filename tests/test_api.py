@@ -88,7 +88,7 @@ def test_overrides_reach_the_run():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(t_stop=1.0), "unknown option(s) t_stop; choose from elbow, "),
+    (dict(t_stop=1.0), "unknown option(s) t_stop; choose from atol, "),
     (dict(elbow=0), "elbow must be +1 or -1, got 0"),
     (dict(gains={"Kq": 1.0}), "gains must be a pdsc.control.laws.Gains or a dict with keys from Kp, Kd, Ks, B"),
 ])

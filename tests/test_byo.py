@@ -8,6 +8,7 @@ built-in law the user's reimplements, closed forms, the file's own bytes.
 
 import hashlib
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -285,7 +286,7 @@ def test_advice_names_python_keywords_from_python_and_options_from_the_command_l
     with pytest.raises(PlacementError) as exc:
         pdsc.run("planar_3r", "circle", "PDSC", placement_search=PlacementSearch(scale=3.0), t_end=0.1)
     text = str(exc.value)
-    assert "PlacementSearch(scale=" in text and "--" not in text.split("try ")[-1]
+    assert "scale=..." in text and "--" not in text.split("try ")[-1]
     assert "max_scale" not in text                           # a fixed scale: a smaller scale, not max_scale
     out = _cli("study", "--arm", "planar_3r", "--contour", "circle", "--controller", "PDSC", "--scale", "3",
                "--strict", "--jobs", "1", "--out", str(tmp_path / "o"), "--no-figures", "--quiet")
@@ -294,12 +295,84 @@ def test_advice_names_python_keywords_from_python_and_options_from_the_command_l
     assert "--scale" in advice and "--max-scale" not in advice and "PlacementSearch" not in advice
 
 
-# ---------------------------------------------------------------- a loaded run's viewer
+def test_advice_without_a_given_scale_names_the_largest_scale_in_the_callers_spelling(tmp_path):
+    # The search's own scales fail on a contour too large for the arm: the advice is max_scale.
+    big = pdsc.Contour.polyline([(0.0, 0.0, 0.0), (4.0, 0.0, 0.0)], [1.0], name="long")
+    with pytest.raises(PlacementError) as exc:
+        pdsc.run("planar_3r", big, "PDSC", min_scale=0.9, t_end=0.1)
+    advice = str(exc.value).split("try ")[-1]
+    assert "max_scale=..." in advice and "--" not in advice, advice
+    csv = tmp_path / "long.csv"
+    csv.write_text("x,y\n0,0\n4,0\n")
+    out = _cli("study", "--contour-file", str(csv), "--controllers", "PDSC", "--min-scale", "0.9", "--strict",
+               "--jobs", "1", "--out", str(tmp_path / "o"), "--no-figures", "--quiet")
+    assert out.returncode == 2, out.stderr
+    advice = out.stderr.split("try ")[-1]
+    assert "--max-scale S" in advice and "max_scale=" not in advice, advice
+
+
+def test_other_errors_speak_the_callers_language(tmp_path):
+    from pdsc.cli import main
+    from pdsc.errors import GainError
+    # A run past the contour's end: t_end and hold as keywords, or as options.
+    with pytest.raises(PdscError, match=r"t_end = 8 s is past .*ask for hold = 4 s$"):
+        pdsc.run("planar_3r", "zigzag", "TDC-PD", t_end=8)
+    out = _cli("study", "--contours", "zigzag", "--controllers", "TDC-PD", "--t-end", "8", "--out",
+               str(tmp_path / "a"), "--no-figures", "--quiet")
+    assert out.returncode == 2 and "--t-end 8 s is past" in out.stderr and "--hold 4 s" in out.stderr
+    assert "t_end =" not in out.stderr and "hold =" not in out.stderr
+    # The paper's gains on an arm that is not the paper's: gain_source= or --gain-source.
+    with pytest.raises(GainError, match=r"gain_source='rule'\) or give gains \(gains=Gains"):
+        pdsc.run("planar_3r", "zigzag", "PDSC", locked_joints=["joint3"], gain_source="paper", t_end=0.1)
+    out = _cli("study", "--lock", "joint3", "--gain-source", "paper", "--contours", "zigzag", "--controllers",
+               "PDSC", "--t-end", "0.1", "--out", str(tmp_path / "b"), "--no-figures", "--quiet", "--strict")
+    assert out.returncode == 2 and "(--gain-source rule) or give gains (--kp ... --kd ...)" in out.stderr, out.stderr
+    # The plane given by half: plane_x= without plane_y=, --plane-x without --plane-y.
+    with pytest.raises(PdscError, match=r"^give both plane_x= and plane_y= \(or neither\)$"):
+        pdsc.run("planar_3r", "zigzag", "PDSC", plane_x=(1, 0, 0))
+    assert main(["study", "--plane-x", "1", "0", "0", "--out", str(tmp_path / "c")]) == 2
+    # A stored tuning: resume=True, or --resume.
+    from pdsc.experiments.config import StudyConfig
+    kwargs = dict(config=StudyConfig(t_end=0.1), n_trials=1, batch_size=1, out=tmp_path / "t")
+    pdsc.tune("TDC-PD", ("zigzag",), **kwargs)
+    with pytest.raises(PdscError, match=r"pass resume=True to continue it"):
+        pdsc.tune("TDC-PD", ("zigzag",), **kwargs)
+    argv = ["tune", "--controller", "TDC-PD", "--n-trials", "1", "--batch-size", "1", "--t-end", "0.1",
+            "--out", str(tmp_path / "u"), "--no-figures", "-q"]
+    assert _cli(*argv).returncode == 0
+    out = _cli(*argv)
+    assert out.returncode == 2 and "pass --resume to continue it" in out.stderr and "resume=" not in out.stderr
+
+
+def test_plane_advice_from_the_cli_is_one_line_naming_the_options(tmp_path, capsys):
+    from pdsc.cli import main
+    assert main(["study", "--plane-x", "1", "0", "0", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err == "pdsc study: error: give both --plane-x and --plane-y (or neither)\n"
+
+
+# ---------------------------------------------------------------- tune with locked joints, a loaded run's viewer
+def test_tune_locks_joints_as_the_study_does(tmp_path):
+    import pandas as pd
+    from pdsc.cli import main
+    from pdsc.experiments.tune.files import TunedGains
+    out = tmp_path / "t"
+    assert main(["tune", "--controller", "TDC-PD", "--arm", "planar_3r", "--lock", "joint3", "--n-trials", "2",
+                 "--batch-size", "2", "--t-end", "0.2", "--out", str(out), "--no-figures", "-q"]) == 0
+    (entry,) = TunedGains.load(out / "gains.json").entries
+    assert len(entry["best"]["gains"]["Kp"]) == 2                 # nv == 2: joint 3 is locked
+    trials = pd.read_csv(next(out.rglob("trials.csv")))
+    start = trials[trials["start"]].iloc[0]
+    # The starting trial is the study's run on the reduced arm, with the gains the study gives it.
+    run = pdsc.run("planar_3r", "zigzag", "TDC-PD", locked_joints=["joint3"], t_end=0.2)
+    assert run.robot.nv == 2 and len(run.gains.Kp) == 2
+    assert start["value"] == pytest.approx(run.metrics.contour_error.mean * 1e3, rel=1e-9)
+
+
 def _scene_data(run):
     """What the viewer draws of ``run``: the desired contour, the arm's states and the decoded commands
     of the static scene, without the ids Meshcat makes up for each object."""
     import base64
-    import re
 
     import umsgpack
 
@@ -376,7 +449,6 @@ def test_a_study_of_a_generated_urdf_exits_quietly(tmp_path):
 
 # ---------------------------------------------------------------- the documentation's workflow
 def test_the_your_own_page_runs_as_it_stands(monkeypatch, tmp_path):
-    import re
     text = (ROOT / "docs" / "your-own.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
     assert len(blocks) >= 4

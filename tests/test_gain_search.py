@@ -74,7 +74,7 @@ def test_an_interrupted_tuning_resumes_without_repeating_a_finished_trial_and_en
     with pytest.raises(KeyboardInterrupt):
         tune("TDC-PD", ("zigzag",), out=tmp_path / "cut", progress=interrupt_after_three, **kwargs)
     assert evaluated == [0, 1, 2]
-    with pytest.raises(PdscError, match="pass --resume"):
+    with pytest.raises(PdscError, match="pass resume=True"):
         tune("TDC-PD", ("zigzag",), out=tmp_path / "cut", **kwargs)
     resumed_numbers = []
     resumed = tune("TDC-PD", ("zigzag",), out=tmp_path / "cut", resume=True,

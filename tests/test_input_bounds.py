@@ -66,8 +66,8 @@ def test_the_cli_refuses_t_end_past_the_zigzag_and_runs_it_with_hold(tmp_path, c
                  "--out", str(tmp_path / "a")])
     err = capsys.readouterr().err
     assert code == 2 and not (tmp_path / "a" / "summary.csv").exists()
-    assert len(err.strip().splitlines()) == 1 and "t_end = 8 s is past the contour's end (4 s)" in err
-    assert "--hold" in err
+    assert len(err.strip().splitlines()) == 1 and "--t-end 8 s is past the contour's end (4 s)" in err
+    assert "--hold 4 s" in err
 
 
 @pytest.mark.parametrize("kw, words", [

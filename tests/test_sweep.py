@@ -319,7 +319,7 @@ def test_workers_that_die_before_any_run_are_an_error(spec, monkeypatch):
     import pdsc.experiments.workers.local
     monkeypatch.setattr(pdsc.experiments.workers.local, "_worker_init", lambda state, driver: os._exit(1))
     with pytest.raises(PdscError, match=r"the local worker processes died 3 times before starting a run \((fork|spawn) "
-                                        r"start\); run with --serial to see why"):
+                                        r"start\); run with serial=True to see why"):
         run_local(list(spec.runs), lambda records: None, execute, workers=2)
 
 

@@ -7,8 +7,6 @@ paper's arm), the inverse-kinematics branch of :class:`pdsc.motion.trajectory.IK
 the paper's gains on the paper's arm and :mod:`pdsc.control.gain_rule`'s rule on any other.
 Each choice can be replaced by a keyword:
 
-``elbow``
-    The elbow branch, +1 (q2 >= 0, the default) or -1.
 ``gains``
     A :class:`pdsc.control.laws.Gains` used as it is, or a dict of replacements
     ``{"Kp": ..., "Kd": ..., "Ks": ..., "B": ...}`` (one value, or one per joint)
@@ -17,6 +15,10 @@ any field of :class:`pdsc.experiments.config.StudyConfig`
     ``t_end``, ``floor``, ``friction``, ``solver``, ``psc_coupling``, ``placement``,
     ``task``, ``task_kind``, ``placement_search``, ``gain_source``, ``gain_rule``,
     ``pd_sampling``, ``jobs``, ...
+one setting of those by its own name (:mod:`pdsc.experiments.settings`)
+    ``rtol``, ``v_min``, ``elbow``, ``scale``, ``rate``, ``omega_n``, ...: the long options
+    of ``pdsc study`` spelled as keywords (``--v-min 0.02`` is ``v_min=0.02``; the table
+    is in ``docs/cli.md``).
 
 What you bring (see ``docs/your-own.md``):
 
@@ -38,7 +40,6 @@ show as tables in Jupyter, and have ``plot``, ``to_frame``, ``save`` and ``load`
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,17 +49,20 @@ from pdsc.control.laws import CONTROLLERS, Controller, Gains
 from pdsc.errors import PdscError
 from pdsc.experiments.case import prepare, run_case
 from pdsc.experiments.config import StudyConfig, contour_label, controller_label
+from pdsc.experiments.settings import KEYWORDS, study_config
 from pdsc.experiments.study import run_study
+from pdsc.model.properties import DEFAULT_FD_STEP
 from pdsc.model.robot import PLANAR_NAME, REGISTRY, Robot
 from pdsc.model.robot import load_robot as _load_robot
 from pdsc.motion.contours import PAPER_CONTOURS, Contour, read_contour_csv
-from pdsc.motion.trajectory import IKOptions
 from pdsc.util.progress import progress_bar, study_callback
 
 __all__ = ["load_robot", "run", "compare", "check", "Run", "Study", "Contour", "Controller", "read_contour_csv"]
 
-_ARM_FIELDS = ("contours", "controllers", "urdf", "ee_frame", "master")
-_OPTIONS = tuple(sorted({f.name for f in fields(StudyConfig)} - set(_ARM_FIELDS)))
+_ARM_FIELDS = ("contours", "controllers", "urdf", "ee_frame", "master", "locked_joints")
+#: The keywords of :func:`run` and :func:`compare` beside their own parameters (``**options``):
+#: the settings of :mod:`pdsc.experiments.settings`, each one a long option of ``pdsc study``.
+OPTIONS = tuple(sorted(set(KEYWORDS) - set(_ARM_FIELDS)))
 _GAIN_NAMES = ("Kp", "Kd", "Ks", "B")
 
 
@@ -100,8 +104,11 @@ def load_robot(arm=None, *, ee_frame=None, master=0, locked_joints=()) -> Robot:
     return _load_robot(arm, ee_frame, master, locked_joints)
 
 
-def _arm(arm, locked_joints=()) -> Robot:
-    return load_robot(arm, locked_joints=locked_joints)
+def _arm(arm, locked_joints=(), ee_frame=None, master=None) -> Robot:
+    """The arm of a call; ``master=None`` keeps a :class:`Robot`'s own master (else the first joint)."""
+    if master is None:
+        master = arm.master if isinstance(arm, Robot) else 0
+    return load_robot(arm, ee_frame=ee_frame, master=master, locked_joints=locked_joints)
 
 
 def _same_model(a: Robot, b: Robot) -> bool:
@@ -151,15 +158,13 @@ def _controllers(controllers):
 
 
 def _config(arm: Robot, contours, controllers, options) -> StudyConfig:
+    """The study of ``options``: the keywords of :mod:`pdsc.experiments.settings` and ``gains``."""
     options = dict(options)
-    unknown = sorted(set(options) - set(_OPTIONS) - {"elbow"})
+    unknown = sorted(set(options) - set(OPTIONS))
     if unknown:
-        raise PdscError(f"unknown option(s) {', '.join(unknown)}; choose from elbow, {', '.join(_OPTIONS)}")
-    if "elbow" in options:
-        elbow = options.pop("elbow")
-        if elbow not in (1, -1):
-            raise PdscError(f"elbow must be +1 or -1, got {elbow!r}")
-        options["ik"] = replace(options.get("ik", IKOptions()), elbow=elbow)
+        raise PdscError(f"unknown option(s) {', '.join(unknown)}; choose from {', '.join(sorted(OPTIONS))}")
+    if "elbow" in options and options["elbow"] not in (1, -1):
+        raise PdscError(f"elbow must be +1 or -1, got {options['elbow']!r}")
     gains = options.get("gains")
     if isinstance(gains, Gains):
         options["gains"] = {"linear": gains, "nonlinear": gains}
@@ -172,8 +177,8 @@ def _config(arm: Robot, contours, controllers, options) -> StudyConfig:
         if isinstance(c, str) and c not in CONTROLLERS:
             raise PdscError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}, or give a factory "
                             "(a pdsc.Controller subclass or a function of the prepared case)")
-    return StudyConfig(contours=contours, controllers=controllers, urdf=_source(arm), ee_frame=arm.ee_frame,
-                       master=arm.master, **options)
+    return study_config(contours=contours, controllers=controllers, urdf=_source(arm), ee_frame=arm.ee_frame,
+                        master=arm.master, **options)
 
 
 def _call(function, arm, *args, **options) -> dict:
@@ -192,7 +197,8 @@ def _call(function, arm, *args, **options) -> dict:
     return {"api_call": f"pdsc.{function}({', '.join(parts)})"}
 
 
-def run(arm=None, contour="zigzag", controller="PDSC", *, locked_joints=(), **options) -> Run:
+def run(arm=None, contour="zigzag", controller="PDSC", *, locked_joints=(), ee_frame=None, master=None,
+        **options) -> Run:
     """One closed-loop run: ``controller`` tracking ``contour`` on ``arm``.
 
     Parameters
@@ -207,9 +213,13 @@ def run(arm=None, contour="zigzag", controller="PDSC", *, locked_joints=(), **op
         factory's, names the run).
     locked_joints : sequence of str
         Joints of ``arm`` locked at their neutral angle.
+    ee_frame, master : optional
+        The end-effector frame and the master joint (index or name), as for :func:`load_robot`;
+        default the arm's own.
     **options
-        ``elbow``, ``gains`` and the fields of :class:`pdsc.experiments.config.StudyConfig`
-        (see :mod:`pdsc.api`); e.g. ``t_end=0.5`` cuts the run at 0.5 s.
+        ``gains``, the fields of :class:`pdsc.experiments.config.StudyConfig` and the settings
+        of :mod:`pdsc.experiments.settings` (see :mod:`pdsc.api`); e.g.
+        ``t_end=0.5`` cuts the run at 0.5 s, ``rtol=1e-8`` tightens the solver.
 
     Returns
     -------
@@ -228,15 +238,15 @@ def run(arm=None, contour="zigzag", controller="PDSC", *, locked_joints=(), **op
     >>> r.gains.Kp                                         # the paper's gains on the paper's arm
     (9090.0, 8300.0, 6720.0)
     """
-    arm = _arm(arm, locked_joints)
+    arm = _arm(arm, locked_joints, ee_frame, master)
     contour, = _contours(contour)
     config = _config(arm, (contour,), (controller,), options)
     case = run_case(config, contour, controller, prepared=prepare(config, contour, robot=arm))
     return Run(case, arm, config, _call("run", arm, contour_label(contour), controller, **options))
 
 
-def compare(arm=None, contours=None, controllers=None, *, locked_joints=(), progress=True, viewer=None, live=None,
-            **options) -> Study:
+def compare(arm=None, contours=None, controllers=None, *, locked_joints=(), ee_frame=None, master=None,
+            progress=True, viewer=None, live=None, **options) -> Study:
     """The paper's study on ``arm``: every contour with every controller, side by side.
 
     (Named ``compare`` because ``pdsc.experiments.study`` is the module that does the work.)
@@ -251,6 +261,8 @@ def compare(arm=None, contours=None, controllers=None, *, locked_joints=(), prog
         Names and factories as for :func:`run`; default the four built-in laws.
     locked_joints : sequence of str
         Joints of ``arm`` locked at their neutral angle.
+    ee_frame, master : optional
+        As for :func:`run`.
     progress : bool
         A progress bar (terminal or notebook).
     viewer : pdsc.viz.MeshcatScene, optional
@@ -277,7 +289,7 @@ def compare(arm=None, contours=None, controllers=None, *, locked_joints=(), prog
     >>> list(s.table().columns[:3])
     ['contour mean [mm]', 'contour SD [mm]', 'contour max [mm]']
     """
-    arm = _arm(arm, locked_joints)
+    arm = _arm(arm, locked_joints, ee_frame, master)
     config = _config(arm, _contours(contours), _controllers(controllers), options)
     observers_for = None
     if viewer is not None:
@@ -291,7 +303,8 @@ def compare(arm=None, contours=None, controllers=None, *, locked_joints=(), prog
     return Study([Run(case, arm, config) for case in results], config, call)
 
 
-def check(arm=None, *, locked_joints=(), **options):
+def check(arm=None, *, locked_joints=(), ee_frame=None, master=None, n_samples=200, seed=0, tol=None, speed=2.0,
+          dmdt_method="rnea", fd_step=DEFAULT_FD_STEP):
     """Properties P1-P3 of the arm's dynamics at random states (:func:`pdsc.model.properties.check_properties`).
 
     Parameters
@@ -299,8 +312,19 @@ def check(arm=None, *, locked_joints=(), **options):
     arm : Robot, str, Path, pinocchio.Model or RobotWrapper, optional
         As :func:`load_robot`; default the paper's 3R arm.
     locked_joints : sequence of str
-    **options
-        ``n_samples`` (200), ``seed``, ``tol``, ``speed``, ``dmdt_method``, ...
+    ee_frame, master : optional
+        As for :func:`run`.
+    n_samples : int
+        Random states (within the joint limits).
+    seed : int or None
+    tol : float, optional
+        Tolerance on the relative errors (default per property).
+    speed : float
+        Joint velocities uniform in [-speed, speed] rad/s.
+    dmdt_method : {"rnea", "central"}
+        dM/dt from RNEA derivatives or central differences of M.
+    fd_step : float
+        Central differences: displacement of the fastest joint (rad).
 
     Returns
     -------
@@ -319,4 +343,5 @@ def check(arm=None, *, locked_joints=(), **options):
     all properties hold within the tolerance
     """
     from pdsc.model.properties import check_properties
-    return check_properties(_arm(arm, locked_joints), **options)
+    return check_properties(_arm(arm, locked_joints, ee_frame, master), n_samples=n_samples, seed=seed, tol=tol,
+                            speed=speed, dmdt_method=dmdt_method, fd_step=fd_step)

@@ -23,6 +23,7 @@ from pdsc.util import validation
 from pdsc.errors import PdscError
 
 __all__ = [
+    "alias",
     "master_joint",
     "positive_float",
     "nonnegative_float",
@@ -36,6 +37,24 @@ __all__ = [
     "writable_file",
     "existing_file",
 ]
+
+
+def alias(parser, action, *spellings):
+    """Accept ``spellings`` (earlier names of ``action``'s option) as that option, unlisted in ``--help``.
+
+    ``action`` is what ``add_argument`` returned for the option's one listed name, which
+    is its Python keyword (``docs/cli.md``); an alias stores into the same ``dest``.
+    """
+    kinds = {argparse._StoreTrueAction: "store_true", argparse._StoreFalseAction: "store_false"}
+    for spelling in spellings:
+        if type(action) in kinds:
+            parser.add_argument(spelling, dest=action.dest, action=kinds[type(action)], default=argparse.SUPPRESS,
+                                help=argparse.SUPPRESS)
+        else:
+            parser.add_argument(spelling, dest=action.dest, nargs=action.nargs, type=action.type,
+                                choices=action.choices, metavar=action.metavar, default=argparse.SUPPRESS,
+                                help=argparse.SUPPRESS)
+    return action
 
 
 def master_joint(text):

@@ -16,7 +16,7 @@ __all__ = ["register", "run"]
 
 def register(sub):
     p = sub.add_parser("arms", help="the registry table: each named arm's placements, gains and contour errors",
-                       description="Run the study (pdsc study --urdf NAME, without its figures and stability "
+                       description="Run the study (pdsc study --arm NAME, without its figures and stability "
                                    "section) on every arm of the registry and print, as Markdown tables, each "
                                    "arm's joints, master, task, the scale at which each contour places, the range "
                                    "of the gains' Kp and each controller's mean contour error on each placed "

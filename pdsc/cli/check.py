@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from pdsc.errors import PdscError
 from pdsc.util.files import write_json
-from pdsc.model.properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS, check_properties
-from pdsc.model.robot import load_robot
+import pdsc
+from pdsc.model.properties import DEFAULT_FD_STEP, DEFAULT_TOL, DMDT_METHODS
 from pdsc.cli.study import add_arm_argument
-from pdsc.cli._args import master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
+from pdsc.cli._args import alias, master_joint, nonnegative_float, nonnegative_int, positive_float, positive_int, writable_file
 
 __all__ = ["register", "run"]
 
@@ -28,12 +28,14 @@ def register(subparsers):
     parser.add_argument("positional_arm", nargs="?", default=None, metavar="NAME_OR_URDF",
                         help="the arm, as --arm (kept for the earlier spelling `pdsc check ARM`)")
     add_arm_argument(parser)
-    parser.add_argument("--samples", type=positive_int, default=200, help="number of random states (default 200)")
+    alias(parser, parser.add_argument("--n-samples", type=positive_int, default=200,
+                                      help="number of random states (default 200; also --samples)"), "--samples")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="random seed (default 0)")
     parser.add_argument("--speed", type=nonnegative_float, default=2.0,
                         help="joint velocities are uniform in [-SPEED, SPEED] rad/s (default 2)")
-    parser.add_argument("--dmdt", choices=DMDT_METHODS, default="rnea",
-                        help="dM/dt from RNEA derivatives (default) or central differences of M")
+    alias(parser, parser.add_argument("--dmdt-method", choices=DMDT_METHODS, default="rnea",
+                                      help="dM/dt from RNEA derivatives (default) or central differences of M "
+                                           "(also --dmdt)"), "--dmdt")
     parser.add_argument("--fd-step", type=positive_float, default=DEFAULT_FD_STEP,
                         help=f"central differences: displacement of the fastest joint in rad "
                              f"(default {DEFAULT_FD_STEP:g})")
@@ -51,10 +53,9 @@ def register(subparsers):
 def run(args) -> int:
     if args.positional_arm is not None and args.arm is not None and args.positional_arm != args.arm:
         raise PdscError(f"two arms given: {args.positional_arm} and --arm {args.arm}; give one")
-    robot = load_robot(args.arm or args.positional_arm, ee_frame=args.ee_frame, master=args.master,
-                       locked_joints=args.locked_joints)
-    report = check_properties(robot, n_samples=args.samples, seed=args.seed, tol=args.tol, speed=args.speed,
-                              dmdt_method=args.dmdt, fd_step=args.fd_step)
+    report = pdsc.check(args.arm or args.positional_arm, ee_frame=args.ee_frame, master=args.master,
+                        locked_joints=args.locked_joints, n_samples=args.n_samples, seed=args.seed, tol=args.tol,
+                        speed=args.speed, dmdt_method=args.dmdt_method, fd_step=args.fd_step)
     print(report.to_text())
     if args.json is not None:
         try:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +11,8 @@ import numpy as np
 from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.control.laws import CONTROLLERS, MasterRateFloor
 from pdsc.errors import PdscError
-from pdsc.model.friction import NoFriction, StribeckFriction
-from pdsc.model.kinematics import IK_ENGINES, TASKS, Placement, Task
+from pdsc.model.friction import StribeckFriction
+from pdsc.model.kinematics import IK_ENGINES, TASKS
 from pdsc.motion.placement.search import PlacementSearch
 from pdsc import plotting
 from pdsc.util.extras import require_extra
@@ -21,9 +20,10 @@ from pdsc.util.folder import OutputFolder
 from pdsc.util.progress import add_quiet_argument, progress_bar, study_callback
 from pdsc.sim.engine import ENGINES, SolverOptions
 from pdsc.experiments.config import StudyConfig
+from pdsc.experiments.settings import DEFAULT_TUNED, KEYWORDS, study_config
 from pdsc.motion.trajectory import IKOptions
-from pdsc.control.gain_rule import GainRule
-from pdsc.cli._args import (creatable_dir, existing_file, finite_float, master_joint, nonnegative_float,
+from pdsc.control.gain_rule import GAIN_NAMES, GainRule
+from pdsc.cli._args import (alias, creatable_dir, existing_file, finite_float, master_joint, nonnegative_float,
                             positive_float, positive_int)
 from pdsc.cli._viewer import add_viewer_arguments, close_viewer, export_viewer, viewer
 
@@ -67,30 +67,33 @@ def register(sub):
     p.set_defaults(func=run, default_contours=list(PAPER_CONTOURS))
 
 
-def add_arm_argument(p, locks=True):
-    """``--arm NAME_OR_URDF`` (old spellings ``--urdf``, ``--robot``) and ``--locked-joints`` (``--lock``)."""
-    p.add_argument("--arm", "--urdf", "--robot", dest="arm", default=None, metavar="NAME_OR_URDF",
-                   help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled 3R arm)")
-    if locks:
-        p.add_argument("--locked-joints", "--lock", dest="locked_joints", nargs="+", default=[], metavar="JOINT",
-                       help="joints of the URDF locked at their neutral angle (e.g. a gripper's)")
+def add_arm_argument(p):
+    """``--arm NAME_OR_URDF`` (also ``--urdf``, ``--robot``) and ``--locked-joints`` (also ``--lock``)."""
+    alias(p, p.add_argument("--arm", default=None, metavar="NAME_OR_URDF",
+                            help="URDF file or registry name (ur5, panda, planar_<N>r, ...; default: the bundled "
+                                 "3R arm)"), "--urdf", "--robot")
+    alias(p, p.add_argument("--locked-joints", nargs="+", default=[], metavar="JOINT",
+                            help="joints of the URDF locked at their neutral angle (e.g. a gripper's); also --lock"),
+          "--lock")
 
 
 def study_contours(args, default):
     """The contours of ``--contour`` and ``--contour-file`` (default ``default``): names and Contours."""
     from pdsc.motion.contours import read_contour_csv
-    names = args.contour if args.contour is not None else ([] if args.contour_file else list(default))
+    names = args.contours if args.contours is not None else ([] if args.contour_file else list(default))
     return tuple(names) + tuple(read_contour_csv(f) for f in args.contour_file)
 
 
 def add_run_arguments(p, contours):
     """Which runs, on which arm, with which readings and solver; shared with ``pdsc view``."""
-    p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=None,
-                   help=f"the paper's contours to run (default: {' '.join(contours)}, or none with --contour-file)")
+    alias(p, p.add_argument("--contours", nargs="+", choices=list(PAPER_CONTOURS), default=None,
+                            help=f"the paper's contours to run (default: {' '.join(contours)}, or none with "
+                                 "--contour-file; also --contour)"), "--contour")
     p.add_argument("--contour-file", nargs="+", type=existing_file, default=[], metavar="CSV",
                    help="a contour of your own: waypoints x,y or x,y,phi in the contour plane (m, rad), optionally "
                         "a duration column (s per segment, on the row it ends at)")
-    p.add_argument("--controller", nargs="+", choices=list(CONTROLLERS), default=list(CONTROLLERS))
+    alias(p, p.add_argument("--controllers", nargs="+", choices=list(CONTROLLERS), default=list(CONTROLLERS),
+                            help="controllers to run (default: all four; also --controller)"), "--controller")
     add_arm_argument(p)
     p.add_argument("--ee-frame", default=None)
     p.add_argument("--master", type=master_joint, default=0, help="master joint: index (0-based) or name")
@@ -118,8 +121,8 @@ def add_run_arguments(p, contours):
                    help="v_smooth of the friction's tanh(qd / v_smooth) sign (rad/s)")
     p.add_argument("--stribeck-form", default=StribeckFriction.stribeck_form, choices=["velocity", "multiplier"],
                    help="f_t of Eq. (42) as the Stribeck velocity (|qd| / f_t) or as a multiplier (f_t |qd|)")
-    p.add_argument("--no-friction", action="store_true", help="diagnostic: a plant without friction")
-    p.add_argument("--no-gravity", action="store_true", help="diagnostic: a plant without gravity")
+    p.add_argument("--no-friction", dest="friction", action="store_false", help="diagnostic: a plant without friction")
+    p.add_argument("--no-gravity", dest="gravity", action="store_false", help="diagnostic: a plant without gravity")
     p.add_argument("--t-end", type=positive_float, default=None,
                    help="cut every run at this time (a shortened study; past the contour's end only with --hold)")
     p.add_argument("--hold", type=nonnegative_float, default=0.0, metavar="SECONDS",
@@ -131,10 +134,10 @@ def add_run_arguments(p, contours):
 def add_arm_arguments(p):
     """Task, placement and gain options, shared with ``pdsc view``."""
     place = p.add_argument_group("task and contour placement (pdsc.motion.placement.search)")
-    place.add_argument("--task", choices=TASKS, default=None,
-                       help="end-effector coordinates the contour prescribes (default: planar for a planar arm "
-                            "with >= 3 joints, planar_position with 2, pose for a spatial arm with >= 6, "
-                            "else position)")
+    alias(place, place.add_argument(
+        "--task-kind", choices=TASKS, default=None,
+        help="end-effector coordinates the contour prescribes (default: planar for a planar arm with >= 3 joints, "
+             "planar_position with 2, pose for a spatial arm with >= 6, else position; also --task)"), "--task")
     place.add_argument("--placement", choices=["auto", "given"], default="auto",
                        help="auto: search the largest scale and a position that pass every check (the paper's "
                             "placement on the paper's arm); given: the plane of --origin/--plane-x/--plane-y as is")
@@ -150,9 +153,10 @@ def add_arm_arguments(p):
     place.add_argument("--duration-power", type=finite_float, default=PlacementSearch.duration_power,
                        help="segment durations scale as scale**P (0 keeps them, 1 keeps the speeds)")
     gains = p.add_argument_group("gains (pdsc.control.gain_rule)")
-    gains.add_argument("--gains", dest="gain_source", type=gain_source, default="auto", metavar="SOURCE",
-                       help="auto: the paper's on the paper's arm, the inertia rule on any other; paper; rule; "
-                            f"tuned[:FILE]: per controller, from a file of pdsc tune (default {DEFAULT_TUNED})")
+    alias(gains, gains.add_argument(
+        "--gain-source", type=gain_source, default="auto", metavar="SOURCE",
+        help="auto: the paper's on the paper's arm, the inertia rule on any other; paper; rule; tuned[:FILE]: per "
+             f"controller, from a file of pdsc tune (default {DEFAULT_TUNED}); also --gains"), "--gains")
     gains.add_argument("--omega-n", type=positive_float, default=GainRule.omega_n, help="rule: natural frequency (rad/s)")
     gains.add_argument("--zeta", type=positive_float, default=GainRule.zeta, help="rule: damping ratio")
     gains.add_argument("--max-static-error", type=nonnegative_float, default=GainRule.max_static_error,
@@ -166,38 +170,8 @@ def add_arm_arguments(p):
                            help=f"override {name}: one value for every joint or one per joint")
 
 
-def _rotation(plane_x, plane_y):
-    e1 = np.asarray(plane_x, dtype=float)
-    e2 = np.asarray(plane_y, dtype=float)
-    if np.linalg.norm(e1) == 0 or np.linalg.norm(e2) == 0:
-        raise PdscError("--plane-x and --plane-y must be non-zero vectors")
-    e1 = e1 / np.linalg.norm(e1)
-    e2 = e2 - (e2 @ e1) * e1
-    if np.linalg.norm(e2) < 1e-9:
-        raise PdscError(f"--plane-y {list(plane_y)} is parallel to --plane-x {list(plane_x)}")
-    e2 = e2 / np.linalg.norm(e2)
-    return tuple(map(tuple, np.column_stack([e1, e2, np.cross(e1, e2)]).tolist()))
-
-
-def _placement_options(args):
-    if (args.plane_x is None) != (args.plane_y is None):
-        raise PdscError("give both --plane-x and --plane-y (or neither)")
-    rotation = _rotation(args.plane_x, args.plane_y) if args.plane_x is not None else None
-    origin = tuple(args.origin) if args.origin is not None else None
-    search = PlacementSearch(rotation=rotation, origin=origin, scale=args.scale, max_scale=args.max_scale,
-                             min_scale=args.min_scale, duration_power=args.duration_power)
-    task = Task()
-    if args.placement == "given":
-        default = Placement()
-        task = Task(args.task or "planar", Placement(origin or default.origin, rotation or default.rotation))
-    return search, task
-
-
-DEFAULT_TUNED = "results/tune/gains.json"
-
-
 def gain_source(text):
-    """``--gains``: auto, paper, rule, tuned or tuned:FILE."""
+    """``--gain-source``: auto, paper, rule, tuned or tuned:FILE."""
     if text in ("auto", "paper", "rule", "tuned") or text.startswith("tuned:"):
         if text == "tuned:":
             raise argparse.ArgumentTypeError("tuned: needs a file after the colon (or plain 'tuned')")
@@ -206,38 +180,15 @@ def gain_source(text):
 
 
 def config_from_args(args):
-    search, task = _placement_options(args)
-    tuned, source = None, args.gain_source
-    if source.startswith("tuned"):
-        from pdsc.experiments.tune.search import TunedGains
-        tuned, source = TunedGains.load(source[len("tuned:"):] if ":" in source else DEFAULT_TUNED), "auto"
-    rule = GainRule(omega_n=args.omega_n, zeta=args.zeta,
-                    max_static_error=args.max_static_error if args.max_static_error else None,
-                    B=args.sync_gain, ks_ratio=args.ks_ratio)
-    overrides = {name: getattr(args, f"override_{name}") for name in ("Kp", "Kd", "Ks", "B")
-                 if getattr(args, f"override_{name}") is not None}
-    config = StudyConfig(
+    """The study of the options: each passed to :func:`pdsc.experiments.settings.study_config` under its
+    keyword (the option's ``dest``), as :func:`pdsc.run` passes its keywords."""
+    options = {name: getattr(args, name) for name in KEYWORDS if hasattr(args, name)}
+    options.update(
         contours=study_contours(args, getattr(args, "default_contours", PAPER_CONTOURS)),
-        controllers=tuple(args.controller), urdf=args.arm, ee_frame=args.ee_frame,
-        master=args.master, solver=SolverOptions(method=args.method, rtol=args.rtol, atol=args.atol,
-                                                 zoh_rate=args.rate, engine=args.engine),
-        floor=MasterRateFloor(v_min=args.v_min), psc_coupling=args.psc_coupling,
-        ik=replace(IKOptions(), elbow=args.elbow, engine=args.ik_engine), pd_sampling=args.pd_sampling,
-        t_end=args.t_end, hold=args.hold,
-        lookup_margin=args.lookup_margin, merge_segments=args.merge_segments,
-        reversal_blend=args.reversal_blend, gravity=not args.no_gravity,
-        friction=(NoFriction() if args.no_friction else
-                  StribeckFriction(v_smooth=args.friction_smoothing, stribeck_form=args.stribeck_form)),
-        jobs=getattr(args, "jobs", 1),
-        task=task, placement=args.placement, placement_search=search, task_kind=args.task,
-        gain_source=source, gain_rule=rule, gain_overrides=overrides or None, tuned=tuned,
-        strict=getattr(args, "strict", False))
-    if tuned is not None:  # every run's entry checked before the first run
-        from pdsc.motion.contours import paper_contour
-        for controller in config.controllers:
-            for kind in dict.fromkeys((paper_contour(c) if isinstance(c, str) else c).kind for c in config.contours):
-                tuned.lookup(controller, kind, config.execution_name)
-    return config
+        controllers=tuple(args.controllers), urdf=args.arm, locked_joints=tuple(args.locked_joints),
+        gain_overrides={name: getattr(args, f"override_{name}") for name in GAIN_NAMES
+                        if getattr(args, f"override_{name}") is not None} or None)
+    return study_config(**options)
 
 
 def _describe_setup(results) -> str:
@@ -277,9 +228,8 @@ def run(args):
     from pdsc.experiments.outputs import format_tables, stability_entries
     if args.meshcat or args.html:  # before the output folder is made
         require_extra("viewer", "meshcat", feature="the Meshcat viewer")
-    from pdsc.model.robot import load_robot
     config = config_from_args(args)
-    robot = load_robot(config.urdf, config.ee_frame, config.master, locked_joints=args.locked_joints)
+    robot = config.load_robot()
     n = len(config.contours) * len(config.controllers)
     out = Path(args.out)
     args.outputs_written = False

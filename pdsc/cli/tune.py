@@ -11,7 +11,7 @@ from pdsc.control.laws import CONTROLLERS
 from pdsc.errors import PdscError
 from pdsc.util.extras import require_extra
 from pdsc.util.progress import add_quiet_argument, progress_bar
-from pdsc.cli._args import nonnegative_float, nonnegative_int, positive_float, positive_int
+from pdsc.cli._args import alias, nonnegative_float, nonnegative_int, positive_float, positive_int
 from pdsc.cli.study import add_arm_argument
 
 __all__ = ["PARETO_SAMPLER", "register", "run"]
@@ -26,7 +26,7 @@ def register(sub):
         description="Search Kp, Kd per joint (B and Ks where the law has them, optionally v_min) minimising the "
                     "contour error under constraints (no divergence, keeping pace, torque limit, optionally the "
                     "stability theorem), with Optuna's TPE or CMA-ES. Every trial is stored in --out (optuna.db); "
-                    "--resume continues an interrupted tuning. Writes gains.json (for pdsc study --gains tuned:FILE), "
+                    "--resume continues an interrupted tuning. Writes gains.json (for pdsc study --gain-source tuned:FILE), "
                     "trials.csv/.parquet and figures per tuning; --all also writes table.md. --pareto minimises "
                     "the contour error and the RMS joint torque together and writes each tuning's front "
                     "(pareto.csv, figures/front.png; gains.json names its points as tuned:FILE#trial=N or "
@@ -37,8 +37,9 @@ def register(sub):
     what.add_argument("--all", action="store_true",
                       help="tune all four controllers with the same budget, per contour kind (linear, nonlinear), "
                            "in continuous time and at --all-rate; write table.md")
-    p.add_argument("--contour", nargs="+", choices=list(PAPER_CONTOURS), default=None,
-                   help="contours of each trial (default: zigzag; with --all: all four, grouped by kind)")
+    alias(p, p.add_argument("--contours", nargs="+", choices=list(PAPER_CONTOURS), default=None,
+                            help="contours of each trial (default: zigzag; with --all: all four, grouped by kind; "
+                                 "also --contour)"), "--contour")
     p.add_argument("--out", default="results/tune", help="output folder (default: results/tune)")
     p.add_argument("--rate", type=positive_float, default=None, metavar="HZ",
                    help="controller sampled at HZ behind a zero-order hold (default: continuous time)")
@@ -46,8 +47,9 @@ def register(sub):
                    help="with --all: the sampled execution model besides continuous time (default 1000)")
     p.add_argument("--executions", nargs="+", choices=["continuous", "sampled"], default=["continuous", "sampled"],
                    help="with --all: which execution models to tune (default both)")
-    p.add_argument("--noise", type=nonnegative_float, default=0.0, metavar="RAD",
-                   help="RMS measurement noise on each joint angle (pdsc.sim.perturbations)")
+    alias(p, p.add_argument("--noise-sigma", type=nonnegative_float, default=0.0, metavar="RAD",
+                            help="RMS measurement noise on each joint angle (pdsc.sim.perturbations; also --noise)"),
+          "--noise")
     p.add_argument("--encoder-bits", type=positive_int, default=None, help="encoder quantisation (counts = 2**BITS)")
     p.add_argument("--pareto", action="store_true",
                    help="two objectives, the mean contour error and the RMS joint torque: write the Pareto front "
@@ -66,11 +68,13 @@ def register(sub):
                         "(no value: C1 C2 C4 C5)")
     p.add_argument("--sampler", choices=["tpe", "cmaes", "nsga2"], default=None,
                    help=f"Optuna's sampler (default tpe; with --pareto {PARETO_SAMPLER}, see docs/pareto.md)")
-    p.add_argument("--trials", type=positive_int, default=50, help="budget per tuning, the starting gains included")
+    alias(p, p.add_argument("--n-trials", type=positive_int, default=50,
+                            help="budget per tuning, the starting gains included (also --trials)"), "--trials")
     p.add_argument("--seed", type=nonnegative_int, nargs="+", default=[0],
                    help="seed of the sampler and the noise; with --pareto, several: one tuning each (the spread "
                         "over seeds in pareto.md)")
-    p.add_argument("--batch", type=positive_int, default=4, help="trials asked at once (the result depends on it)")
+    alias(p, p.add_argument("--batch-size", type=positive_int, default=4,
+                            help="trials asked at once (the result depends on it; also --batch)"), "--batch")
     p.add_argument("--workers", type=positive_int, default=1, help="local worker processes")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler (as pdsc sweep)")
     p.add_argument("--resume", action="store_true", help="continue the tuning(s) stored in --out")
@@ -84,8 +88,9 @@ def register(sub):
                         "(zoh, default; pdsc.control.zoh_limits) or around the starting gains as in continuous time (start)")
     p.add_argument("--zoh-decades", type=positive_float, nargs=2, default=(3.0, 2.0), metavar=("KP", "KD"),
                    help="with --sampled-box zoh: Kp and Kd searched down to 10**-D times their caps (default 3 2)")
-    p.add_argument("--tune-v-min", type=positive_float, nargs=2, default=None, metavar=("LOW", "HIGH"),
-                   help="also search v_min (rad/s) of PDC-PD and PDSC in [LOW, HIGH]")
+    alias(p, p.add_argument("--v-min-range", type=positive_float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                            help="also search v_min (rad/s) of PDC-PD and PDSC in [LOW, HIGH] (also --tune-v-min)"),
+          "--tune-v-min")
     p.add_argument("--v-min", type=positive_float, default=None, help="v_min of the runs (rad/s; default the study's)")
     p.add_argument("--t-end", type=positive_float, default=None,
                    help="cut every run at this time (s; past the contour's end only with --hold)")
@@ -94,8 +99,7 @@ def register(sub):
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--report", action="store_true",
                    help="with --all: write table.md from OUT/gains.json without tuning (what is finished)")
-    # The trials load the arm by name or path in each worker, so no joints are locked here.
-    add_arm_argument(p, locks=False)
+    add_arm_argument(p)
     add_quiet_argument(p)
     p.set_defaults(func=run)
 
@@ -116,31 +120,31 @@ def _settings(args):
     stability = None
     if args.stability is not None:
         stability = tuple(args.stability) or ("C1", "C2", "C4", "C5")
-    config = StudyConfig(urdf=args.arm, t_end=args.t_end, hold=args.hold)
+    config = StudyConfig(urdf=args.arm, locked_joints=tuple(args.locked_joints), t_end=args.t_end, hold=args.hold)
     torque_limit = None if args.torque_limit is None else tuple(args.torque_limit)
     if args.pareto and torque_limit is None:
         from pdsc.experiments.case import prepared_case
         from pdsc.experiments.tune.front import effort_limits
-        torque_limit = effort_limits(prepared_case(config, (args.contour or ["zigzag"])[0]).robot)
+        torque_limit = effort_limits(prepared_case(config, (args.contours or ["zigzag"])[0]).robot)
     objective = Objective("pareto" if args.pareto else args.objective, args.torque_weight, torque_limit,
                           args.max_lag, stability)
     space = SearchSpace(args.low_decades, args.high_decades,
-                        v_min_range=tuple(args.tune_v_min) if args.tune_v_min else None,
+                        v_min_range=tuple(args.v_min_range) if args.v_min_range else None,
                         sampled_box=args.sampled_box, zoh_decades=tuple(args.zoh_decades))
     if args.v_min is not None:
         config = replace(config, floor=replace(config.floor, v_min=args.v_min))
 
     def execution(rate, seed):
-        return ExecutionModel(rate, args.noise, encoder_bits=args.encoder_bits, seed=seed)
+        return ExecutionModel(rate, args.noise_sigma, encoder_bits=args.encoder_bits, seed=seed)
     return config, objective, space, execution
 
 
 def _jobs(args, execution):
     """(seed, controller, contours, execution model) of every tuning the command runs."""
     if not args.all:
-        return [(seed, args.controller, tuple(args.contour or ["zigzag"]), execution(args.rate, seed))
+        return [(seed, args.controller, tuple(args.contours or ["zigzag"]), execution(args.rate, seed))
                 for seed in args.seed]
-    contours = args.contour or list(PAPER_CONTOURS)
+    contours = args.contours or list(PAPER_CONTOURS)
     groups = {}
     for c in contours:
         groups.setdefault(paper_contour(c).kind, []).append(c)
@@ -164,11 +168,11 @@ def _tune_one(args, job, config, objective, space):
     root = _root(args, seed)
     folder = root / exe.name / f"{controller}_{'+'.join(contours)}"
     label = f"{controller} {'+'.join(contours)} {exe.name}" + (f" seed {seed}" if len(args.seed) > 1 else "")
-    with progress_bar(args.trials, label, enabled=not args.quiet, unit="trial") as bar:
+    with progress_bar(args.n_trials, label, enabled=not args.quiet, unit="trial") as bar:
         def progress(done, total, record, bar=bar):
             bar.update_to(done, postfix=f"value {record['value']:.4g}")
         result = tune(controller, contours, config=config, execution=exe, objective=objective, space=space,
-                      sampler=args.sampler, n_trials=args.trials, seed=seed, batch_size=args.batch,
+                      sampler=args.sampler, n_trials=args.n_trials, seed=seed, batch_size=args.batch_size,
                       out=folder, resume=args.resume, workers=args.workers, scheduler=args.scheduler,
                       progress=progress)
     front = ParetoFront.from_result(result) if args.pareto else None
@@ -193,7 +197,7 @@ def _write_fronts(args, done):
     if not args.all:
         return
     table = (f"Pareto fronts of mean contour error against RMS joint torque; each controller tuned with "
-             f"{args.sampler.upper()}, {args.trials} trials per (controller, contour kind, execution model, seed).\n\n"
+             f"{args.sampler.upper()}, {args.n_trials} trials per (controller, contour kind, execution model, seed).\n\n"
              + compare_fronts(fronts))
     write_text(out / "pareto.md", table)
     print("\n" + table)
@@ -221,26 +225,26 @@ def _run(args):
         from pdsc.experiments.tune.files import TunedGains, comparison_table
         if not args.all or args.pareto:
             raise PdscError("--report goes with --all, without --pareto")
-        table = comparison_table(TunedGains.load(out / "gains.json").entries, args.trials, args.seed[0],
+        table = comparison_table(TunedGains.load(out / "gains.json").entries, args.n_trials, args.seed[0],
                                  args.sampler)
         write_text(out / "table.md", table)
         print(table)
         return 0
     what = "pareto (contour error, RMS torque)" if args.pareto else args.objective
-    print(f"pdsc tune: {len(jobs)} tuning(s) of {args.trials} trials ({args.sampler}, seed "
-          f"{' '.join(map(str, args.seed))}, batch {args.batch}, objective {what}); writing to {out}", flush=True)
+    print(f"pdsc tune: {len(jobs)} tuning(s) of {args.n_trials} trials ({args.sampler}, seed "
+          f"{' '.join(map(str, args.seed))}, batch {args.batch_size}, objective {what}); writing to {out}", flush=True)
     t0 = time.perf_counter()
     done = [_tune_one(args, job, config, objective, space) for job in jobs]
     if args.pareto:
         _write_fronts(args, done)
     elif args.all:
         from pdsc.experiments.tune.files import comparison_table
-        table = comparison_table([r.entry() for _, r, _ in done], args.trials, args.seed[0], args.sampler)
+        table = comparison_table([r.entry() for _, r, _ in done], args.n_trials, args.seed[0], args.sampler)
         write_text(out / "table.md", table)
         print("\n" + table)
     argv = {k: v for k, v in vars(args).items() if k != "outputs_written"} | {"func": None}
     write_json(out / "command.json", {"argv": argv, "wall_time_s": time.perf_counter() - t0}, indent=1, default=str)
     gains_file = _root(args, args.seed[0]) / "gains.json"
     print(f"\nwall time {time.perf_counter() - t0:.1f} s; best gains in {gains_file} "
-          f"(pdsc study --gains tuned:{gains_file})")
+          f"(pdsc study --gain-source tuned:{gains_file})")
     return 0 if all(r.best_trial is not None for _, r, _ in done) else 1

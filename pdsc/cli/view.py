@@ -29,9 +29,8 @@ def run(args):
     from pdsc.experiments.study import run_study
     from pdsc.viz import LiveDrawing, study_observers
     args.meshcat = not args.no_serve
-    from pdsc.model.robot import load_robot
     config = config_from_args(args)
-    robot = load_robot(config.urdf, config.ee_frame, config.master, locked_joints=args.locked_joints)
+    robot = config.load_robot()
     scene, observers_for = study_observers(new_scene(args), live=LiveDrawing(realtime=args.realtime))
     try:
         with progress_bar(len(config.contours) * len(config.controllers), "pdsc view",

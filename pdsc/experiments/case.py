@@ -21,7 +21,7 @@ from pdsc.control.laws import Controller, Gains, MasterRateFloor, make_controlle
 from pdsc.errors import PdscError, SimulationError
 from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig, controller_label
 from pdsc.experiments.run_file import read_run, write_run
-from pdsc.model.robot import load_robot, urdf_file
+from pdsc.model.robot import urdf_file
 from pdsc.motion.contours import paper_contour
 from pdsc.motion.placement.search import PlacementResult
 from pdsc.motion.reference import PositionDomainReference
@@ -84,7 +84,7 @@ def prepare(config: StudyConfig, contour_name, robot=None, placement: PlacementR
         A placement found before (e.g. by the parent of worker processes); its
         trajectory is rebuilt if it carries none.
     """
-    robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
+    robot = robot or config.load_robot()
     contour = paper_contour(contour_name) if isinstance(contour_name, str) else contour_name
     placed = placement or config.place(robot, contour)
     trajectory = placed.trajectory

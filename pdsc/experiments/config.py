@@ -14,9 +14,10 @@ import numpy as np
 
 from pdsc.control.gain_rule import GAIN_NAMES, GainRule, derive_gains, is_paper_arm, override_gains
 from pdsc.control.laws import CONTROLLERS, PSC_COUPLINGS, Controller, Gains, MasterRateFloor, gain_preset, gain_values
-from pdsc.errors import GainError, PdscError, PdscTypeError
+from pdsc.errors import GainError, PdscError, PdscTypeError, keyword, setting
 from pdsc.model.friction import NoFriction, StribeckFriction
 from pdsc.model.kinematics import TASKS, Task
+from pdsc.model.robot import load_robot
 from pdsc.motion.contours import PAPER_CONTOURS, paper_contour
 from pdsc.motion.placement.search import (
     PlacementResult,
@@ -61,6 +62,10 @@ class StudyConfig:
     urdf : str or None
         Registry name or URDF path (default: the bundled 3R arm).
     ee_frame : str or None, master : int or str
+    locked_joints : tuple of str
+        Joints of the arm locked at their neutral angle (a reduced model), as
+        :func:`pdsc.model.robot.load_robot` locks them; the runs in worker processes
+        load the arm with them.
     gains : dict or None
         Per contour kind ("linear"/"nonlinear"), :class:`pdsc.control.laws.Gains`
         replacing the paper's presets.
@@ -130,6 +135,7 @@ class StudyConfig:
     urdf: str | None = None
     ee_frame: str | None = None
     master: int | str = 0
+    locked_joints: tuple = ()
     gains: dict | None = None
     solver: SolverOptions = field(default_factory=SolverOptions)
     friction: StribeckFriction = field(default_factory=StribeckFriction)
@@ -156,6 +162,9 @@ class StudyConfig:
 
     def __post_init__(self):
         self._check_types()
+        if isinstance(self.locked_joints, str) or not all(isinstance(j, str) for j in self.locked_joints):
+            raise PdscTypeError(f"locked_joints must be a sequence of joint names, got {self.locked_joints!r}")
+        object.__setattr__(self, "locked_joints", tuple(self.locked_joints))
         if not self.contours or not self.controllers:
             raise PdscError("a study needs at least one contour and one controller")
         for c in self.contours:
@@ -214,6 +223,10 @@ class StudyConfig:
                     if gain_values(name if joint is None else f"{name}[{joint!r}]", v).size != 1 and joint is not None:
                         raise GainError(f"gain {name}[{joint!r}] must be one number, got {v!r}")
 
+    def load_robot(self):
+        """The arm of the study: ``urdf`` with ``ee_frame``, ``master`` and ``locked_joints``."""
+        return load_robot(self.urdf, self.ee_frame, self.master, locked_joints=self.locked_joints)
+
     def task_kind_for(self, robot) -> str:
         """The task kind of the automatic placement on ``robot`` (see ``task_kind``)."""
         if self.task_kind is not None:
@@ -245,7 +258,8 @@ class StudyConfig:
             if source == "paper":
                 if robot.nv != 3:
                     raise GainError(f"the paper's gains are for its 3 joints; {robot.name} has {robot.nv}: use the "
-                                    "gain rule (gain_source='rule') or give gains")
+                                    f"gain rule ({keyword('gain_source', 'rule')}) or give gains "
+                                    f"({setting('gains=Gains(...)', '--kp ... --kd ...')})")
                 gains, info = gain_preset(contour.kind), {"source": "paper", "preset": contour.kind}
             else:
                 derivation = derive_gains(robot, trajectory, contour.kind, self.gain_rule, self.friction)
@@ -272,6 +286,7 @@ class StudyConfig:
         return {
             "robot": self.urdf or "planar_3r (bundled pdsc/model/urdf/planar_3r.urdf)",
             "master": self.master,
+            **({"locked_joints": list(self.locked_joints)} if self.locked_joints else {}),
             "ik": {"method": self.ik.method, "elbow_branch": "q2 >= 0" if self.ik.elbow > 0 else "q2 <= 0",
                    "nodes_per_segment": self.ik.nodes_per_segment},
             "friction": self.friction.describe(),

@@ -1,7 +1,7 @@
 """The registry table: every named arm, where the paper's contours fit it, and how the controllers do.
 
 :func:`registry_table` runs a study (:func:`pdsc.experiments.study.run_study`, so the same
-placement, gains and closed loop as ``pdsc study --urdf NAME``) on each arm of
+placement, gains and closed loop as ``pdsc study --arm NAME``) on each arm of
 :data:`pdsc.model.robot.REGISTRY` and gathers, per arm, its joints, master and task,
 which contours place and at what scale, the range of the gains' Kp, and each
 controller's mean contour error on each placed contour. ``pdsc arms`` prints it
@@ -16,7 +16,7 @@ import numpy as np
 
 from pdsc.motion.contours import PAPER_CONTOURS
 from pdsc.control.laws import CONTROLLERS
-from pdsc.model.robot import REGISTRY, load_robot
+from pdsc.model.robot import REGISTRY
 from pdsc.experiments.config import StudyConfig
 from pdsc.experiments.study import run_study
 
@@ -120,7 +120,7 @@ def arm_row(arm: str, config: StudyConfig = StudyConfig(), progress=None) -> Arm
 
 def summarize(config: StudyConfig, results) -> ArmRow:
     """The :class:`ArmRow` of a study's results (:func:`pdsc.experiments.study.run_study` on ``config``)."""
-    robot = load_robot(config.urdf, config.ee_frame, config.master)
+    robot = config.load_robot()
     scales = {c: None for c in config.contours}
     kps, source = [], ""
     errors, diverged = {}, {}

@@ -21,7 +21,6 @@ from pdsc.errors import PlacementError
 from pdsc.experiments.case import prepare, run_with_stability
 from pdsc.experiments.config import POSITION_DOMAIN, StudyConfig
 from pdsc.experiments.workers.pool import START_METHOD, worker_pool
-from pdsc.model.robot import load_robot
 from pdsc.util.files import atomic_write
 
 __all__ = ["StudyResults", "run_study"]
@@ -142,7 +141,7 @@ def run_study(config: StudyConfig, progress=None, observers_for=None, stability=
 
 def _run_study(config, progress, observers_for, stability, figures_dir, robot, executor, runs_dir, writer):
     pairs = [(c, k) for c in config.contours for k in config.controllers]
-    robot = robot or load_robot(config.urdf, config.ee_frame, config.master)
+    robot = robot or config.load_robot()
     skipped = {}
 
     def skip(contour, exc):

@@ -26,7 +26,7 @@ import numpy as np
 
 from pdsc.sim import native
 from pdsc.sim.closed_loop import ClosedLoop
-from pdsc.errors import PdscError, SimulationError
+from pdsc.errors import PdscError, SimulationError, setting
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_positions
 from pdsc.util import compiled
@@ -254,8 +254,9 @@ def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> floa
         t_end = check_number("t_end", t_end, low=0.0, low_open=True, high=1e6)
         if t_end > last + 1e-9:
             what = f"the contour's end ({duration:g} s)" if hold == 0 else f"its end plus the hold ({last:g} s)"
-            raise PdscError(f"t_end = {t_end:g} s is past {what}; to hold the contour's end after it, ask for "
-                            f"hold = {t_end - duration:g} s (--hold)")
+            asked, needed = f"{t_end:g}", f"{t_end - duration:g}"
+            raise PdscError(f"{setting(f't_end = {asked}', f'--t-end {asked}')} s is past {what}; to hold the "
+                            f"contour's end after it, ask for {setting(f'hold = {needed}', f'--hold {needed}')} s")
     step = 1.0 / options.log_rate
     if t_end < step:
         raise PdscError(f"t_end = {t_end:g} s is shorter than one log step (1 / log_rate = {step:g} s)")

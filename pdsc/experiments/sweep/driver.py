@@ -29,7 +29,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from pdsc.errors import PdscError
+from pdsc.errors import PdscError, keyword
 from pdsc.experiments.sweep.execute import execute, execute_chunk, in_cache_order, worker_info
 from pdsc.experiments.sweep.results import results_frame, summary_figures, summary_markdown, write_table
 from pdsc.experiments.sweep.spec import SweepSpec
@@ -139,7 +139,7 @@ def _run_sweep(spec, store, folder, t0, resume, serial, scheduler, client, worke
     """:func:`run_sweep` with the output folder locked (``folder``)."""
     existing = store.keys()
     if existing and not resume:
-        raise PdscError(f"{store.root} already holds {len(existing)} stored run(s); pass --resume (resume=True) "
+        raise PdscError(f"{store.root} already holds {len(existing)} stored run(s); pass {keyword('resume', True)} "
                         "to continue that sweep, or choose another output folder")
     done, damaged = store.scan()
     for path, reason in damaged.items():

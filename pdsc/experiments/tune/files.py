@@ -1,7 +1,7 @@
 """Files of tuned gains, and the table comparing them with the starting (paper's) gains.
 
 A tuned-gains file is what :func:`pdsc.experiments.tune.search.tune` writes and
-``pdsc study --gains tuned:FILE`` (``StudyConfig.tuned``) reads: JSON
+``pdsc study --gain-source tuned:FILE`` (``StudyConfig.tuned``) reads: JSON
 ``{"format": "pdsc-tuned-gains", "version": 1, "entries": [...]}``, one entry per
 tuning (controller, contour kinds, execution model), with the starting and best
 gains and the runs of both trials. The entry of a Pareto tuning
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pdsc.control.laws import CONTROLLERS, Gains
-from pdsc.errors import GainError, PdscError
+from pdsc.errors import GainError, PdscError, setting
 from pdsc.util.files import write_json
 
 __all__ = ["TUNED_FORMAT", "POINT_KEYS", "parse_point", "TunedGains", "comparison_table"]
@@ -55,7 +55,7 @@ def parse_point(text):
 
 @dataclass
 class TunedGains:
-    """Tuned gains per controller, contour kind and execution model: what ``pdsc study --gains tuned:FILE`` reads.
+    """Tuned gains per controller, contour kind and execution model: what ``pdsc study --gain-source tuned:FILE`` reads.
 
     The file is JSON: ``{"format": "pdsc-tuned-gains", "version": 1, "entries": [...]}``,
     each entry as :meth:`TuneResult.entry` writes it.
@@ -124,7 +124,8 @@ class TunedGains:
         what = f"{self.source}: the tuning of {e['controller']} on {'+'.join(e['kinds'])} contours " \
                f"({e['execution']['name']})"
         if "front" not in e:
-            raise GainError(f"{what} has no Pareto front (tuned without --pareto): #{key}= names a point of one")
+            pareto = setting("objective='pareto'", "--pareto")
+            raise GainError(f"{what} has no Pareto front (tuned without {pareto}): #{key}= names a point of one")
         if key == "trial":
             match = [p for p in e["front"] if p["trial"] == value]
             if not match:

@@ -11,7 +11,7 @@ non-dominated feasible trials (:mod:`pdsc.experiments.tune.pareto`), written as
 - ``pareto.csv``: one row per front trial, :data:`FRONT_COLUMNS` then the gains;
 - ``gains.json``: the tuned-gains file of :mod:`pdsc.experiments.tune.files`, whose
   entry has the whole ``front`` beside ``best`` (the front's lowest error), so that
-  ``pdsc study --gains tuned:FILE#trial=N`` or ``tuned:FILE#max_torque_rms=X`` runs
+  ``pdsc study --gain-source tuned:FILE#trial=N`` or ``tuned:FILE#max_torque_rms=X`` runs
   any point of it;
 - ``figures/front.png``: the front over the other feasible trials.
 

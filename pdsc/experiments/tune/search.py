@@ -445,7 +445,8 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
         Arm, readings and solver of the runs (default: the paper's set-up).
     execution : ExecutionModel
         Continuous time (default) or sampled at ``execution.rate`` Hz.
-    objective : Objective
+    objective : Objective or str
+        What is minimised; a string is :class:`Objective`'s ``kind`` with its other defaults.
     space : SearchSpace
     sampler : {"tpe", "cmaes", "nsga2"}
         Optuna's TPE (multivariate, with the violation as constraint; its multi-objective
@@ -484,6 +485,8 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     from pdsc.experiments.config import StudyConfig
 
     contours = _checked_arguments(controller, contours, sampler, n_trials, batch_size, workers, resume, out)
+    if isinstance(objective, str):       # its kind, as pdsc tune --objective KIND
+        objective = Objective(objective)
     if objective.kind == "pareto" and sampler == "cmaes":
         raise PdscError("the cmaes sampler has one objective; a Pareto tuning needs nsga2 or tpe")
     config = config or StudyConfig()

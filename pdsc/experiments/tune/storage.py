@@ -13,7 +13,7 @@ import contextlib
 import warnings
 from pathlib import Path
 
-from pdsc.errors import PdscError
+from pdsc.errors import PdscError, keyword
 
 __all__ = ["open_study", "storage_errors"]
 
@@ -65,8 +65,8 @@ def open_study(name, out, resume, settings, start_params, n_objectives=1):
     existing = ([s.study_name for s in optuna.get_all_study_summaries(storage)]
                 if storage and (Path(out) / "optuna.db").exists() else [])
     if name in existing and not resume:
-        raise PdscError(f"{Path(out) / 'optuna.db'} already holds the tuning {name!r}; pass --resume (resume=True) "
-                        "to continue it, or choose another output folder")
+        raise PdscError(f"{Path(out) / 'optuna.db'} already holds the tuning {name!r}; pass "
+                        f"{keyword('resume', True)} to continue it, or choose another output folder")
     study = optuna.create_study(study_name=name, storage=storage, directions=["minimize"] * n_objectives,
                                 load_if_exists=True)
     if name in existing:

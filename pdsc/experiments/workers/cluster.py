@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import uuid
 
-from pdsc.errors import PdscError
+from pdsc.errors import PdscError, keyword
 from pdsc.experiments.workers.local import chunks, lost
 from pdsc.util.extras import require_extra
 
@@ -22,7 +22,7 @@ __all__ = ["LEAN_CLUSTER", "local_cluster", "run_distributed"]
 
 def _connect(scheduler):
     """A dask.distributed Client of the scheduler at ``scheduler``."""
-    require_extra("sweep", "dask.distributed", feature="a Dask cluster (--scheduler)")
+    require_extra("sweep", "dask.distributed", feature=f"a Dask cluster ({keyword('scheduler')})")
     from dask.distributed import Client
     try:
         return Client(scheduler, timeout="20s")

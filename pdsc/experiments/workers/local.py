@@ -30,7 +30,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
-from pdsc.errors import PdscError
+from pdsc.errors import PdscError, keyword
 from pdsc.experiments.workers.pool import START_METHOD, one_blas_thread, one_blas_thread_when_spawned, start_workers
 
 __all__ = [
@@ -205,7 +205,7 @@ def run_local(todo, stored, task, *, workers, chunk_size=None, max_in_flight=Non
         empty_breaks = 0 if running else empty_breaks + 1
         if empty_breaks >= MAX_EMPTY_BREAKS:
             raise PdscError(f"the local worker processes died {MAX_EMPTY_BREAKS} times before starting "
-                            f"a run ({context.get_start_method()} start); run with --serial to see why")
+                            f"a run ({context.get_start_method()} start); run with {keyword('serial', True)} to see why")
         if not alone:
             suspects.extend(running)
             queue.extendleft(reversed([batch for batch in again if batch]))
@@ -218,4 +218,5 @@ def run_local(todo, stored, task, *, workers, chunk_size=None, max_in_flight=Non
             else:
                 stored([lost(params, f"the worker process running this run died {MAX_DEATHS} times, with the "
                                      "run alone in the pool (killed, or crashed in compiled code); it is rerun "
-                                     "on --resume (run it with --serial to see the crash)")])
+                                     f"on {keyword('resume', True)} (run it with {keyword('serial', True)} to see "
+                                     "the crash)")])

@@ -7,7 +7,7 @@ checked by reason and returns the :class:`~pdsc.errors.PlacementError` it raises
 
 from __future__ import annotations
 
-from pdsc.errors import PlacementError, setting
+from pdsc.errors import PlacementError, keyword, setting
 
 __all__ = ["placement_error"]
 
@@ -15,26 +15,26 @@ _FEWER = {"pose": "position", "planar": "planar_position"}
 
 
 def _hint(reason, kind, fixed_scale=False):
-    """What to try when the check ``reason`` fails, in the caller's spelling (:func:`pdsc.errors.setting`)."""
+    """What to try when the check ``reason`` fails, in the caller's spelling (:func:`pdsc.errors.keyword`)."""
     fewer = None
     if kind in _FEWER:
-        fewer = f"the {_FEWER[kind]!r} task ({setting(f'task_kind={_FEWER[kind]!r}', f'--task {_FEWER[kind]}')})"
-    own_plane = setting("a plane of your own (placement='given', task=Task(kind, Placement(origin, rotation)))",
-                        "a plane of your own (--placement given --origin X Y Z --plane-x ... --plane-y ...)")
+        fewer = f"the {_FEWER[kind]!r} task ({keyword('task_kind', _FEWER[kind])})"
+    plane = setting("plane_x=(x, y, z), plane_y=(x, y, z)", "--plane-x X Y Z --plane-y X Y Z")
+    sep = setting(", ", " ")
+    own_plane = (f"a plane of your own ({keyword('placement', 'given')}{sep}"
+                 f"{keyword('origin', 'X Y Z', python_value='(x, y, z)')}{sep}{plane})")
     if reason.startswith(("beyond the reach", "full trajectory")):
         if fixed_scale:
-            return "a smaller scale (" + setting("placement_search=PlacementSearch(scale=...)", "--scale") + \
-                ") or the search of the largest that fits (" + \
-                setting("PlacementSearch(scale=None)", "without --scale") + ")"
-        return "a smaller contour (" + setting("placement_search=PlacementSearch(max_scale=...)", "--max-scale") + ")"
+            return (f"a smaller scale ({keyword('scale', 'S', python_value='...')}) or the search of the largest that "
+                    f"fits ({setting('scale=None', 'without --scale')})")
+        return f"a smaller contour ({keyword('max_scale', 'S', python_value='...')})"
     if reason.startswith("IK failed"):
         return own_plane
     if reason.startswith("joint limit"):
         return fewer or own_plane
     if reason.startswith("near a singularity"):
-        return fewer or ("another plane (" + setting("PlacementSearch(rotation=...)", "--plane-x ... --plane-y ...")
-                         + ")")
-    return "another master joint (" + setting("master=...", "--master") + ")"
+        return fewer or f"another plane ({plane})"
+    return f"another master joint ({keyword('master', 'J', python_value='...')})"
 
 
 def placement_error(robot, contour, kind, tried, failures, scales, fixed_scale=False) -> PlacementError:
