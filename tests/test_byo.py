@@ -431,20 +431,64 @@ def test_metadata_records_where_the_results_came_from(tmp_path):
         assert prov["code"]["git_commit"] == head.strip()
 
 
-def test_a_study_of_a_generated_urdf_exits_quietly(tmp_path):
+@pytest.mark.parametrize("extra", [["--no-figures", "--jobs", "1"], ["--jobs", "2"]], ids=["serial", "figures+workers"])
+def test_a_study_of_a_generated_urdf_exits_quietly(tmp_path, extra):
     from pdsc.model.urdf_gen import PlanarArmParameters, write_planar_arm_urdf
     urdf = write_planar_arm_urdf(PlanarArmParameters.paper(4), tmp_path / "my4r.urdf")
     (tmp_path / "vee.csv").write_text("x,y\n0.6,0.1\n0.7,0.3\n0.8,0.1\n")
     out = _cli("study", "--arm", str(urdf), "--contour", "zigzag", "--contour-file", "vee.csv",
-               "--controller", "TDC-PD", "PDSC", "--t-end", "0.3", "--out", str(tmp_path / "o"), "--no-figures",
+               "--controller", "TDC-PD", "PDSC", "--t-end", "0.3", "--out", str(tmp_path / "o"), *extra,
                "--quiet", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert "leaked" not in out.stderr and "reference counting" not in out.stderr, out.stderr
+    assert out.stderr == "", out.stderr
     meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
     assert [(r["contour"], r["controller"]) for r in meta["runs"]] == [
         ("zigzag", "TDC-PD"), ("zigzag", "PDSC"), ("vee", "TDC-PD"), ("vee", "PDSC")]
     assert meta["provenance"]["arm"]["urdf"] == str(urdf.resolve())
     assert meta["provenance"]["call"]["command_line"][1:3] == ["study", "--arm"]
+
+
+def test_a_command_ending_with_compiled_objects_in_reference_cycles_exits_quietly(tmp_path):
+    # The pdsc command ends frozen (gc.freeze): garbage in reference cycles that only a full
+    # collection would free is never freed, and nanobind reported the compiled objects in it as
+    # "leaked ... likely caused by a reference counting issue". A cycle that became garbage in the
+    # oldest generation before the command runs stands for any the command leaves (a traceback's
+    # frames, a figure's callbacks).
+    script = tmp_path / "cycle.py"
+    script.write_text(f"""
+import gc
+import sys
+import pdsc
+from pdsc.model.dynamics import joint_space_dynamics
+loop = [joint_space_dynamics(pdsc.load_robot({str(URDF)!r}))]
+loop.append(loop)
+gc.collect()          # the cycle, still in use, moves to the oldest generation
+del loop              # garbage there now: only a full collection would free it
+from pdsc.cli import entry_point
+sys.argv = ["pdsc", "check", "--n-samples", "3"]
+raise SystemExit(entry_point())
+""")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
+    assert out.returncode == 0 and "all properties hold" in out.stdout, out.stderr
+    assert out.stderr == "", out.stderr
+
+
+def test_a_script_on_ones_own_urdf_exits_quietly(tmp_path):
+    heavy = tmp_path / "heavy3r.urdf"
+    heavy.write_text(re.sub(r'<mass value="([0-9.]+)"', lambda m: f'<mass value="{1.2 * float(m.group(1))}"',
+                            URDF.read_text()))
+    script = tmp_path / "mine.py"
+    script.write_text(f"""
+import pdsc
+r = pdsc.run({str(heavy)!r}, "zigzag", "PDSC", t_end=0.2)
+s = pdsc.compare({str(heavy)!r}, "zigzag", ["TDC-PD", "PDSC"], t_end=0.2, progress=False)
+s.save({str(tmp_path / "s")!r})
+assert r.ok and r.robot.model.inertias[1].mass != pdsc.load_robot("planar_3r").model.inertias[1].mass
+print(r)
+""")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert out.stderr == "", out.stderr
 
 
 # ---------------------------------------------------------------- the documentation's workflow

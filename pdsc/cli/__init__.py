@@ -113,10 +113,15 @@ def entry_point() -> int:
     At exit the interpreter's last garbage collections walk every object the command
     left (a study's figures, runs and arm), a noticeable part of a short command's wall time.
     The process ends right after, so they are left to the operating system to reclaim:
-    frozen out of the collector (``gc.freeze``). Every output is written and closed by
-    then, and exit handlers still run. :func:`main` itself, called in-process (tests,
-    scripts), frees as usual.
+    frozen out of the collector (:func:`pdsc.util.compiled.leave_to_exit`, which also keeps
+    nanobind from reporting the compiled objects in reference cycles as leaks). Every output
+    is written and closed by then, and exit handlers still run. :func:`main` itself, called
+    in-process (tests, scripts), frees as usual.
     """
     status = main()
-    gc.freeze()
+    if "pdsc._native" in sys.modules:       # loaded by the command: its objects go with the process
+        from pdsc.util.compiled import leave_to_exit
+        leave_to_exit()
+    else:
+        gc.freeze()
     return status

@@ -10,4 +10,9 @@ NB_MODULE(_native, m) {
   pdsc::bind_motion(m);
   pdsc::bind_control(m);
   pdsc::bind_sim(m);
+  // nanobind reports the instances still alive when the interpreter ends as leaks. The
+  // `pdsc` command ends with gc.freeze(), which leaves whatever is in reference cycles to the
+  // operating system on purpose; it turns the report off first (pdsc.util.compiled.leave_to_exit).
+  m.def("set_leak_warnings", [](bool on) { nanobind::set_leak_warnings(on); }, nanobind::arg("on"),
+        "Whether nanobind reports the instances of this module alive at interpreter exit.");
 }
