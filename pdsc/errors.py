@@ -56,7 +56,7 @@ def keyword(name, value=None, python_value=None):
     ``resume=True`` from Python and ``--resume`` from the command line,
     ``keyword("max_scale", "S")`` is ``max_scale=S`` and ``--max-scale S``. ``value``
     is written as given (``repr`` of a string in Python, unless ``python_value``
-    spells it there, e.g. a placeholder); without one, the bare ``name=`` and ``--name``.
+    spells it there, e.g. a placeholder); without one, the bare ``name`` and ``--name``.
 
     Examples
     --------
@@ -68,7 +68,7 @@ def keyword(name, value=None, python_value=None):
     """
     option = "--" + name.replace("_", "-")
     if value is None:
-        return setting(f"{name}=", option)
+        return setting(name, option)
     if python_value is None:
         python_value = repr(value) if isinstance(value, str) else value
     cli = option if value is True else f"{option} {value}"

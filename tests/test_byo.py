@@ -321,6 +321,14 @@ def test_other_errors_speak_the_callers_language(tmp_path):
                str(tmp_path / "a"), "--no-figures", "--quiet")
     assert out.returncode == 2 and "--t-end 8 s is past" in out.stderr and "--hold 4 s" in out.stderr
     assert "t_end =" not in out.stderr and "hold =" not in out.stderr
+    with pytest.raises(PdscError, match=r"^t_end must be a finite number > 0 and <= 1e\+06"):
+        pdsc.run("planar_3r", "zigzag", "TDC-PD", t_end=1e9)
+    # A sweep spec's settings are its keys, the keywords: pdsc sweep names them as the spec does.
+    spec = tmp_path / "past.yaml"
+    spec.write_text("base:\n  contour: zigzag\ngrid:\n  t_end: [1.0, 8]\n")
+    out = _cli("sweep", str(spec), "--out", str(tmp_path / "sw"), "--quiet")
+    assert out.returncode == 2 and "run with t_end=8: t_end = 8 s is past" in out.stderr, out.stderr
+    assert "ask for hold = 4 s" in out.stderr and "--t-end" not in out.stderr and "--hold" not in out.stderr
     # The paper's gains on an arm that is not the paper's: gain_source= or --gain-source.
     with pytest.raises(GainError, match=r"gain_source='rule'\) or give gains \(gains=Gains"):
         pdsc.run("planar_3r", "zigzag", "PDSC", locked_joints=["joint3"], gain_source="paper", t_end=0.1)
@@ -328,7 +336,7 @@ def test_other_errors_speak_the_callers_language(tmp_path):
                "PDSC", "--t-end", "0.1", "--out", str(tmp_path / "b"), "--no-figures", "--quiet", "--strict")
     assert out.returncode == 2 and "(--gain-source rule) or give gains (--kp ... --kd ...)" in out.stderr, out.stderr
     # The plane given by half: plane_x= without plane_y=, --plane-x without --plane-y.
-    with pytest.raises(PdscError, match=r"^give both plane_x= and plane_y= \(or neither\)$"):
+    with pytest.raises(PdscError, match=r"^give both plane_x and plane_y \(or neither\)$"):
         pdsc.run("planar_3r", "zigzag", "PDSC", plane_x=(1, 0, 0))
     assert main(["study", "--plane-x", "1", "0", "0", "--out", str(tmp_path / "c")]) == 2
     # A stored tuning: resume=True, or --resume.

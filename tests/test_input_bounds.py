@@ -88,7 +88,7 @@ def test_absurd_spans_are_refused_before_anything_is_allocated(robot, short, kw,
 def test_the_cli_refuses_t_end_1e9(tmp_path, capsys):
     assert main(["study", "--contour", "zigzag", "--controller", "PDSC", "--t-end", "1e9", "--no-figures",
                  "--out", str(tmp_path / "o")]) == 2
-    assert "t_end" in capsys.readouterr().err
+    assert "--t-end must be" in capsys.readouterr().err
 
 
 def test_a_sweep_run_past_its_contour_is_refused_when_the_spec_is_read():

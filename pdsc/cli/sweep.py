@@ -47,7 +47,7 @@ def parameter_table() -> str:
 
 
 def run(args):
-    from pdsc.errors import PdscError
+    from pdsc.errors import PdscError, advice_for
     from pdsc.experiments.sweep.driver import run_sweep
     from pdsc.experiments.sweep.spec import SweepSpec
     if args.params:
@@ -59,10 +59,12 @@ def run(args):
         raise PdscError("--scheduler and --serial exclude each other")
     if args.workers is not None and (args.scheduler or args.serial):
         raise PdscError("--workers sizes the local pool; it does not go with --scheduler or --serial")
-    spec = SweepSpec.from_file(args.spec)
-    if args.engine:
-        spec = SweepSpec.from_dict({**spec.raw, "base": {**spec.raw.get("base", {}), "engine": args.engine}},
-                                   spec.source)
+    # The spec's settings are its keys, Python's keywords: its errors name them so.
+    with advice_for("python"):
+        spec = SweepSpec.from_file(args.spec)
+        if args.engine:
+            spec = SweepSpec.from_dict({**spec.raw, "base": {**spec.raw.get("base", {}), "engine": args.engine}},
+                                       spec.source)
     out = args.out or validation.creatable_dir(f"results/sweeps/{spec.name}", "--out")
     varied = spec.varied()
     where = ("serially" if args.serial else f"on the Dask scheduler at {args.scheduler}" if args.scheduler

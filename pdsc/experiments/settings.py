@@ -134,7 +134,7 @@ def _plane(options):
                                           origin=origin or search.origin)
     if options.get("placement") == "given":
         if "task" in options:
-            raise PdscError(f"the plane is given twice: by task= and by {keyword('origin')} / "
+            raise PdscError(f"the plane is given twice: by {keyword('task')} and by {keyword('origin')} / "
                             f"{keyword('plane_x')} / {keyword('plane_y')}; give one")
         default = Placement()
         options["task"] = Task("planar", Placement(origin or default.origin, rotation or default.rotation))
@@ -148,7 +148,7 @@ def _tuned(options):
     from pdsc.experiments.tune.files import TunedGains
     path = source[len("tuned:"):] if ":" in source else DEFAULT_TUNED
     if not path:
-        raise PdscError(f"{keyword('gain_source')} tuned: needs a file after the colon (or plain 'tuned')")
+        raise PdscError(f"{keyword('gain_source', 'tuned:')} needs a file after the colon (or plain 'tuned')")
     options["tuned"], options["gain_source"] = TunedGains.load(path), "auto"
 
 

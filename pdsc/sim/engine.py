@@ -26,7 +26,7 @@ import numpy as np
 
 from pdsc.sim import native
 from pdsc.sim.closed_loop import ClosedLoop
-from pdsc.errors import PdscError, SimulationError, setting
+from pdsc.errors import PdscError, SimulationError, keyword, setting
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_positions
 from pdsc.util import compiled
@@ -244,14 +244,14 @@ def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> floa
     float
         The run's end time.
     """
-    hold = nonnegative("hold", hold)
+    hold = nonnegative(keyword("hold"), hold)
     # Hold and t_end each stay below 1e6 s (11.6 days): past that the time grid loses its resolution.
-    check_number("hold", hold, high=1e6)
+    check_number(keyword("hold"), hold, high=1e6)
     last = duration + hold
     if t_end is None:
         t_end = last
     else:
-        t_end = check_number("t_end", t_end, low=0.0, low_open=True, high=1e6)
+        t_end = check_number(keyword("t_end"), t_end, low=0.0, low_open=True, high=1e6)
         if t_end > last + 1e-9:
             what = f"the contour's end ({duration:g} s)" if hold == 0 else f"its end plus the hold ({last:g} s)"
             asked, needed = f"{t_end:g}", f"{t_end - duration:g}"
