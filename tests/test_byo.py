@@ -8,6 +8,7 @@ built-in law the user's reimplements, closed forms, the file's own bytes.
 
 import hashlib
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -285,13 +286,144 @@ def test_advice_names_python_keywords_from_python_and_options_from_the_command_l
     with pytest.raises(PlacementError) as exc:
         pdsc.run("planar_3r", "circle", "PDSC", placement_search=PlacementSearch(scale=3.0), t_end=0.1)
     text = str(exc.value)
-    assert "PlacementSearch(scale=" in text and "--" not in text.split("try ")[-1]
+    assert "scale=..." in text and "--" not in text.split("try ")[-1]
     assert "max_scale" not in text                           # a fixed scale: a smaller scale, not max_scale
     out = _cli("study", "--arm", "planar_3r", "--contour", "circle", "--controller", "PDSC", "--scale", "3",
                "--strict", "--jobs", "1", "--out", str(tmp_path / "o"), "--no-figures", "--quiet")
     assert out.returncode == 2
     advice = out.stderr.split("try ")[-1]
     assert "--scale" in advice and "--max-scale" not in advice and "PlacementSearch" not in advice
+
+
+def test_advice_without_a_given_scale_names_the_largest_scale_in_the_callers_spelling(tmp_path):
+    # The search's own scales fail on a contour too large for the arm: the advice is max_scale.
+    big = pdsc.Contour.polyline([(0.0, 0.0, 0.0), (4.0, 0.0, 0.0)], [1.0], name="long")
+    with pytest.raises(PlacementError) as exc:
+        pdsc.run("planar_3r", big, "PDSC", min_scale=0.9, t_end=0.1)
+    advice = str(exc.value).split("try ")[-1]
+    assert "max_scale=..." in advice and "--" not in advice, advice
+    csv = tmp_path / "long.csv"
+    csv.write_text("x,y\n0,0\n4,0\n")
+    out = _cli("study", "--contour-file", str(csv), "--controllers", "PDSC", "--min-scale", "0.9", "--strict",
+               "--jobs", "1", "--out", str(tmp_path / "o"), "--no-figures", "--quiet")
+    assert out.returncode == 2, out.stderr
+    advice = out.stderr.split("try ")[-1]
+    assert "--max-scale S" in advice and "max_scale=" not in advice, advice
+
+
+def test_other_errors_speak_the_callers_language(tmp_path):
+    from pdsc.cli import main
+    from pdsc.errors import GainError
+    # A run past the contour's end: t_end and hold as keywords, or as options.
+    with pytest.raises(PdscError, match=r"t_end = 8 s is past .*ask for hold = 4 s$"):
+        pdsc.run("planar_3r", "zigzag", "TDC-PD", t_end=8)
+    out = _cli("study", "--contours", "zigzag", "--controllers", "TDC-PD", "--t-end", "8", "--out",
+               str(tmp_path / "a"), "--no-figures", "--quiet")
+    assert out.returncode == 2 and "--t-end 8 s is past" in out.stderr and "--hold 4 s" in out.stderr
+    assert "t_end =" not in out.stderr and "hold =" not in out.stderr
+    with pytest.raises(PdscError, match=r"^t_end must be a finite number > 0 and <= 1e\+06"):
+        pdsc.run("planar_3r", "zigzag", "TDC-PD", t_end=1e9)
+    # A sweep spec's settings are its keys, the keywords: pdsc sweep names them as the spec does.
+    spec = tmp_path / "past.yaml"
+    spec.write_text("base:\n  contour: zigzag\ngrid:\n  t_end: [1.0, 8]\n")
+    out = _cli("sweep", str(spec), "--out", str(tmp_path / "sw"), "--quiet")
+    assert out.returncode == 2 and "run with t_end=8: t_end = 8 s is past" in out.stderr, out.stderr
+    assert "ask for hold = 4 s" in out.stderr and "--t-end" not in out.stderr and "--hold" not in out.stderr
+    # The paper's gains on an arm that is not the paper's: gain_source= or --gain-source.
+    with pytest.raises(GainError, match=r"gain_source='rule'\) or give gains \(gains=Gains"):
+        pdsc.run("planar_3r", "zigzag", "PDSC", locked_joints=["joint3"], gain_source="paper", t_end=0.1)
+    out = _cli("study", "--lock", "joint3", "--gain-source", "paper", "--contours", "zigzag", "--controllers",
+               "PDSC", "--t-end", "0.1", "--out", str(tmp_path / "b"), "--no-figures", "--quiet", "--strict")
+    assert out.returncode == 2 and "(--gain-source rule) or give gains (--kp ... --kd ...)" in out.stderr, out.stderr
+    # The plane given by half: plane_x= without plane_y=, --plane-x without --plane-y.
+    with pytest.raises(PdscError, match=r"^give both plane_x and plane_y \(or neither\)$"):
+        pdsc.run("planar_3r", "zigzag", "PDSC", plane_x=(1, 0, 0))
+    assert main(["study", "--plane-x", "1", "0", "0", "--out", str(tmp_path / "c")]) == 2
+    # A stored tuning: resume=True, or --resume.
+    from pdsc.experiments.config import StudyConfig
+    kwargs = dict(config=StudyConfig(t_end=0.1), n_trials=1, batch_size=1, out=tmp_path / "t")
+    pdsc.tune("TDC-PD", ("zigzag",), **kwargs)
+    with pytest.raises(PdscError, match=r"pass resume=True to continue it"):
+        pdsc.tune("TDC-PD", ("zigzag",), **kwargs)
+    argv = ["tune", "--controller", "TDC-PD", "--n-trials", "1", "--batch-size", "1", "--t-end", "0.1",
+            "--out", str(tmp_path / "u"), "--no-figures", "-q"]
+    assert _cli(*argv).returncode == 0
+    out = _cli(*argv)
+    assert out.returncode == 2 and "pass --resume to continue it" in out.stderr and "resume=" not in out.stderr
+
+
+def test_plane_advice_from_the_cli_is_one_line_naming_the_options(tmp_path, capsys):
+    from pdsc.cli import main
+    assert main(["study", "--plane-x", "1", "0", "0", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err == "pdsc study: error: give both --plane-x and --plane-y (or neither)\n"
+
+
+# ---------------------------------------------------------------- tune with locked joints, a loaded run's viewer
+def test_tune_locks_joints_as_the_study_does(tmp_path):
+    import pandas as pd
+    from pdsc.cli import main
+    from pdsc.experiments.tune.files import TunedGains
+    out = tmp_path / "t"
+    assert main(["tune", "--controller", "TDC-PD", "--arm", "planar_3r", "--lock", "joint3", "--n-trials", "2",
+                 "--batch-size", "2", "--t-end", "0.2", "--out", str(out), "--no-figures", "-q"]) == 0
+    (entry,) = TunedGains.load(out / "gains.json").entries
+    assert len(entry["best"]["gains"]["Kp"]) == 2                 # nv == 2: joint 3 is locked
+    trials = pd.read_csv(next(out.rglob("trials.csv")))
+    start = trials[trials["start"]].iloc[0]
+    # The starting trial is the study's run on the reduced arm, with the gains the study gives it.
+    run = pdsc.run("planar_3r", "zigzag", "TDC-PD", locked_joints=["joint3"], t_end=0.2)
+    assert run.robot.nv == 2 and len(run.gains.Kp) == 2
+    assert start["value"] == pytest.approx(run.metrics.contour_error.mean * 1e3, rel=1e-9)
+
+
+def _scene_data(run):
+    """What the viewer draws of ``run``: the desired contour, the arm's states and the decoded commands
+    of the static scene, without the ids Meshcat makes up for each object."""
+    import base64
+
+    import umsgpack
+
+    uuid = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
+
+    def strip(value):
+        if isinstance(value, str) and uuid.fullmatch(value):
+            return "<uuid>"
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        if isinstance(value, umsgpack.Ext):
+            return (value.type, value.data)
+        return value
+    with run.scene(magnify=1.0) as scene:
+        (key,) = scene.runs
+        html = scene.static_html()
+        desired = np.array(scene.runs[key].desired)
+    commands = [strip(umsgpack.unpackb(base64.b64decode(b)))
+                for b in re.findall(r'data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"', html)]
+    return key, desired, commands
+
+
+@pytest.mark.usefixtures("no_leftover_processes")
+def test_a_loaded_run_shows_the_scene_of_the_run_it_was(tmp_path):
+    s = pdsc.compare("planar_3r", "circle", ["TDC-PD", "PDSC"], t_end=0.2, progress=False)
+    loaded = pdsc.Study.load(s.save(tmp_path / "s", figures=False))
+    for a, b in zip(s.runs, loaded.runs):
+        assert b.placement.to_dict() == json.loads(json.dumps(a.placement.to_dict()))
+        key_a, desired_a, commands_a = _scene_data(a)
+        key_b, desired_b, commands_b = _scene_data(b)
+        assert key_a == key_b
+        np.testing.assert_array_equal(desired_a, desired_b)
+        assert len(commands_a) > 3 and commands_a == commands_b
+    cell = loaded.runs[0].show(magnify=1.0)
+    assert "<iframe srcdoc=" in cell.data
+    # Run.load needs the arm to draw it, and says so.
+    alone = pdsc.Run.load(tmp_path / "s" / "runs" / "circle_PDSC.npz")
+    with pytest.raises(PdscError, match=r"without its arm cannot be drawn; load it with its arm"):
+        alone.show()
+    _, desired, _ = _scene_data(pdsc.Run.load(tmp_path / "s" / "runs" / "circle_PDSC.npz", robot=s.robot))
+    np.testing.assert_array_equal(desired, desired_a)
 
 
 # ---------------------------------------------------------------- 9, 10. provenance, a quiet exit
@@ -307,15 +439,16 @@ def test_metadata_records_where_the_results_came_from(tmp_path):
         assert prov["code"]["git_commit"] == head.strip()
 
 
-def test_a_study_of_a_generated_urdf_exits_quietly(tmp_path):
+@pytest.mark.parametrize("extra", [["--no-figures", "--jobs", "1"], ["--jobs", "2"]], ids=["serial", "figures+workers"])
+def test_a_study_of_a_generated_urdf_exits_quietly(tmp_path, extra):
     from pdsc.model.urdf_gen import PlanarArmParameters, write_planar_arm_urdf
     urdf = write_planar_arm_urdf(PlanarArmParameters.paper(4), tmp_path / "my4r.urdf")
     (tmp_path / "vee.csv").write_text("x,y\n0.6,0.1\n0.7,0.3\n0.8,0.1\n")
     out = _cli("study", "--arm", str(urdf), "--contour", "zigzag", "--contour-file", "vee.csv",
-               "--controller", "TDC-PD", "PDSC", "--t-end", "0.3", "--out", str(tmp_path / "o"), "--no-figures",
+               "--controller", "TDC-PD", "PDSC", "--t-end", "0.3", "--out", str(tmp_path / "o"), *extra,
                "--quiet", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    assert "leaked" not in out.stderr and "reference counting" not in out.stderr, out.stderr
+    assert out.stderr == "", out.stderr
     meta = json.loads((tmp_path / "o" / "metadata.json").read_text())
     assert [(r["contour"], r["controller"]) for r in meta["runs"]] == [
         ("zigzag", "TDC-PD"), ("zigzag", "PDSC"), ("vee", "TDC-PD"), ("vee", "PDSC")]
@@ -323,9 +456,51 @@ def test_a_study_of_a_generated_urdf_exits_quietly(tmp_path):
     assert meta["provenance"]["call"]["command_line"][1:3] == ["study", "--arm"]
 
 
+def test_a_command_ending_with_compiled_objects_in_reference_cycles_exits_quietly(tmp_path):
+    # The pdsc command ends frozen (gc.freeze): garbage in reference cycles that only a full
+    # collection would free is never freed, and nanobind reported the compiled objects in it as
+    # "leaked ... likely caused by a reference counting issue". A cycle that became garbage in the
+    # oldest generation before the command runs stands for any the command leaves (a traceback's
+    # frames, a figure's callbacks).
+    script = tmp_path / "cycle.py"
+    script.write_text(f"""
+import gc
+import sys
+import pdsc
+from pdsc.model.dynamics import joint_space_dynamics
+loop = [joint_space_dynamics(pdsc.load_robot({str(URDF)!r}))]
+loop.append(loop)
+gc.collect()          # the cycle, still in use, moves to the oldest generation
+del loop              # garbage there now: only a full collection would free it
+from pdsc.cli import entry_point
+sys.argv = ["pdsc", "check", "--n-samples", "3"]
+raise SystemExit(entry_point())
+""")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
+    assert out.returncode == 0 and "all properties hold" in out.stdout, out.stderr
+    assert out.stderr == "", out.stderr
+
+
+def test_a_script_on_ones_own_urdf_exits_quietly(tmp_path):
+    heavy = tmp_path / "heavy3r.urdf"
+    heavy.write_text(re.sub(r'<mass value="([0-9.]+)"', lambda m: f'<mass value="{1.2 * float(m.group(1))}"',
+                            URDF.read_text()))
+    script = tmp_path / "mine.py"
+    script.write_text(f"""
+import pdsc
+r = pdsc.run({str(heavy)!r}, "zigzag", "PDSC", t_end=0.2)
+s = pdsc.compare({str(heavy)!r}, "zigzag", ["TDC-PD", "PDSC"], t_end=0.2, progress=False)
+s.save({str(tmp_path / "s")!r})
+assert r.ok and r.robot.model.inertias[1].mass != pdsc.load_robot("planar_3r").model.inertias[1].mass
+print(r)
+""")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert out.stderr == "", out.stderr
+
+
 # ---------------------------------------------------------------- the documentation's workflow
 def test_the_your_own_page_runs_as_it_stands(monkeypatch, tmp_path):
-    import re
     text = (ROOT / "docs" / "your-own.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
     assert len(blocks) >= 4

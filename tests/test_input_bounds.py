@@ -66,8 +66,8 @@ def test_the_cli_refuses_t_end_past_the_zigzag_and_runs_it_with_hold(tmp_path, c
                  "--out", str(tmp_path / "a")])
     err = capsys.readouterr().err
     assert code == 2 and not (tmp_path / "a" / "summary.csv").exists()
-    assert len(err.strip().splitlines()) == 1 and "t_end = 8 s is past the contour's end (4 s)" in err
-    assert "--hold" in err
+    assert len(err.strip().splitlines()) == 1 and "--t-end 8 s is past the contour's end (4 s)" in err
+    assert "--hold 4 s" in err
 
 
 @pytest.mark.parametrize("kw, words", [
@@ -88,7 +88,7 @@ def test_absurd_spans_are_refused_before_anything_is_allocated(robot, short, kw,
 def test_the_cli_refuses_t_end_1e9(tmp_path, capsys):
     assert main(["study", "--contour", "zigzag", "--controller", "PDSC", "--t-end", "1e9", "--no-figures",
                  "--out", str(tmp_path / "o")]) == 2
-    assert "t_end" in capsys.readouterr().err
+    assert "--t-end must be" in capsys.readouterr().err
 
 
 def test_a_sweep_run_past_its_contour_is_refused_when_the_spec_is_read():

@@ -26,7 +26,7 @@ import numpy as np
 
 from pdsc.sim import native
 from pdsc.sim.closed_loop import ClosedLoop
-from pdsc.errors import PdscError, SimulationError
+from pdsc.errors import PdscError, SimulationError, keyword, setting
 from pdsc.model.friction import StribeckFriction
 from pdsc.model.kinematics import ee_positions
 from pdsc.util import compiled
@@ -244,18 +244,19 @@ def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> floa
     float
         The run's end time.
     """
-    hold = nonnegative("hold", hold)
+    hold = nonnegative(keyword("hold"), hold)
     # Hold and t_end each stay below 1e6 s (11.6 days): past that the time grid loses its resolution.
-    check_number("hold", hold, high=1e6)
+    check_number(keyword("hold"), hold, high=1e6)
     last = duration + hold
     if t_end is None:
         t_end = last
     else:
-        t_end = check_number("t_end", t_end, low=0.0, low_open=True, high=1e6)
+        t_end = check_number(keyword("t_end"), t_end, low=0.0, low_open=True, high=1e6)
         if t_end > last + 1e-9:
             what = f"the contour's end ({duration:g} s)" if hold == 0 else f"its end plus the hold ({last:g} s)"
-            raise PdscError(f"t_end = {t_end:g} s is past {what}; to hold the contour's end after it, ask for "
-                            f"hold = {t_end - duration:g} s (--hold)")
+            asked, needed = f"{t_end:g}", f"{t_end - duration:g}"
+            raise PdscError(f"{setting(f't_end = {asked}', f'--t-end {asked}')} s is past {what}; to hold the "
+                            f"contour's end after it, ask for {setting(f'hold = {needed}', f'--hold {needed}')} s")
     step = 1.0 / options.log_rate
     if t_end < step:
         raise PdscError(f"t_end = {t_end:g} s is shorter than one log step (1 / log_rate = {step:g} s)")
