@@ -8,11 +8,19 @@ The figures have fixed margins (:func:`set_margins`), not matplotlib's tight or
 constrained layout: either costs about one more drawing of the figure per save.
 :func:`study_figures` draws into figures kept from the previous contour
 (:class:`FigureCache`): a figure's axes and ticks cost more to build than its
-lines to draw.
+lines to draw. Those figures are drawn by matplotlib's Agg renderer with two caches
+(:func:`agg_canvas`): the layout of each text (its glyphs and their offsets, the same
+wherever the text is drawn) and each font's height metrics, which matplotlib
+otherwise computes again for every tick label of every drawing; the pixels are
+Agg's own. Their PNGs are encoded by pypng (:func:`encode_png`), without PNG's
+per-row filters: Pillow's adaptive filtering costs about twice the compression.
 """
 
 from __future__ import annotations
 
+import functools
+import os
+import threading
 from pathlib import Path
 
 __all__ = [
@@ -22,8 +30,11 @@ __all__ = [
     "MAGNIFICATION",
     "DPI",
     "PNG_OPTIONS",
+    "PNG_COMPRESSION",
     "set_margins",
     "clear_data",
+    "agg_canvas",
+    "encode_png",
     "FigureCache",
     "CACHE",
     "save_png",
@@ -71,8 +82,8 @@ MAGNIFICATION = 50.0
 
 #: Resolution of the study's PNG figures (dots per inch).
 DPI = 110
-#: PNG options of the study's figures: zlib level 1 encodes in about two thirds of
-#: the default's (6) time, for files about 15 % larger; the pixels are the same.
+#: Pillow's PNG options where a figure has no Agg canvas (:func:`save_png`): zlib level 1
+#: encodes in about two thirds of the default's (6) time, for files about 15 % larger.
 PNG_OPTIONS = {"compress_level": 1}
 
 
@@ -111,6 +122,83 @@ def clear_data(fig):
     return fig
 
 
+def agg_canvas(fig):
+    """Give ``fig`` an Agg canvas (matplotlib's ``FigureCanvasAgg``) whose renderer caches the layout of
+    each text and each font's height metrics; returns the canvas.
+
+    The pixels are those of Agg's own renderer: the cached layout is what Agg lays out for the
+    same string, font and resolution (the glyphs are still rendered at each text's position),
+    and the metrics are the font's, scaled as :class:`matplotlib.text.Text` scales them.
+    """
+    return _caching_canvas()(fig)
+
+
+@functools.cache
+def _caching_canvas():
+    # Built at the first use: this module imports matplotlib only when it draws.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
+    from matplotlib.font_manager import fontManager, get_font
+    # Agg lays out a text as glyphs (FreeType's ``_layout``) and renders them one by one in
+    # matplotlib >= 3.11; with an older matplotlib, only the metrics are cached.
+    lays_out = hasattr(RendererAgg, "_draw_text_glyphs_and_boxes") and hasattr(RendererAgg, "_prepare_font")
+
+    class CachingRenderer(RendererAgg):
+        def __init__(self, width, height, dpi):
+            super().__init__(width, height, dpi)
+            self._heights, self._layouts = {}, {}
+
+        def _get_font_height_metrics(self, prop):
+            # Text._get_layout asks its renderer for these first: the ascent and descent of
+            # the font's OS/2 (else hhea) table, at the text's size and this resolution.
+            key = (prop.copy(), self.dpi)
+            found = self._heights.get(key)
+            if found is None:
+                found = self._heights[key] = _font_heights(get_font(fontManager._find_fonts_by_props(prop)),
+                                                           prop.get_size_in_points(), self.dpi)
+            return found
+
+        if lays_out:
+            def draw_text(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
+                if ismath:
+                    return self.draw_mathtext(gc, x, y, s, prop, angle)
+                from matplotlib.backends.backend_agg import get_hinting_flag
+                features = mtext.get_fontfeatures() if mtext is not None else None
+                language = mtext.get_language() if mtext is not None else None
+                # The fonts are matplotlib's per process and thread (font_manager.get_font).
+                key = (s, prop.copy(), self.dpi, features, language, os.getpid(), threading.get_ident())
+                glyphs = self._layouts.get(key)
+                if glyphs is None:
+                    items = self._prepare_font(prop)._layout(s, flags=get_hinting_flag(), features=features,
+                                                             language=language)
+                    size = prop.get_size_in_points()
+                    glyphs = self._layouts[key] = [(item.ft_object, size, item.glyph_index, 0, 1, item.x, item.y)
+                                                   for item in items]
+                self._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, [])
+
+    class CachingCanvas(FigureCanvasAgg):
+        def get_renderer(self):
+            w, h = self.get_width_height(physical=True)
+            key = w, h, self.figure.dpi
+            if self._lastKey != key:
+                self.renderer = CachingRenderer(w, h, self.figure.dpi)
+                self._lastKey = key
+            return self.renderer
+
+    return CachingCanvas
+
+
+def _font_heights(font, size, dpi):
+    # (ascent, descent, line gap) in pixels, as matplotlib.text.Text._get_layout reads them from
+    # the font's tables; (None, None, None): none of them, Text then measures the font itself.
+    for table_name, gap, ascent, descent in (("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),
+                                             ("hhea", "lineGap", "ascent", "descent")):
+        table = font.get_sfnt_table(table_name)
+        if table is not None:
+            scale = 1 / font.get_sfnt_table("head")["unitsPerEm"] * size * dpi / 72  # in Text's order
+            return table[ascent] * scale, -table[descent] * scale, table[gap] * scale
+    return None, None, None
+
+
 class FigureCache:
     """Figures drawn into again from one PNG to the next (by :func:`study_figures`).
 
@@ -126,9 +214,8 @@ class FigureCache:
         fig = self._figures.get(key)
         if fig is not None:
             return clear_data(fig)
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
         fig = self._figures[key] = make()
-        FigureCanvasAgg(fig)  # one canvas and renderer for every save, not one per save
+        agg_canvas(fig)  # one canvas and renderer for every save, not one per save
         fig.set_dpi(DPI)
         return fig
 
@@ -138,27 +225,73 @@ CACHE = FigureCache()
 
 
 def save_png(fig, path, writer=None):
-    """``fig`` as a PNG at :data:`DPI` with :data:`PNG_OPTIONS` to ``path`` (or a file object); returns ``path``.
+    """``fig`` as a PNG at :data:`DPI` to ``path`` (or a file object); returns ``path``.
 
-    ``writer``: a :class:`PngWriter` to encode and write the drawn pixels in its thread
-    (the same file); default: here and now, by ``fig.savefig``.
+    A figure with an Agg canvas (the study's, :class:`FigureCache`) is drawn and its pixels
+    encoded by :func:`encode_png`; another (a new bare figure, or one shown by another
+    backend) is saved by ``fig.savefig`` with :data:`PNG_OPTIONS`, which lends it an Agg
+    canvas for the save. ``writer``: a :class:`PngWriter` to encode and write the drawn
+    pixels in its thread (the same file); default: here and now.
     """
     if writer is not None:
         return writer.save(fig, path)
-    fig.savefig(path, dpi=DPI, format="png", pil_kwargs=PNG_OPTIONS)
+    rgba = _drawn_pixels(fig)
+    if rgba is None:
+        fig.savefig(path, dpi=DPI, format="png", pil_kwargs=PNG_OPTIONS)
+    else:
+        encode_png(rgba, path)
     return Path(path) if isinstance(path, (str, Path)) else path
+
+
+def _drawn_pixels(fig):
+    # A copy of the RGBA pixels of ``fig`` drawn at DPI by its Agg canvas (its resolution left as
+    # it was), or None when its canvas is not Agg's.
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        return None
+    dpi = fig.dpi
+    fig.set_dpi(DPI)
+    try:
+        fig.canvas.draw()
+        return np.array(fig.canvas.buffer_rgba())
+    finally:
+        fig.set_dpi(dpi)
+
+
+#: zlib level of :func:`encode_png`: the files are about as large as Pillow's at its level 1.
+PNG_COMPRESSION = 1
+
+
+def encode_png(rgba, path, dpi=DPI):
+    """Write the pixels ``rgba`` (an array (height, width, 4) of uint8) as a PNG to ``path`` (or a
+    file object), with ``dpi`` in its pHYs chunk, by pypng at zlib level :data:`PNG_COMPRESSION`.
+
+    The rows are not filtered (PNG filter type 0): Pillow chooses a filter for each row, which
+    costs about twice the compression itself, for files barely smaller than these.
+    """
+    import png
+    height, width = rgba.shape[:2]
+    per_metre = int(dpi / 0.0254 + 0.5)  # as Pillow rounds it
+    writer = png.Writer(width, height, greyscale=False, alpha=True, bitdepth=8, compression=PNG_COMPRESSION,
+                        x_pixels_per_unit=per_metre, y_pixels_per_unit=per_metre, unit_is_meter=True)
+    rows = rgba.reshape(height, width * 4)
+    if isinstance(path, (str, Path)):
+        with open(path, "wb") as fh:
+            writer.write(fh, rows)
+    else:
+        writer.write(path, rows)
 
 
 class PngWriter:
     """Figures drawn here, their PNGs encoded and written in a background thread.
 
-    A fifth of a study figure's cost is its PNG encoding, which runs with Python's
-    lock released: with a thread of its own it overlaps the drawing of the next
-    figure (or a worker's run) on another core. ``opener``: ``opener(path, "wb")`` gives the
-    file (a context manager) each PNG is written into, e.g. one that writes it whole or
-    not at all; default: the path, as matplotlib opens it. ``save`` draws ``fig`` at
-    :data:`DPI` now and copies its pixels (the figure may be drawn into again at
-    once); the file is byte for byte what :func:`save_png` writes. ``close()``
+    A PNG's encoding runs mostly with Python's lock released: with a thread of its own it
+    overlaps the drawing of the next figure (or a worker's run) on another core.
+    ``opener``: ``opener(path, "wb")`` gives the file (a context manager) each PNG is
+    written into, e.g. one that writes it whole or not at all; default: the path itself.
+    ``save`` draws ``fig`` at :data:`DPI` now and copies its pixels (the figure may be drawn
+    into again at once); the file is byte for byte what :func:`save_png` writes. ``close()``
     (or leaving a ``with`` block) waits for every file and raises the first error
     of any write.
     """
@@ -170,24 +303,11 @@ class PngWriter:
         self._opener = opener
 
     def save(self, fig, path):
-        import matplotlib.image
-        import numpy as np
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        if not isinstance(fig.canvas, FigureCanvasAgg):
-            # Not drawn by Agg (a new bare figure, or one shown by another backend): savefig
-            # lends it an Agg canvas for the save, as it should.
+        rgba = _drawn_pixels(fig)
+        if rgba is None:
             self._write(path, lambda target: save_png(fig, target))
-            return Path(path) if isinstance(path, (str, Path)) else path
-        dpi = fig.dpi
-        fig.set_dpi(DPI)
-        try:
-            fig.canvas.draw()
-            rgba = np.array(fig.canvas.buffer_rgba())
-        finally:
-            fig.set_dpi(dpi)
-        self._pending.append(self._pool.submit(
-            self._write, path, lambda target: matplotlib.image.imsave(target, rgba, format="png", origin="upper",
-                                                                      dpi=DPI, pil_kwargs=dict(PNG_OPTIONS))))
+        else:
+            self._pending.append(self._pool.submit(self._write, path, lambda target: encode_png(rgba, target)))
         return Path(path) if isinstance(path, (str, Path)) else path
 
     def _write(self, path, encode):
