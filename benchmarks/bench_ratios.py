@@ -16,6 +16,8 @@ ratios' pairs interleaved (figures A, B, panda A, B, figures A, B, ...), so that
 machine's speed falls on both commands of a pair; printed: each pair, then the median ratio and
 the median CPU of each command.
 
+``--only NAME``: measure that ratio alone (``figures`` or ``panda``).
+
 ``--baseline REV``: the same pairs of the code at commit REV as well (a ``git worktree`` of it,
 as ``bench_main_job.py --baseline`` makes one), in the same turns, printed beside this
 checkout's. Written to ``--out`` (default ``benchmarks/results/ratios.json``): the figures, the
@@ -63,11 +65,11 @@ def commit(tree=None):
                           text=True).stdout.strip()
 
 
-def measure(trees, pairs):
+def measure(trees, pairs, ratios=RATIOS):
     """{code label: {ratio name: [(cpu A, cpu B), ...]}}, the pairs interleaved over ratios and codes."""
-    found = {label: {name: [] for name, _, _ in RATIOS} for label, _ in trees}
+    found = {label: {name: [] for name, _, _ in ratios} for label, _ in trees}
     for p in range(pairs):
-        for name, (arm_a, extra_a), (arm_b, extra_b) in RATIOS:
+        for name, (arm_a, extra_a), (arm_b, extra_b) in ratios:
             for label, tree in trees:
                 a, b = cpu_of(arm_a, extra_a, tree), cpu_of(arm_b, extra_b, tree)
                 found[label][name].append((a, b))
@@ -92,7 +94,9 @@ def main():
     ap.add_argument("--baseline", metavar="REV", help="also measure the code at commit REV")
     ap.add_argument("--out", default=None,
                     help="also write the raw record (every pair) to this JSON file")
+    ap.add_argument("--only", choices=[name for name, _, _ in RATIOS], help="measure this ratio alone")
     args = ap.parse_args()
+    ratios = [r for r in RATIOS if args.only in (None, r[0])]
     if args.pairs < 1:
         ap.error(f"--pairs must be >= 1; got {args.pairs}")
     with ExitStack() as stack:
@@ -104,11 +108,11 @@ def main():
             commits["baseline"] = commit(tree)
         load_before = os.getloadavg()[0]
         t0 = time.perf_counter()
-        results = summary(measure(trees, args.pairs))
+        results = summary(measure(trees, args.pairs, ratios))
     where = machine() | {"load_average_before": round(load_before, 2), "load_average_after": round(os.getloadavg()[0], 2)}
     print(f"\nmachine: {where['cpu']}, {where['cores']} cores, load average {load_before:.1f} before, "
           f"{where['load_average_after']:.1f} after; {time.perf_counter() - t0:.0f} s")
-    print(f"{'code':<10} {'commit':<9} " + "  ".join(f"{name + ' A/B (A s, B s)':<28}" for name, _, _ in RATIOS))
+    print(f"{'code':<10} {'commit':<9} " + "  ".join(f"{name + ' A/B (A s, B s)':<28}" for name, _, _ in ratios))
     for label, per in results.items():
         cells = [f"{r['ratio_median']:5.2f}x ({r['cpu_a_median_s']:5.2f}, {r['cpu_b_median_s']:5.2f})"
                  for r in per.values()]
@@ -125,7 +129,7 @@ def main():
               "pairs": args.pairs, "commits": commits, "ratios": results,
               "commands": {name: {"A": " ".join(study_command(arm_a, 2, "OUT", extra_a)[2:]),
                                   "B": " ".join(study_command(arm_b, 2, "OUT", extra_b)[2:])}
-                           for name, (arm_a, extra_a), (arm_b, extra_b) in RATIOS}}
+                           for name, (arm_a, extra_a), (arm_b, extra_b) in ratios}}
     write_text(args.out, json.dumps(record, indent=1) + "\n")
     print(f"written to {args.out}")
 
