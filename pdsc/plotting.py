@@ -18,6 +18,7 @@ per-row filters: Pillow's adaptive filtering costs about twice the compression.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import threading
@@ -133,6 +134,10 @@ def agg_canvas(fig):
     return _caching_canvas()(fig)
 
 
+#: Whether matplotlib's axes have the methods that :func:`_ticks_once` calls once per drawing.
+_TICKS_ONCE = False
+
+
 @functools.cache
 def _caching_canvas():
     # Built at the first use: this module imports matplotlib only when it draws.
@@ -141,6 +146,9 @@ def _caching_canvas():
     # Agg lays out a text as glyphs (FreeType's ``_layout``) and renders them one by one in
     # matplotlib >= 3.11; with an older matplotlib, only the metrics are cached.
     lays_out = hasattr(RendererAgg, "_draw_text_glyphs_and_boxes") and hasattr(RendererAgg, "_prepare_font")
+    global _TICKS_ONCE
+    from matplotlib.axis import Axis
+    _TICKS_ONCE = hasattr(Axis, "_update_ticks") and hasattr(Axis, "_get_ticklabel_bboxes")
 
     class CachingRenderer(RendererAgg):
         def __init__(self, width, height, dpi):
@@ -176,6 +184,10 @@ def _caching_canvas():
                 self._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, [])
 
     class CachingCanvas(FigureCanvasAgg):
+        def draw(self):
+            with _ticks_once(self.figure):
+                super().draw()
+
         def get_renderer(self):
             w, h = self.get_width_height(physical=True)
             key = w, h, self.figure.dpi
@@ -185,6 +197,34 @@ def _caching_canvas():
             return self.renderer
 
     return CachingCanvas
+
+
+@contextlib.contextmanager
+def _ticks_once(fig):
+    # Within one drawing an axis works out its ticks (locator, formatter, labels) and their labels'
+    # extents three times: to draw them, to place its label beside them and (through its spine)
+    # for the spine's extent. Nothing changes its view limits once the drawing has begun: each is
+    # worked out once here, for the drawing's length (instance attributes over the class's methods).
+    axes = [axis for ax in fig.axes for axis in ax._axis_map.values()] if _TICKS_ONCE else []
+    for axis in axes:
+        axis._update_ticks = _once(axis._update_ticks)
+        axis._get_ticklabel_bboxes = _once(axis._get_ticklabel_bboxes)
+    try:
+        yield
+    finally:
+        for axis in axes:
+            del axis._update_ticks, axis._get_ticklabel_bboxes
+
+
+def _once(method):
+    found = {}
+
+    def once(*args):
+        key = tuple(id(a) for a in args)
+        if key not in found:
+            found[key] = (method(*args), args)  # the arguments kept: their ids stay theirs
+        return found[key][0]
+    return once
 
 
 def _font_heights(font, size, dpi):
