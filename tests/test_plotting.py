@@ -101,7 +101,7 @@ def test_the_path_figure_draws_from_the_metrics_nearest_points(cases):
 
 @pytest.mark.parametrize("kind", sorted(DRAWINGS))
 def test_the_png_writer_writes_the_file_save_png_writes(cases, kind, tmp_path):
-    """Drawn here, encoded in the writer's thread: byte for byte fig.savefig's PNG, also for a
+    """Drawn here, encoded in the writer's thread: byte for byte save_png's PNG, also for a
     figure whose resolution is not the study's (the writer draws at DPI and leaves it as it was)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     draw, make = DRAWINGS[kind]
