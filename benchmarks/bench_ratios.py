@@ -119,7 +119,7 @@ def main():
         print(f"{label:<10} {commits[label]:<9} " + "  ".join(f"{c:<28}" for c in cells))
     rows = [[label, commits[label], name, r["ratio_median"], r["cpu_a_median_s"], r["cpu_b_median_s"]]
             for label, per in results.items() for name, r in per.items()]
-    save("bench_ratios", "CPU ratios: the study with / without its figures, the panda's / the paper arm's",
+    save("bench_ratios", "CPU ratios: the study with and without its figures, the panda against the paper arm",
          [table(["code", "commit", "ratio", "median A/B", "A CPU [s]", "B CPU [s]"], rows)],
          notes=f"Median over {args.pairs} interleaved pairs of the CPU of each process tree.")
     if args.out is None:
