@@ -8,12 +8,13 @@ The figures have fixed margins (:func:`set_margins`), not matplotlib's tight or
 constrained layout: either costs about one more drawing of the figure per save.
 :func:`study_figures` draws into figures kept from the previous contour
 (:class:`FigureCache`): a figure's axes and ticks cost more to build than its
-lines to draw. Those figures are drawn by matplotlib's Agg renderer with two caches
-(:func:`agg_canvas`): the layout of each text (its glyphs and their offsets, the same
-wherever the text is drawn) and each font's height metrics, which matplotlib
-otherwise computes again for every tick label of every drawing; the pixels are
-Agg's own. Their PNGs are encoded by pypng (:func:`encode_png`), without PNG's
-per-row filters: Pillow's adaptive filtering costs about twice the compression.
+lines to draw. Those figures are drawn by matplotlib's Agg renderer (:func:`agg_canvas`)
+keeping the layout of each text (its glyphs and their offsets, the same wherever the
+text is drawn) and each font's height metrics, which matplotlib otherwise works out
+again for every tick label of every drawing, and with each axis's ticks worked out once
+per drawing instead of three times; the pixels are Agg's own. Their PNGs are encoded by
+pypng (:func:`encode_png`), without PNG's per-row filters: Pillow's adaptive filtering
+costs about twice the compression.
 """
 
 from __future__ import annotations
@@ -125,17 +126,19 @@ def clear_data(fig):
 
 def agg_canvas(fig):
     """Give ``fig`` an Agg canvas (matplotlib's ``FigureCanvasAgg``) whose renderer caches the layout of
-    each text and each font's height metrics; returns the canvas.
+    each text and each font's height metrics, and whose drawing works out each axis's ticks
+    once; returns the canvas.
 
     The pixels are those of Agg's own renderer: the cached layout is what Agg lays out for the
     same string, font and resolution (the glyphs are still rendered at each text's position),
-    and the metrics are the font's, scaled as :class:`matplotlib.text.Text` scales them.
+    the metrics are the font's, scaled as :class:`matplotlib.text.Text` scales them, and the
+    ticks are those matplotlib works out (see :func:`_ticks_once`).
     """
     return _caching_canvas()(fig)
 
 
-#: Whether matplotlib's axes have the methods that :func:`_ticks_once` calls once per drawing.
-_TICKS_ONCE = False
+#: Most text layouts a renderer keeps (then it starts again): a study draws a few hundred.
+_LAYOUTS_KEPT = 4096
 
 
 @functools.cache
@@ -146,9 +149,6 @@ def _caching_canvas():
     # Agg lays out a text as glyphs (FreeType's ``_layout``) and renders them one by one in
     # matplotlib >= 3.11; with an older matplotlib, only the metrics are cached.
     lays_out = hasattr(RendererAgg, "_draw_text_glyphs_and_boxes") and hasattr(RendererAgg, "_prepare_font")
-    global _TICKS_ONCE
-    from matplotlib.axis import Axis
-    _TICKS_ONCE = hasattr(Axis, "_update_ticks") and hasattr(Axis, "_get_ticklabel_bboxes")
 
     class CachingRenderer(RendererAgg):
         def __init__(self, width, height, dpi):
@@ -176,6 +176,8 @@ def _caching_canvas():
                 key = (s, prop.copy(), self.dpi, features, language, os.getpid(), threading.get_ident())
                 glyphs = self._layouts.get(key)
                 if glyphs is None:
+                    if len(self._layouts) >= _LAYOUTS_KEPT:
+                        self._layouts.clear()
                     items = self._prepare_font(prop)._layout(s, flags=get_hinting_flag(), features=features,
                                                              language=language)
                     size = prop.get_size_in_points()
@@ -205,7 +207,7 @@ def _ticks_once(fig):
     # extents three times: to draw them, to place its label beside them and (through its spine)
     # for the spine's extent. Nothing changes its view limits once the drawing has begun: each is
     # worked out once here, for the drawing's length (instance attributes over the class's methods).
-    axes = [axis for ax in fig.axes for axis in ax._axis_map.values()] if _TICKS_ONCE else []
+    axes = [axis for ax in fig.axes for axis in getattr(ax, "_axis_map", {}).values()] if _axis_methods() else []
     for axis in axes:
         axis._update_ticks = _once(axis._update_ticks)
         axis._get_ticklabel_bboxes = _once(axis._get_ticklabel_bboxes)
@@ -214,6 +216,13 @@ def _ticks_once(fig):
     finally:
         for axis in axes:
             del axis._update_ticks, axis._get_ticklabel_bboxes
+
+
+@functools.cache
+def _axis_methods():
+    # Whether matplotlib's axes have the methods that _ticks_once evaluates once per drawing.
+    from matplotlib.axis import Axis
+    return hasattr(Axis, "_update_ticks") and hasattr(Axis, "_get_ticklabel_bboxes")
 
 
 def _once(method):

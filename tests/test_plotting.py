@@ -126,3 +126,37 @@ def test_the_png_writer_raises_a_failed_write(cases, tmp_path):
     save_png(fig, tmp_path / "missing" / "folder" / "x.png", writer)
     with pytest.raises(FileNotFoundError):
         writer.close()
+
+
+def test_an_axis_works_out_its_ticks_once_per_drawing(cases, monkeypatch):
+    """The caching canvas's drawing evaluates each axis's ticks once; matplotlib's own, several times."""
+    from matplotlib.axis import Axis
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    calls = {}
+    original = Axis._update_ticks
+
+    def counted(self):
+        calls[id(self)] = calls.get(id(self), 0) + 1
+        return original(self)
+
+    monkeypatch.setattr(Axis, "_update_ticks", counted)
+    draw, make = DRAWINGS["tracking"]
+    fig = draw(cases["circle"], FigureCache().figure("tracking", lambda: make(cases["circle"])))
+    axes = [a for ax in fig.axes for a in (ax.xaxis, ax.yaxis)]
+    fig.canvas.draw()
+    assert sorted(calls) == sorted(id(a) for a in axes) and set(calls.values()) == {1}, calls
+    calls.clear()
+    FigureCanvasAgg(fig).draw()
+    assert max(calls.values()) > 1  # what the caching canvas saves
+
+
+def test_the_caching_renderer_lays_out_a_text_once(cases):
+    """Drawn again, a figure's texts are laid out from the renderer's cache, and its pixels are the same."""
+    draw, make = DRAWINGS["tracking"]
+    fig = draw(cases["circle"], FigureCache().figure("tracking", lambda: make(cases["circle"])))
+    first = pixels(fig)
+    layouts = fig.canvas.get_renderer()._layouts
+    kept = dict(layouts)
+    assert kept
+    assert np.array_equal(pixels(fig), first)
+    assert layouts.keys() == kept.keys() and all(layouts[k] is kept[k] for k in kept)
