@@ -34,6 +34,7 @@ nanobind_add_module(_native NB_STATIC
   src/pdsc/model/dynamics.cpp
   src/pdsc/model/kinematics.cpp
   src/pdsc/model/robot.cpp
+  src/pdsc/motion/placement/checks.cpp
   src/pdsc/sim/closed_loop.cpp
   src/pdsc/sim/engine.cpp
   src/pdsc/sim/integrators/radau.cpp

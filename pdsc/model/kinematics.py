@@ -47,6 +47,7 @@ __all__ = [
     "min_norm_flow",
     "node_derivatives",
     "native_ik_available",
+    "task_kinematics",
 ]
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -424,6 +425,15 @@ def _unreachable(robot, pose, time):
 def native_ik_available() -> bool:
     """Whether the ``"native"`` IK engine is built (a module compiled without it has no TaskKinematics)."""
     return hasattr(_native, "TaskKinematics")
+
+
+def task_kinematics(robot, task):
+    """The compiled task kinematics (``pdsc._native.TaskKinematics``) of ``robot``, set to ``task``.
+
+    The one the ``"native"`` engine solves on (one per model and thread); it holds the
+    task it was last set to, nothing else between calls.
+    """
+    return _task_solver(robot, task, "native")
 
 
 _SOLVERS = threading.local()

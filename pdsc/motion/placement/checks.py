@@ -18,11 +18,14 @@ import numpy as np
 import pinocchio as pin
 
 from pdsc.errors import ContourError, PdscError
-from pdsc.model.kinematics import Planar3R, Task, ik_dls, ik_planar_3r, min_norm_flow
+from pdsc.model.kinematics import Planar3R, Task, ik_dls, ik_planar_3r, min_norm_flow, task_kinematics
 from pdsc.motion.reference import PositionDomainReference
 from pdsc.motion.trajectory import JointTrajectory, flow_rates
+from pdsc.util.compiled import has as _compiled_has
+from pdsc.util.compiled import native as _native
 
-__all__ = ["Failure", "coarse_check", "full_check", "ik_method", "limit_clearance", "relative_rate", "servo_check",
+__all__ = ["PASSED", "SEEN", "START_FAILED", "Failure", "coarse_check", "coarse_failure", "compiled_coarse_available",
+           "full_check", "ik_method", "limit_clearance", "relative_rate", "screen_guesses", "servo_check",
            "servo_margin"]
 
 
@@ -153,11 +156,113 @@ def _next_node(robot, task, rates, i, pose, theta, engine):
     return ik_dls(robot, task, pose[None], theta, engine=engine)[0]
 
 
-def coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi):
+@functools.lru_cache(maxsize=64)
+def _coarse_arrays(contour, n, kind, redundant):
+    """What the compiled coarse check takes of the coarse nodes: poses (K n, 3), their task rates
+    (K n, dim), the flow's step rates (K (n - 1), dim each; empty unless ``redundant``) and steps."""
+    u, samples, rates = _coarse_samples(contour, n, kind if redundant else None)
+    task = Task(kind)
+    poses = np.ascontiguousarray(np.concatenate([s.p for s in samples]))
+    node_rates = np.ascontiguousarray(np.concatenate([task.rates(s.dp) for s in samples]))
+    if redundant:
+        flows = [np.ascontiguousarray(np.concatenate([r[j] for r in rates])) for j in range(3)]
+        h = np.asarray(rates[0][3], dtype=float)
+    else:
+        flows, h = [np.empty((0, task.dim))] * 3, np.empty(0)
+    return poses, node_rates, flows, h
+
+
+def _compiled_coarse(robot, contour, task, theta0, search, lo, hi):
+    """:func:`coarse_check` (damped least squares) on the compiled twin; None where its verdict is not Python's.
+
+    The compiled check (``src/pdsc/motion/placement/checks.cpp``) walks the nodes as
+    :func:`_coarse_node` does and names the first that fails; that node's failure is then
+    stated by the Python checks (:func:`_node_checks`) on its angles, so that the message
+    is Python's to the digit. Where they pass it (a value on a threshold to rounding),
+    None: the Python twin decides. Returns the start angles and the nodes checked.
+    """
+    n = search.coarse_nodes
+    poses, node_rates, flows, h = _coarse_arrays(contour, n, task.kind, task.dim < robot.nv)
+    status, k, i, sign, theta, count = _native.coarse_check(
+        task_kinematics(robot, task), poses, node_rates, *flows, h, n, np.asarray(theta0, dtype=float), lo, hi,
+        [search.limit_margin, search.min_singular_value, search.max_relative_rate, search.min_servo_margin],
+        int(robot.master), [int(j) for j in robot.slaves])
+    if status == 0:
+        return np.asarray(theta0, dtype=float), count
+    fail = coarse_failure(robot, contour, task, search, lo, hi, status, k, i, sign, theta)
+    if fail is not None:
+        raise fail
+    return None
+
+
+def coarse_failure(robot, contour, task, search, lo, hi, status, k, i, sign, theta):
+    """The :class:`Failure` that :func:`coarse_check` raises where the compiled twin failed it.
+
+    ``status`` (the compiled check's, 1 = IK failed) at node ``i`` of segment ``k``, the
+    master's direction ``sign`` before it, the node's angles ``theta``: the Python checks of
+    that node state the failure. None where they pass it (a value on a threshold to rounding).
+    """
+    u, samples, _ = _coarse_samples(contour, search.coarse_nodes, None)
+    s = samples[k]
+    try:
+        if status == 1:
+            raise Failure("IK failed", f"IK fails in segment {k + 1} at (x, y) = ({s.p[i, 0]:.4f}, {s.p[i, 1]:.4f})")
+        _node_checks(robot, task, search, lo, hi, s, u, k, i, np.asarray(theta, dtype=float), sign)
+    except Failure as exc:
+        exc.progress = (k + i / len(u)) / len(samples)
+        return exc
+    return None
+
+
+#: The statuses of :func:`screen_guesses`: the compiled coarse check's (0 passed, 1-6 the check
+#: that failed, see ``src/pdsc/motion/placement/checks.hpp``), the start's IK failed, a start seen before.
+PASSED, START_FAILED, SEEN = 0, 7, 8
+
+
+def screen_guesses(robot, contour, task, guesses, start, derive_tool, free, search, lo, hi):
+    """The coarse check of one candidate from each IK start guess, on the compiled twin.
+
+    What the search (:class:`pdsc.motion.placement.search._Candidate`) does guess by guess
+    in Python: the IK of the ``start`` pose (its position alone when ``derive_tool``) from
+    the guess, the start skipped (:data:`SEEN`) where an earlier guess reached it (up to
+    turns of the ``free`` joints), the tool derived there, then :func:`coarse_check`.
+
+    Returns
+    -------
+    status, segment, node, sign : (S,) int arrays
+        Per guess: :data:`PASSED`, the compiled check that failed (see :func:`coarse_failure`),
+        :data:`START_FAILED` or :data:`SEEN`; where, and the master's direction before it.
+    theta, starts : (S, nv) arrays
+        The angles where it failed; the start reached.
+    """
+    n = search.coarse_nodes
+    poses, node_rates, flows, h = _coarse_arrays(contour, n, task.kind, task.dim < robot.nv)
+    P = task.placement
+    return _native.screen_seeds(
+        task_kinematics(robot, task), np.asarray(guesses, dtype=float), task._rows(), task.kind == "planar",
+        bool(derive_tool), P.R, P._origin, P._tool, np.asarray(start, dtype=float), [bool(f) for f in free], poses,
+        node_rates, *flows, h, n, lo, hi,
+        [search.limit_margin, search.min_singular_value, search.max_relative_rate, search.min_servo_margin],
+        int(robot.master), [int(j) for j in robot.slaves])[:6]
+
+
+def compiled_coarse_available() -> bool:
+    """Whether the compiled coarse check is built (a module compiled before it has none)."""
+    return _compiled_has("coarse_check") and _compiled_has("screen_seeds")
+
+
+def coarse_check(robot, contour, task, theta0, method, ik, search, lo, hi, compiled=True):
     """Quick check on a few nodes a segment: IK, limits, singular values, master direction.
 
-    Returns the start angles; raises Failure at the first violation.
+    Returns the start angles; raises Failure at the first violation. A damped-least-squares
+    check on the ``"native"`` engine runs on the compiled twin of these checks when
+    ``compiled`` (and it is built), node for node the same decisions (see
+    :func:`_compiled_coarse`); ``compiled=False`` runs the Python.
     """
+    if compiled and method == "dls" and ik.engine == "native" and compiled_coarse_available():
+        out = _compiled_coarse(robot, contour, task, theta0, search, lo, hi)
+        if out is not None:
+            return out[0]
     u, samples, rates = _coarse_samples(contour, search.coarse_nodes,
                                         task.kind if method != "closed_form" and task.dim < robot.nv else None)
     if method == "closed_form":
@@ -189,6 +294,11 @@ def _coarse_node(robot, task, search, lo, hi, method, thetas, rates, s, u, k, i,
         except ContourError:
             raise Failure("IK failed", f"IK fails in segment {k + 1} at (x, y) = ({s.p[i, 0]:.4f}, "
                                         f"{s.p[i, 1]:.4f})") from None
+    return theta, _node_checks(robot, task, search, lo, hi, s, u, k, i, theta, sign)
+
+
+def _node_checks(robot, task, search, lo, hi, s, u, k, i, theta, sign):
+    """The checks of node ``i`` of segment ``k`` at its angles ``theta``; returns the master's direction so far."""
     where = f"in segment {k + 1}"
     limit_clearance(robot, theta[None], lo, hi, search.limit_margin, where)
     J = task.jacobian(robot, theta)
@@ -204,7 +314,7 @@ def _coarse_node(robot, task, search, lo, hi, method, thetas, rates, s, u, k, i,
             raise Failure("master reverses in a segment",
                            f"master joint {robot.joint_names[robot.master]!r} reverses {where}")
         sign = now or sign
-    return theta, sign
+    return sign
 
 
 def full_check(robot, contour, task, theta0, ik, search, lo, hi, lookup_margin, sv_floor):

@@ -37,8 +37,11 @@ def _hint(reason, kind, fixed_scale=False):
     return f"another master joint ({keyword('master', 'J', python_value='...')})"
 
 
-def placement_error(robot, contour, kind, tried, failures, scales, fixed_scale=False) -> PlacementError:
-    """The report of a search that found nothing: checks most often failed, closest candidates, what to try."""
+def placement_error(robot, contour, kind, tried, failures, scales, fixed_scale=False, budget=None) -> PlacementError:
+    """The report of a search that found nothing: checks most often failed, closest candidates, what to try.
+
+    ``budget``: the search's budget of IK start guesses, where it stopped there (said after the first line).
+    """
     tally = {}
     for f in failures:
         tally.setdefault(f.reason, []).append(f)
@@ -54,7 +57,10 @@ def placement_error(robot, contour, kind, tried, failures, scales, fixed_scale=F
     tips = list(dict.fromkeys(_hint(r, kind, fixed_scale) for r in [c["reason"] for c in closest] + [t["reason"] for t in table]))
     lines = [(f"no placement of contour {contour.name!r} on {robot.name} ({kind} task, master "
               f"{robot.joint_names[robot.master]!r}): {tried} candidates failed, scales {min(scales):.3g}.."
-              f"{max(scales):.3g}"), "checks failed most often (candidates), with an example:"]
+              f"{max(scales):.3g}")]
+    if budget is not None:
+        lines.append(f"the search stopped at its budget of {budget} IK start guesses (PlacementSearch.max_guesses)")
+    lines.append("checks failed most often (candidates), with an example:")
     lines += [f"  {t['reason']} ({t['count']}): {t['example']}" for t in table[:4]]
     if len(table) > 4:
         lines.append("  also " + ", ".join(f"{t['reason']} ({t['count']})" for t in table[4:]))

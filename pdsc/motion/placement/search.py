@@ -35,7 +35,8 @@ from pdsc.model import kinematics
 from pdsc.model.kinematics import IK_ENGINES, TASKS, Placement, Task, ik_dls
 from pdsc.motion.contours import Contour
 from pdsc.motion.placement.candidates import TOOL_AXES, Option, centre_rules, extra_options, plane_heights
-from pdsc.motion.placement.checks import Failure, coarse_check, full_check, ik_method
+from pdsc.motion.placement.checks import (PASSED, SEEN, START_FAILED, Failure, coarse_check, coarse_failure,
+                                          compiled_coarse_available, full_check, ik_method, screen_guesses)
 from pdsc.motion.placement.report import placement_error
 from pdsc.motion.placement.scaling import contour_centre, scale_contour
 from pdsc.motion.placement.workspace import effective_limits, home_angles, master_plane, moves_in_plane, reach
@@ -119,6 +120,13 @@ class PlacementSearch:
         spatial arm).
     max_extra_candidates : int
         Candidates the extended search may add (its cost bound).
+    max_guesses : int
+        The whole search's budget: IK start guesses it may check (each candidate checks
+        ``seeds`` of them, one with a closed-form IK). It stops before a candidate whose
+        guesses would exceed it and reports the candidates checked, so that a contour no
+        candidate fits is refused after a bounded number of evaluations whatever the
+        machine (each guess: one start IK and at most ``coarse_nodes`` nodes a segment,
+        then, for the few that pass, one full trajectory).
     screen_engine : {"native", "python"}
         The IK engine (:data:`pdsc.model.kinematics.IK_ENGINES`) on which candidates are
         checked first. A candidate that passes is checked again on the study's own
@@ -153,6 +161,7 @@ class PlacementSearch:
     extra_heights: tuple = (-0.15, 0.15, -0.45, 0.45)
     tool_axes: tuple = ("-z", "z", "-x", "x", "-y", "y")
     max_extra_candidates: int = 150
+    max_guesses: int = 10_000
     screen_engine: str = "native"
 
     def __post_init__(self):
@@ -171,6 +180,9 @@ class PlacementSearch:
             raise ContourError(f"placement search: unknown tool axis {bad[0]!r}; choose from {', '.join(TOOL_AXES)}")
         if self.coarse_nodes < 3 or self.seeds < 1:
             raise ContourError("placement search: coarse_nodes must be >= 3 and seeds >= 1")
+        if not self.max_guesses >= self.seeds:
+            raise ContourError(f"placement search: max_guesses must be >= seeds ({self.seeds}); got "
+                               f"{self.max_guesses}")
 
     def scales(self):
         if self.scale is not None:
@@ -335,7 +347,8 @@ def place_contour(robot, contour: Contour, kind: str | None = None, search: Plac
     attempts.search_grid()
     if attempts.best is None:
         raise placement_error(robot, contour, kind, attempts.tried, attempts.failures, attempts.scales_tried,
-                              fixed_scale=search.scale is not None)
+                              fixed_scale=search.scale is not None,
+                              budget=search.max_guesses if attempts.exhausted else None)
     return replace(attempts.refine(), candidates=attempts.tried)
 
 
@@ -402,6 +415,9 @@ class _Context:
         The first joint's position, from which the reach is measured.
     screen : str
         The IK engine on which candidates are checked first.
+    compiled : bool
+        Whether they are checked on the compiled twin of the coarse check (on the
+        ``"native"`` screen, where it is built).
     """
 
     robot: object
@@ -423,6 +439,7 @@ class _Context:
     seeds: list
     base_point: np.ndarray
     screen: str
+    compiled: bool
 
     @property
     def n(self):
@@ -448,7 +465,7 @@ def _context(robot, contour, kind, search, ik, lookup_margin) -> _Context:
     # trajectory the result keeps.
     screen = search.screen_engine if kinematics.native_ik_available() else ik.engine
     return _Context(robot, contour, kind, search, ik, lookup_margin, R, origin, planar, r_max, heights, c, base_tool,
-                    lo, hi, free, seeds, base_point, screen)
+                    lo, hi, free, seeds, base_point, screen, screen == "native" and compiled_coarse_available())
 
 
 #: What :meth:`_Candidate.check` returns for an IK start guess that lands on a start already checked.
@@ -581,6 +598,8 @@ class _Attempts:
     def __init__(self, ctx: _Context):
         self.ctx = ctx
         self.tried = 0
+        self.guesses = 0  # IK start guesses checked (the budget's count)
+        self.exhausted = False  # stopped at search.max_guesses
         self.scales_tried = set()
         self.failures = []
         self.best = None
@@ -606,6 +625,11 @@ class _Attempts:
         label = opt.label(s)
         scaled, path, start = self.at_scale(s)
         cand = _candidate(self.ctx, opt, s, self.tried, label, scaled, path, start)
+        self.guesses += len(self.ctx.seeds) if cand.method == "dls" else 1
+        if cand.method == "dls" and self.ctx.compiled:
+            outcome = self._screened(cand, label, full)
+            if outcome is not None:
+                return outcome
         closest, starts = None, []
         for g, guess in enumerate(self.ctx.seeds if cand.method == "dls" else self.ctx.seeds[:1]):
             try:
@@ -619,6 +643,52 @@ class _Attempts:
                 return outcome
         raise closest  # at least the first guess was checked
 
+    def _screened(self, cand, label, full):
+        """:meth:`attempt` of a DLS candidate with its guesses screened on the compiled twin in one call.
+
+        The same decisions guess by guess (:func:`~pdsc.motion.placement.checks.screen_guesses`):
+        a guess that passes is checked as :meth:`_Candidate.check` checks it; of the others only
+        the closest is stated, by the Python checks at the node where it failed
+        (:func:`~pdsc.motion.placement.checks.coarse_failure`). Returns the result, or None
+        where the Python checks pass that node (the Python loop then decides); raises the
+        closest Failure.
+        """
+        ctx = self.ctx
+        status, segment, node, sign, theta, starts = screen_guesses(
+            ctx.robot, cand.scaled, cand.task, ctx.seeds, cand.start, cand.derive_tool, ctx.free, ctx.search, ctx.lo,
+            ctx.hi)
+        n, segments = ctx.search.coarse_nodes, len(cand.scaled.segments)
+        closest, progress = None, -1.0  # a Failure, or the index of a guess whose failure is not stated yet
+        for g, guess in enumerate(ctx.seeds):
+            if status[g] == SEEN:
+                continue
+            if status[g] == PASSED:
+                try:
+                    outcome = cand.check(guess, [], full)
+                except Failure as fail:
+                    fail.option = f"{label}, IK start guess {g + 1}"
+                    if closest is None or fail.progress > progress:
+                        closest, progress = fail, fail.progress
+                    continue
+                if outcome is not _SEEN:
+                    return outcome
+                continue
+            p = 0.0 if status[g] == START_FAILED else (segment[g] + node[g] / n) / segments
+            if closest is None or p > progress:
+                closest, progress = int(g), p
+        if isinstance(closest, int):
+            g = closest
+            if status[g] == START_FAILED:
+                closest = Failure("IK failed at the start", f"no IK solution at the start (x, y) = "
+                                                            f"({cand.start[0]:.4f}, {cand.start[1]:.4f})")
+            else:
+                closest = coarse_failure(ctx.robot, cand.scaled, cand.task_at(starts[g]), ctx.search, ctx.lo, ctx.hi,
+                                         status[g], segment[g], node[g], sign[g], theta[g])
+                if closest is None:
+                    return None
+            closest.option = f"{label}, IK start guess {g + 1}"
+        raise closest  # at least the first guess was checked
+
     def run(self, options, scales, until=None):
         """Try each option at ``scales``, largest first, down to the best scale found so far.
 
@@ -629,7 +699,7 @@ class _Attempts:
             for s in scales:
                 if self.best is not None and s <= self.best.scale * (1 + 1e-9):
                     break
-                if until is not None and self.tried >= until:
+                if (until is not None and self.tried >= until) or self.spent():
                     return
                 try:
                     self.best, self.best_opt = self.attempt(opt, s, full=True), opt
@@ -639,6 +709,38 @@ class _Attempts:
             if self.best is not None and self.best.scale >= scales[0]:
                 return
 
+    def spent(self):
+        """Whether the next candidate's guesses would exceed the budget (``search.max_guesses``)."""
+        if self.guesses + len(self.ctx.seeds) > self.ctx.search.max_guesses:
+            self.exhausted = True
+        return self.exhausted
+
+    def run_by_scale(self, options, scales):
+        """Try ``options`` at each of ``scales``, largest first, all options at one scale before the next.
+
+        Stops at the first candidate that passes. The result is the one :meth:`run`
+        finds on the same candidates: there each option stops at its own largest
+        passing scale and a later one only replaces it at a strictly larger scale, so
+        the result is the first option (in order) at the largest scale any passes, as
+        here. Here no option is tried below that scale, so no full check of a result
+        that a larger scale would replace is made. The failures are kept in :meth:`run`'s
+        order (by option, then scale), so that a search that finds nothing reports the
+        same.
+        """
+        failed = []
+        try:
+            for si, s in enumerate(scales):
+                for oi, opt in enumerate(options):
+                    if self.spent():
+                        return
+                    try:
+                        self.best, self.best_opt = self.attempt(opt, s, full=True), opt
+                        return
+                    except Failure as exc:
+                        failed.append((oi, si, exc))
+        finally:
+            self.failures += [exc for _, _, exc in sorted(failed, key=lambda f: f[:2])]
+
     def search_grid(self):
         """The first candidates at the grid's scales down to ``first_min_scale``, then the extended search."""
         ctx, search = self.ctx, self.ctx.search
@@ -646,13 +748,13 @@ class _Attempts:
         first = [Option(h, name, rule) for h, hr in zip(ctx.heights, rules) for name, rule in hr]
         grid = search.scales()
         floor = max(search.first_min_scale, search.min_scale) * (1 - 1e-12)
-        self.run(first, [s for s in grid if s >= floor])
+        self.run_by_scale(first, [s for s in grid if s >= floor])
         if self.best is None and search.extend and search.scale is None:
             more = extra_options(ctx.robot, search, ctx.kind, ctx.ik, ctx.planar, ctx.heights, ctx.r_max, ctx.c,
                                  ctx.n, ctx.origin, ctx.base_point)
             self.run(more, grid, until=self.tried + search.max_extra_candidates)
             if self.best is None:
-                self.run(first, [s for s in grid if s < floor])
+                self.run_by_scale(first, [s for s in grid if s < floor])
 
     def refine(self) -> PlacementResult:
         """The best result, its scale bisected towards the next larger grid scale (``search.refine_steps`` steps)."""
@@ -660,13 +762,15 @@ class _Attempts:
         if search.scale is None and best.scale < search.max_scale:
             lo_s, hi_s = best.scale, min(best.scale / search.scale_factor, search.max_scale)
             for _ in range(search.refine_steps):
+                if self.spent():
+                    break
                 mid = 0.5 * (lo_s + hi_s)
                 try:
                     self.attempt(self.best_opt, mid, full=False)
                     lo_s = mid
                 except Failure:
                     hi_s = mid
-            if lo_s > best.scale:
+            if lo_s > best.scale and not self.spent():
                 try:
                     best = self.attempt(self.best_opt, lo_s, full=True)
                 except Failure:

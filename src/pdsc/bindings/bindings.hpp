@@ -8,7 +8,7 @@
 namespace pdsc {
 
 void bind_model(nanobind::module_& m);    // Friction, FramePositions, JointSpaceDynamics, TaskKinematics
-void bind_motion(nanobind::module_& m);   // QuinticHermite, Trajectory, MasterSegment, Reference
+void bind_motion(nanobind::module_& m);   // QuinticHermite, Trajectory, MasterSegment, Reference, coarse_check
 void bind_control(nanobind::module_& m);  // LawKind, LawSpec
 void bind_sim(nanobind::module_& m);      // NoiseSpec, PerturbationSpec, Integrator, RunSpec, Failure, simulate, Probe
 

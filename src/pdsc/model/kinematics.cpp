@@ -10,6 +10,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
@@ -275,6 +276,77 @@ void TaskKinematics::node_derivatives(const Eigen::Ref<const RowMatrixXd>& theta
     d1.row(i) = k.v1.transpose();
     d2.row(i) = k.v2.transpose();
   }
+}
+
+namespace {
+// ik_dls's shift of a solution to the turn nearest its guess (round half to even, as numpy).
+void nearest_turn(Eigen::Ref<Eigen::VectorXd> theta, const Eigen::VectorXd& guess) {
+  for (Eigen::Index j = 0; j < theta.size(); ++j)
+    theta[j] -= 2 * M_PI * std::nearbyint((theta[j] - guess[j]) / (2 * M_PI));
+}
+}  // namespace
+
+bool TaskKinematics::dls_node(const Eigen::Vector3d& pose, Eigen::Ref<Eigen::VectorXd> theta, double tol,
+                              int max_iter, double damping) {
+  Impl& k = *impl_;
+  if (k.rows.empty()) throw std::logic_error("set_task first");
+  k.guess = theta;
+  k.th = theta;
+  if (!k.dls(pose, k.th, tol, max_iter, damping)) return false;
+  nearest_turn(k.th, k.guess);
+  theta = k.th;
+  return true;
+}
+
+bool TaskKinematics::flow_node(const Eigen::Ref<const Eigen::VectorXd>& rate_a,
+                               const Eigen::Ref<const Eigen::VectorXd>& rate_m,
+                               const Eigen::Ref<const Eigen::VectorXd>& rate_b, double h, const Eigen::Vector3d& pose,
+                               Eigen::Ref<Eigen::VectorXd> theta, double tol, int max_iter, double damping) {
+  Impl& k = *impl_;
+  if (k.rows.empty()) throw std::logic_error("set_task first");
+  // flow_path's step, from theta.
+  k.th = theta;
+  k.flow_rate(k.th, rate_a, k.k1);
+  k.tmp = k.th + h / 2 * k.k1;
+  k.flow_rate(k.tmp, rate_m, k.k2);
+  k.tmp = k.th + h / 2 * k.k2;
+  k.flow_rate(k.tmp, rate_m, k.k3);
+  k.tmp = k.th + h * k.k3;
+  k.flow_rate(k.tmp, rate_b, k.k4);
+  k.th += h / 6 * (k.k1 + 2 * k.k2 + 2 * k.k3 + k.k4);
+  k.guess = k.th;
+  if (!k.dls(pose, k.th, tol, max_iter, damping)) return false;
+  nearest_turn(k.th, k.guess);
+  theta = k.th;
+  return true;
+}
+
+double TaskKinematics::node_rate(const Eigen::Ref<const Eigen::VectorXd>& theta,
+                                 const Eigen::Ref<const Eigen::VectorXd>& rate, Eigen::Ref<Eigen::VectorXd> d1) {
+  Impl& k = *impl_;
+  if (k.rows.empty()) throw std::logic_error("set_task first");
+  k.th = theta;
+  k.jacobian(k.th, k.J);
+  k.svd.compute(k.J);
+  k.cod.compute(k.J);
+  d1 = k.cod.solve(rate);
+  return k.svd.singularValues().minCoeff();
+}
+
+Eigen::Matrix3d TaskKinematics::frame_rotation(const Eigen::Ref<const Eigen::VectorXd>& theta) {
+  Impl& k = *impl_;
+  k.configure(theta);
+  pinocchio::forwardKinematics(k.model, k.data, ConstRef(k.q));
+  return pinocchio::updateFramePlacement(k.model, k.data, k.frame).rotation();
+}
+
+void TaskKinematics::mass_matrix(const Eigen::Ref<const Eigen::VectorXd>& theta, Eigen::Ref<Eigen::MatrixXd> M) {
+  Impl& k = *impl_;
+  k.configure(theta);
+  pinocchio::crba(k.model, k.data, ConstRef(k.q), pinocchio::Convention::LOCAL);
+  // CRBA fills the upper triangle; pin.crba returns the matrix completed from it.
+  k.data.M.triangularView<Eigen::StrictlyLower>() = k.data.M.transpose();
+  M = k.data.M;
 }
 
 Eigen::Index TaskKinematics::flow_path(const Eigen::Ref<const RowMatrixXd>& rates_a,

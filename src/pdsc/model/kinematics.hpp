@@ -73,6 +73,24 @@ class TaskKinematics {
                         const Eigen::Ref<const RowMatrixXd>& accelerations, Eigen::Ref<Eigen::VectorXd> sv,
                         Eigen::Ref<RowMatrixXd> d1, Eigen::Ref<RowMatrixXd> d2);
 
+  // One node of the placement search's coarse check (src/pdsc/motion/placement/checks.cpp), as
+  // the Python calls one ik_dls or min_norm_flow per node: dls_node solves pose from theta
+  // (in place) and shifts the solution to the turn nearest theta; flow_node is one step of
+  // flow_path (RK4 of length h with rates a, m, b, then DLS, then the shift). Each returns
+  // whether the solve converged (theta is then unchanged).
+  bool dls_node(const Eigen::Vector3d& pose, Eigen::Ref<Eigen::VectorXd> theta, double tol, int max_iter,
+                double damping);
+  bool flow_node(const Eigen::Ref<const Eigen::VectorXd>& rate_a, const Eigen::Ref<const Eigen::VectorXd>& rate_m,
+                 const Eigen::Ref<const Eigen::VectorXd>& rate_b, double h, const Eigen::Vector3d& pose,
+                 Eigen::Ref<Eigen::VectorXd> theta, double tol, int max_iter, double damping);
+  // At theta: the smallest singular value of the task Jacobian, and d1 = J^+ rate (minimum norm).
+  double node_rate(const Eigen::Ref<const Eigen::VectorXd>& theta, const Eigen::Ref<const Eigen::VectorXd>& rate,
+                   Eigen::Ref<Eigen::VectorXd> d1);
+  // The world orientation of the frame at theta.
+  Eigen::Matrix3d frame_rotation(const Eigen::Ref<const Eigen::VectorXd>& theta);
+  // The joint-space inertia matrix at theta (pin.crba, both triangles).
+  void mass_matrix(const Eigen::Ref<const Eigen::VectorXd>& theta, Eigen::Ref<Eigen::MatrixXd> M);
+
   Eigen::Index nv() const;
 
  private:
