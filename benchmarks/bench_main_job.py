@@ -91,17 +91,23 @@ def _has_quiet(tree):
 
 
 @contextmanager
-def worktree(rev):
+def worktree(rev, native=None):
     """A detached ``git worktree`` of ``rev`` in a temporary folder, removed afterwards.
 
     Where ``rev`` has C++ sources (:data:`NATIVE_SOURCES`), they must be this checkout's: the
     compiled module of this checkout's install is then copied into the tree's ``pdsc/``, so that
-    a commit that changed only Python runs on the same compiled closed loop."""
+    a commit that changed only Python runs on the same compiled closed loop. ``native``: the
+    compiled module (a ``_native*.so`` built from ``rev``'s sources, e.g. in a checkout of it) to
+    copy instead, for a ``rev`` whose C++ sources differ."""
     with tempfile.TemporaryDirectory() as parent:
         path = os.path.join(parent, "tree")
         subprocess.run(["git", "-C", HERE, "worktree", "add", "--detach", "--quiet", path, rev], check=True)
         try:
-            if os.path.isdir(os.path.join(path, "src")):
+            if native is not None:
+                if not os.path.isfile(native):
+                    sys.exit(f"bench_main_job: no compiled module {native}")
+                shutil.copy2(native, os.path.join(path, "pdsc"))
+            elif os.path.isdir(os.path.join(path, "src")):
                 if subprocess.run(["git", "-C", ROOT, "diff", "--quiet", rev, "--", *NATIVE_SOURCES]).returncode:
                     sys.exit(f"bench_main_job: the C++ sources of {rev} ({', '.join(NATIVE_SOURCES)}) differ from "
                              "this checkout's, so it has no compiled module to run on; choose a commit with the "

@@ -1,7 +1,8 @@
 """The two CPU ratios of issue 29, side by side: the figures' share of the paper's study, and
 the panda's placements against the paper arm's.
 
-Run: ``.venv/bin/python benchmarks/bench_ratios.py [--pairs 3] [--baseline REV] [--out FILE]``.
+Run: ``.venv/bin/python benchmarks/bench_ratios.py [--pairs 3] [--baseline REV [--baseline-native FILE]]
+[--only NAME] [--out FILE]``.
 
 - **figures**: ``pdsc study`` (its 20 figures) over ``pdsc study --no-figures``, the paper's
   arm, two workers (the default).
@@ -18,9 +19,11 @@ the median CPU of each command.
 
 ``--baseline REV``: the same pairs of the code at commit REV as well (a ``git worktree`` of it,
 as ``bench_main_job.py --baseline`` makes one), in the same turns, printed beside this
-checkout's. Written to ``--out`` (default ``benchmarks/results/ratios.json``): the figures, the
-machine they were measured on (processor, cores, load average before and after) and the
-commits.
+checkout's; where REV's C++ sources differ from this checkout's, ``--baseline-native`` names the
+compiled module built from them. ``--only NAME``: that ratio alone. The table (both ratios side by side, a row per
+code) goes to ``benchmarks/results/ratios.json`` (:func:`results.save`, with the machine it
+was measured on), which the documentation's performance page shows; ``--out FILE``: also the
+raw record, every pair, with the load average before and after.
 """
 
 import argparse
@@ -63,11 +66,11 @@ def commit(tree=None):
                           text=True).stdout.strip()
 
 
-def measure(trees, pairs):
+def measure(trees, pairs, ratios=RATIOS):
     """{code label: {ratio name: [(cpu A, cpu B), ...]}}, the pairs interleaved over ratios and codes."""
-    found = {label: {name: [] for name, _, _ in RATIOS} for label, _ in trees}
+    found = {label: {name: [] for name, _, _ in ratios} for label, _ in trees}
     for p in range(pairs):
-        for name, (arm_a, extra_a), (arm_b, extra_b) in RATIOS:
+        for name, (arm_a, extra_a), (arm_b, extra_b) in ratios:
             for label, tree in trees:
                 a, b = cpu_of(arm_a, extra_a, tree), cpu_of(arm_b, extra_b, tree)
                 found[label][name].append((a, b))
@@ -90,34 +93,48 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=3, help="pairs of each ratio (default 3)")
     ap.add_argument("--baseline", metavar="REV", help="also measure the code at commit REV")
+    ap.add_argument("--baseline-native", metavar="FILE",
+                    help="the compiled module (_native*.so) built from REV's C++ sources, where they differ from "
+                         "this checkout's (e.g. the one in a checkout of REV)")
+    ap.add_argument("--only", choices=[name for name, _, _ in RATIOS], help="measure this ratio alone")
     ap.add_argument("--out", default=None,
                     help="also write the raw record (every pair) to this JSON file")
     args = ap.parse_args()
     if args.pairs < 1:
         ap.error(f"--pairs must be >= 1; got {args.pairs}")
+    ratios = [r for r in RATIOS if args.only in (None, r[0])]
     with ExitStack() as stack:
         trees = [("this", None)]
         commits = {"this": commit()}
         if args.baseline:
-            tree = stack.enter_context(worktree(args.baseline))
+            tree = stack.enter_context(worktree(args.baseline, args.baseline_native))
             trees.insert(0, ("baseline", tree))
             commits["baseline"] = commit(tree)
         load_before = os.getloadavg()[0]
         t0 = time.perf_counter()
-        results = summary(measure(trees, args.pairs))
+        results = summary(measure(trees, args.pairs, ratios))
     where = machine() | {"load_average_before": round(load_before, 2), "load_average_after": round(os.getloadavg()[0], 2)}
     print(f"\nmachine: {where['cpu']}, {where['cores']} cores, load average {load_before:.1f} before, "
           f"{where['load_average_after']:.1f} after; {time.perf_counter() - t0:.0f} s")
-    print(f"{'code':<10} {'commit':<9} " + "  ".join(f"{name + ' A/B (A s, B s)':<28}" for name, _, _ in RATIOS))
+    print(f"{'code':<10} {'commit':<9} " + "  ".join(f"{name + ' A/B (A s, B s)':<28}" for name, _, _ in ratios))
     for label, per in results.items():
         cells = [f"{r['ratio_median']:5.2f}x ({r['cpu_a_median_s']:5.2f}, {r['cpu_b_median_s']:5.2f})"
                  for r in per.values()]
         print(f"{label:<10} {commits[label]:<9} " + "  ".join(f"{c:<28}" for c in cells))
-    rows = [[label, commits[label], name, r["ratio_median"], r["cpu_a_median_s"], r["cpu_b_median_s"]]
-            for label, per in results.items() for name, r in per.items()]
-    save("bench_ratios", "CPU ratios: the study with / without its figures, the panda's / the paper arm's",
-         [table(["code", "commit", "ratio", "median A/B", "A CPU [s]", "B CPU [s]"], rows)],
-         notes=f"Median over {args.pairs} interleaved pairs of the CPU of each process tree.")
+    # One row per code, the ratios side by side.
+    columns = ["code", "commit"] + [f"{name} {c}" for name, _, _ in ratios
+                                    for c in ("A/B (median)", "A CPU [s]", "B CPU [s]")]
+    rows = [[label, commits[label]] + [v for r in per.values()
+                                       for v in (r["ratio_median"], r["cpu_a_median_s"], r["cpu_b_median_s"])]
+            for label, per in results.items()]
+    commands = "; ".join(f"{name}: A = `{' '.join(study_command(arm_a, 2, 'OUT', extra_a)[2:])}`, "
+                         f"B = `{' '.join(study_command(arm_b, 2, 'OUT', extra_b)[2:])}`"
+                         for name, (arm_a, extra_a), (arm_b, extra_b) in ratios)
+    save("ratios", "CPU ratios of issue 29: the study with / without its figures, the panda's / the paper arm's",
+         [table(columns, rows)],
+         notes=f"Median over {args.pairs} interleaved pairs of the CPU (user + system) of each whole process tree "
+               f"(the study and its workers); load average {load_before:.2f} before, "
+               f"{where['load_average_after']:.2f} after. {commands}.")
     if args.out is None:
         return
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
@@ -125,7 +142,7 @@ def main():
               "pairs": args.pairs, "commits": commits, "ratios": results,
               "commands": {name: {"A": " ".join(study_command(arm_a, 2, "OUT", extra_a)[2:]),
                                   "B": " ".join(study_command(arm_b, 2, "OUT", extra_b)[2:])}
-                           for name, (arm_a, extra_a), (arm_b, extra_b) in RATIOS}}
+                           for name, (arm_a, extra_a), (arm_b, extra_b) in ratios}}
     write_text(args.out, json.dumps(record, indent=1) + "\n")
     print(f"written to {args.out}")
 
