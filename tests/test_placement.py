@@ -52,10 +52,14 @@ def test_ik_engine_option_reaches_the_study_and_its_trajectory_matches_the_pytho
         IKOptions(engine="gpu")
 
 
-def test_a_search_that_fails_reports_the_same_on_either_screen():
+@pytest.mark.parametrize("arm,at_least", [("twodofs", 50), ("panda", 500)])
+def test_a_search_that_fails_reports_the_same_on_either_screen(arm, at_least):
+    # A contour no candidate fits: the search screened on the compiled checks (the panda's
+    # guesses in one call per candidate) gives the report the Python checks give (message,
+    # tallies, closest candidates, suggestions), having checked them all, under the budget.
     from pdsc.errors import PlacementError
 
-    robot = load_robot("twodofs")
+    robot = load_robot(arm)
     reports = []
     for engine in ("native", "python"):
         with pytest.raises(PlacementError) as info:
@@ -63,7 +67,8 @@ def test_a_search_that_fails_reports_the_same_on_either_screen():
         e = info.value
         reports.append((str(e), e.candidates, e.failures, e.closest, e.suggestions))
     assert reports[0] == reports[1]
-    assert "no placement of contour 'epitrochoid' on twodofs" in reports[0][0] and reports[0][1] > 50
+    assert f"no placement of contour 'epitrochoid' on {arm}" in reports[0][0] and reports[0][1] > at_least
+    assert "budget" not in reports[0][0]
 
 
 # ------------------------------------------------------------------ the compiled coarse check
@@ -177,22 +182,6 @@ def test_the_compiled_task_kinematics_keeps_no_state_between_calls():
     assert _compiled_decisions(cands[0], ctx) == first
 
 
-def test_the_panda_epitrochoid_is_refused_with_the_python_screens_report():
-    # The contour no candidate fits: the search screened on the compiled checks gives the
-    # report the Python checks give (message, tallies, closest candidates, suggestions).
-    from pdsc.errors import PlacementError
-
-    robot = load_robot("panda")
-    reports = []
-    for engine in ("native", "python"):
-        with pytest.raises(PlacementError) as info:
-            place_contour(robot, paper_contour("epitrochoid"), search=PlacementSearch(screen_engine=engine))
-        e = info.value
-        reports.append((str(e), e.candidates, e.failures, e.closest, e.suggestions))
-    assert reports[0] == reports[1]
-    assert reports[0][1] > 500 and "budget" not in reports[0][0]
-
-
 def test_an_unplaceable_contour_is_refused_within_the_guess_budget(monkeypatch):
     # The budget counts IK start guesses, not seconds: the search stops before a candidate
     # that would exceed it, on either screen alike, and says so.
@@ -224,3 +213,21 @@ def test_an_unplaceable_contour_is_refused_within_the_guess_budget(monkeypatch):
     with pytest.raises(PlacementError) as info:
         place_contour(robot, paper_contour("epitrochoid"))
     assert info.value.candidates * search.seeds > 100 and "budget" not in str(info.value)
+
+
+def test_where_the_python_checks_pass_a_node_the_compiled_failed_the_python_loop_decides(monkeypatch):
+    # A node on a threshold to rounding: the compiled verdict is not stated but redone by the
+    # Python loop, guess by guess, which gives what the search gives without the compiled screen.
+    from pdsc.errors import PlacementError
+    from pdsc.motion.placement import search as S
+
+    robot = load_robot("twodofs")
+    reports = []
+    for undecided in (False, True):
+        with monkeypatch.context() as m:
+            if undecided:
+                m.setattr(S, "coarse_failure", lambda *a, **k: None)
+            with pytest.raises(PlacementError) as info:
+                place_contour(robot, paper_contour("epitrochoid"))
+        reports.append((str(info.value), info.value.failures, info.value.closest))
+    assert reports[0] == reports[1]

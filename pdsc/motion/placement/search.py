@@ -470,6 +470,8 @@ def _context(robot, contour, kind, search, ik, lookup_margin) -> _Context:
 
 #: What :meth:`_Candidate.check` returns for an IK start guess that lands on a start already checked.
 _SEEN = object()
+#: What :meth:`_Attempts._screened` returns where the compiled and the Python checks disagree on a node.
+_UNDECIDED = object()
 
 
 @dataclass(frozen=True, eq=False)
@@ -628,7 +630,7 @@ class _Attempts:
         self.guesses += len(self.ctx.seeds) if cand.method == "dls" else 1
         if cand.method == "dls" and self.ctx.compiled:
             outcome = self._screened(cand, label, full)
-            if outcome is not None:
+            if outcome is not _UNDECIDED:
                 return outcome
         closest, starts = None, []
         for g, guess in enumerate(self.ctx.seeds if cand.method == "dls" else self.ctx.seeds[:1]):
@@ -649,9 +651,9 @@ class _Attempts:
         The same decisions guess by guess (:func:`~pdsc.motion.placement.checks.screen_guesses`):
         a guess that passes is checked as :meth:`_Candidate.check` checks it; of the others only
         the closest is stated, by the Python checks at the node where it failed
-        (:func:`~pdsc.motion.placement.checks.coarse_failure`). Returns the result, or None
-        where the Python checks pass that node (the Python loop then decides); raises the
-        closest Failure.
+        (:func:`~pdsc.motion.placement.checks.coarse_failure`). Returns what :meth:`attempt`
+        returns, or :data:`_UNDECIDED` where the Python checks pass that node (the Python loop
+        then decides); raises the closest Failure.
         """
         ctx = self.ctx
         status, segment, node, sign, theta, starts = screen_guesses(
@@ -685,7 +687,7 @@ class _Attempts:
                 closest = coarse_failure(ctx.robot, cand.scaled, cand.task_at(starts[g]), ctx.search, ctx.lo, ctx.hi,
                                          status[g], segment[g], node[g], sign[g], theta[g])
                 if closest is None:
-                    return None
+                    return _UNDECIDED
             closest.option = f"{label}, IK start guess {g + 1}"
         raise closest  # at least the first guess was checked
 
