@@ -130,7 +130,7 @@ def main():
     commands = "; ".join(f"{name}: A = `{' '.join(study_command(arm_a, 2, 'OUT', extra_a)[2:])}`, "
                          f"B = `{' '.join(study_command(arm_b, 2, 'OUT', extra_b)[2:])}`"
                          for name, (arm_a, extra_a), (arm_b, extra_b) in ratios)
-    save("ratios", "CPU ratios of issue 29: the study with / without its figures, the panda's / the paper arm's",
+    save("ratios", "CPU ratios of issue 29: the study with and without its figures, the panda against the paper arm",
          [table(columns, rows)],
          notes=f"Median over {args.pairs} interleaved pairs of the CPU (user + system) of each whole process tree "
                f"(the study and its workers); load average {load_before:.2f} before, "
