@@ -345,6 +345,9 @@ def _kill_a_worker_then_interrupt(client, kill_at, interrupt_at, killed):
 
 
 def test_killed_worker_and_interrupted_driver_resume_without_loss_or_repeats(client, spec, serial, tmp_path):
+    # Both workers up (the one an earlier test killed restarted by its nanny), so that the
+    # kill leaves one: on a busy machine a restart takes seconds.
+    client.wait_for_workers(2, timeout=600)
     killed = {}
     progress = _kill_a_worker_then_interrupt(client, 2, 5, killed)
     with pytest.raises(KeyboardInterrupt):
@@ -364,6 +367,7 @@ def test_chunked_runs_survive_a_killed_worker_and_an_interrupt_without_loss_or_r
                                                                                        tmp_path):
     # Three runs per task: a killed worker's chunk is rerun whole elsewhere, and
     # runs are stored when their chunk returns.
+    client.wait_for_workers(2, timeout=600)
     killed = {}
     progress = _kill_a_worker_then_interrupt(client, 3, 4, killed)
     with pytest.raises(KeyboardInterrupt):
@@ -380,6 +384,111 @@ def test_chunked_runs_survive_a_killed_worker_and_an_interrupt_without_loss_or_r
     pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
     with pytest.raises(PdscError, match="chunk_size must be an integer >= 1"):
         run_sweep(spec, tmp_path, client=client, resume=True, figures=False, chunk_size=0)
+
+
+def _dask_worker(address):
+    """A ``dask worker`` process without a nanny (nothing restarts it) on the scheduler at ``address``."""
+    return subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                             "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+@pytest.fixture
+def bare_scheduler():
+    """A scheduler without workers, a client of it and a list of worker processes (ended afterwards)."""
+    distributed = pytest.importorskip("dask.distributed")
+    cluster = distributed.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address=None)
+    client = distributed.Client(cluster)
+    procs = []
+    try:
+        yield cluster.scheduler_address, client, procs
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait(timeout=60)
+        client.close()
+        cluster.close()
+
+
+def _kill_every_worker_at(done_at, procs, then=None):
+    """A progress callback: at the ``done_at``-th report, SIGKILL every worker of ``procs`` (and wait
+    until they are gone), then call ``then()``."""
+    def progress(done, total, record, elapsed):
+        if done == done_at:
+            for proc in procs:
+                proc.kill()
+                proc.wait(timeout=60)
+            if then is not None:
+                then()
+    return progress
+
+
+def test_a_cluster_that_loses_every_worker_stops_with_what_is_stored_and_resume_runs_the_rest(
+        bare_scheduler, spec, serial, tmp_path):
+    address, client, procs = bare_scheduler
+    procs += [_dask_worker(address), _dask_worker(address)]
+    client.wait_for_workers(2, timeout=600)
+    progress = _kill_every_worker_at(1, list(procs))
+    t0 = time.monotonic()
+    with pytest.raises(PdscError) as info:
+        run_sweep(spec, tmp_path, scheduler=address, progress=progress, figures=False, chunk_size=1,
+                  worker_timeout=10.0)
+    waited = time.monotonic() - t0
+    store = ResultStore(tmp_path)
+    stored = final_executions(store)
+    assert 1 <= len(stored) < 8
+    assert str(info.value) == (f"every Dask worker of the scheduler at {address} was lost and none came back within "
+                               f"10 s; {len(stored)} of the 8 run(s) are stored in {tmp_path}: start workers and run "
+                               "again with resume=True for the rest")
+    assert waited >= 10.0  # it waited for a worker to come back before it gave up
+    assert not client.processing() or not any(client.processing().values())
+    # The table of what is stored is written; the stored runs are kept and resume runs the rest.
+    assert len(set(pd.read_csv(tmp_path / "results.csv")["key"])) == len(stored)
+    procs.append(_dask_worker(address))
+    client.wait_for_workers(1, timeout=600)
+    out = run_sweep(spec, tmp_path, scheduler=address, resume=True, figures=False)
+    assert (out.n_skipped, out.n_executed) == (len(stored), 8 - len(stored))
+    assert sorted(final_executions(store)) == sorted(r.key for r in spec.runs)  # nothing lost, nothing twice
+    pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+
+
+def test_a_worker_that_comes_back_within_the_wait_finishes_the_sweep(bare_scheduler, spec, serial, tmp_path):
+    address, client, procs = bare_scheduler
+    procs += [_dask_worker(address), _dask_worker(address)]
+    client.wait_for_workers(2, timeout=600)
+    # Every worker killed at the first report, a new one started: the sweep waits for it (up
+    # to worker_timeout, here long enough for a worker to start on a busy machine).
+    progress = _kill_every_worker_at(1, list(procs), then=lambda: procs.append(_dask_worker(address)))
+    out = run_sweep(spec, tmp_path, scheduler=address, progress=progress, figures=False, chunk_size=1,
+                    worker_timeout=600.0)
+    assert out.n_executed == 8
+    assert sorted(final_executions(ResultStore(tmp_path))) == sorted(r.key for r in spec.runs)
+    pd.testing.assert_frame_equal(stable(out.frame), stable(serial.frame))
+
+
+def test_cli_sweep_says_which_scheduler_lost_its_workers(bare_scheduler, tmp_path, capsys, monkeypatch):
+    import yaml
+    import pdsc.experiments.sweep.driver as driver
+    address, client, procs = bare_scheduler
+    procs.append(_dask_worker(address))
+    client.wait_for_workers(1, timeout=600)
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(SPEC))
+    real = driver.run_sweep
+
+    def run_sweep_killing(*args, **kwargs):
+        # The command's sweep, its worker killed at the first stored run and waited for 5 s.
+        return real(*args, **{**kwargs, "worker_timeout": 5.0, "chunk_size": 1,
+                              "progress": _kill_every_worker_at(1, list(procs))})
+    monkeypatch.setattr(driver, "run_sweep", run_sweep_killing)
+    status = main(["sweep", str(path), "--out", str(tmp_path / "out"), "--scheduler", address, "--no-figures",
+                   "--quiet"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert re.search(rf"every Dask worker of the scheduler at {re.escape(address)} was lost and none came back "
+                     rf"within 5 s; [1-7] of the 8 run\(s\) are stored in {re.escape(str(tmp_path / 'out'))}: start "
+                     r"workers and run again with --resume for the rest", err), err
+    assert "Traceback" not in err
 
 
 # ------------------------------------------------------------------ command line

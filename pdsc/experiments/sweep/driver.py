@@ -106,7 +106,11 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     worker_timeout : float
         Dask: seconds to wait for a first worker, and for it to run a first task; the
         error then says which of the two did not happen (or the workers' own
-        error when they cannot import pdsc).
+        error when they cannot import pdsc). Also the seconds to wait, when every
+        worker is lost mid-sweep, for one to come back (a nanny restarting its worker,
+        ``dask worker`` started again); then the sweep stops with an error naming the
+        scheduler and how many runs are stored (the runs stored so far are kept, and
+        ``resume=True`` runs the rest).
     chunk_size : int, optional
         Runs per task, stored together when the task returns (default: at most
         :data:`pdsc.experiments.workers.local.MAX_CHUNK`, and small enough for
@@ -117,6 +121,10 @@ def run_sweep(spec: SweepSpec, out, *, scheduler=None, workers=None, client=None
     ------
     KeyboardInterrupt
         Passed on after outstanding runs are cancelled; what finished is stored.
+    pdsc.errors.PdscError
+        Bad arguments; on Dask, no worker or workers that cannot run pdsc, or every
+        worker lost for ``worker_timeout`` seconds (outstanding runs cancelled, what
+        finished stored).
     """
     require_extra("sweep", "pyarrow", *(("dask.distributed",) if scheduler or client is not None else ()), feature="a sweep")
     t0 = time.perf_counter()
@@ -165,9 +173,14 @@ def _run_sweep(spec, store, folder, t0, resume, serial, scheduler, client, worke
             for params in todo:
                 stored([execute(params)])
         elif todo and (scheduler or client):
-            from pdsc.experiments.workers.cluster import run_distributed
-            run_distributed(todo, stored, execute_chunk, worker_info, scheduler=scheduler, client=client,
-                            max_in_flight=max_in_flight, worker_timeout=worker_timeout, chunk_size=chunk_size)
+            from pdsc.experiments.workers.cluster import WorkersLost, run_distributed
+            try:
+                run_distributed(todo, stored, execute_chunk, worker_info, scheduler=scheduler, client=client,
+                                max_in_flight=max_in_flight, worker_timeout=worker_timeout, chunk_size=chunk_size)
+            except WorkersLost as exc:
+                raise PdscError(f"{exc}; {n_skipped + n_stored} of the {len(spec.runs)} run(s) are stored in "
+                                f"{store.root}: start workers and run again with "
+                                f"{keyword('resume', True)} for the rest") from None
         elif todo:
             from pdsc.experiments.workers.local import run_local
             from pdsc.experiments.workers.pool import START_METHOD

@@ -6,18 +6,27 @@ native engine, is paid once per chunk; at most a window of chunks is out at a
 time, so that a long sweep does not flood the scheduler. A chunk comes back, and
 is stored, whole. A worker that dies takes its unfinished chunks with it; Dask
 runs them again elsewhere, and the runs of a chunk whose workers keep dying are
-returned as ``"lost"`` (rerun on resume).
+returned as ``"lost"`` (rerun on resume). A cluster that has lost every worker is
+waited for a bounded time (``worker_timeout``: its nannies restart their workers,
+or someone starts new ones), looked at once a second; after that the outstanding
+chunks are cancelled and :class:`WorkersLost` is raised. Dask itself would wait
+forever, and a killed worker can leave a ``LocalCluster`` with none: a nanny
+whose worker was removed while the scheduler fetched a result from it does not
+always start another.
 """
 
 from __future__ import annotations
 
+import logging
+import queue
+import time
 import uuid
 
 from pdsc.errors import PdscError, keyword
 from pdsc.experiments.workers.local import chunks, lost
 from pdsc.util.extras import require_extra
 
-__all__ = ["LEAN_CLUSTER", "local_cluster", "run_distributed"]
+__all__ = ["LEAN_CLUSTER", "WorkersLost", "local_cluster", "run_distributed"]
 
 
 def _connect(scheduler):
@@ -76,6 +85,86 @@ def _check_workers(client, where, timeout, probe):
                         f"{type(exc).__name__}: {exc}") from None
 
 
+class WorkersLost(PdscError):
+    """Every worker of the cluster was lost and none came back within the wait (the runs stored so far are kept).
+
+    Attributes
+    ----------
+    where : str, the scheduler's address
+    waited : float, seconds waited for a worker
+    """
+
+    def __init__(self, where, waited):
+        super().__init__(f"every Dask worker of the scheduler at {where} was lost and none came back within "
+                         f"{waited:g} s")
+        self.where, self.waited = where, waited
+
+
+class _Watch:
+    """Raises :class:`WorkersLost` when the scheduler has had no worker for ``timeout`` seconds in a row."""
+
+    def __init__(self, client, where, timeout):
+        self.client, self.where, self.timeout = client, where, timeout
+        self.since = None
+
+    def __call__(self):
+        if self.client.nthreads():
+            self.since = None
+        elif self.since is None:
+            self.since = time.monotonic()
+        elif time.monotonic() - self.since >= self.timeout:
+            raise WorkersLost(self.where, self.timeout)
+
+
+def _next_done(done, watch):
+    """The next future put in the queue ``done`` (by its done-callback), ``watch`` called each second meanwhile."""
+    while True:
+        try:
+            return done.get(timeout=_POLL)
+        except queue.Empty:
+            watch()
+
+
+class _QuietAllExit(logging.Filter):
+    """Drops asyncio's report of a ``Client._gather`` helper task that ended in Dask's internal ``AllExit``.
+
+    A chunk's result fetched with a timeout (:func:`_records`) that expires leaves such a
+    task behind; it ends, unawaited, when its future is released or cancelled, and asyncio
+    would print its traceback on the terminal of a command that has nothing wrong.
+    """
+
+    def filter(self, record):
+        exc = record.exc_info[1] if record.exc_info else None
+        return type(exc).__name__ != "AllExit"
+
+
+def _quiet_gather_helpers():
+    """Install :class:`_QuietAllExit` on the ``asyncio`` logger (once)."""
+    log = logging.getLogger("asyncio")
+    if not any(isinstance(f, _QuietAllExit) for f in log.filters):
+        log.addFilter(_QuietAllExit())
+
+
+def _records(fut, chunk, watch):
+    """The records of a done chunk's future; lost records when the cluster failed its task."""
+    while True:
+        try:
+            # Waits where the chunk had finished on a worker that died before its
+            # result was fetched: the scheduler computes it again (its status is
+            # then no longer "finished", yet nothing is lost).
+            return fut.result(timeout=_POLL)
+        except TimeoutError:
+            watch()
+        except Exception as exc:
+            # The runs themselves never raise (execute catches); this is the cluster
+            # failing the task, e.g. a worker that kept dying (KilledWorker).
+            return [lost(params, f"{type(exc).__name__}: {exc}") for params in chunk]
+
+
+#: Seconds between two looks at the scheduler's workers while the driver waits on its chunks.
+_POLL = 1.0
+
+
 def run_distributed(todo, stored, task, probe, *, scheduler=None, client=None, max_in_flight=None,
                     worker_timeout=60.0, chunk_size=None):
     """Run ``todo`` (RunParams) on Dask in chunks of ``task(chunk) -> records``; ``stored(records)`` per chunk.
@@ -84,51 +173,50 @@ def run_distributed(todo, stored, task, probe, *, scheduler=None, client=None, m
     other arguments are :func:`pdsc.experiments.sweep.driver.run_sweep`'s. Chunks are cut as for the
     local pool (:func:`pdsc.experiments.workers.local.chunks`).
     """
-    from dask.distributed import as_completed
     owned = client is None
     if owned:
         client = _connect(scheduler)
+    where = scheduler or client.scheduler.address
+    _quiet_gather_helpers()
     try:
-        _check_workers(client, scheduler or "the client's cluster", worker_timeout, probe)
+        _check_workers(client, where, worker_timeout, probe)
         threads = sum(client.nthreads().values()) or 1
         all_chunks = chunks(todo, threads, chunk_size)
         size = len(all_chunks[0]) if all_chunks else 1
         window = max(threads, max_in_flight // size) if max_in_flight else 4 * threads
-        pending = iter(all_chunks)
+        remaining = iter(all_chunks)
         by_future = {}
         # A fresh suffix per call: a resumed sweep must not collide with the
         # cancelled keys of an interrupted one still known to the scheduler.
         token = uuid.uuid4().hex[:8]
 
         def submit_next():
-            chunk = next(pending, None)
+            chunk = next(remaining, None)
             if chunk is not None:
                 fut = client.submit(task, chunk, key=f"pdsc-runs-{chunk[0].key}-{len(chunk)}-{token}")
                 by_future[fut.key] = chunk
+                # Called in a thread of the client's when the task ends (or fails, or is cancelled).
+                fut.add_done_callback(done.put)
                 return fut
             return None
 
-        futures = as_completed([f for f in (submit_next() for _ in range(window)) if f is not None], loop=client.loop)
+        watch = _Watch(client, where, worker_timeout)
+        done = queue.SimpleQueue()
+        pending = {f for f in (submit_next() for _ in range(window)) if f is not None}
         try:
-            for fut in futures:
+            while pending:
+                fut = _next_done(done, watch)
+                pending.discard(fut)
                 chunk = by_future.pop(fut.key)
-                try:
-                    # Waits where the chunk had finished on a worker that died before its
-                    # result was fetched: the scheduler computes it again (its status is
-                    # then no longer "finished", yet nothing is lost).
-                    records = fut.result()
-                except Exception as exc:
-                    # The runs themselves never raise (execute catches); this is the cluster
-                    # failing the task, e.g. a worker that kept dying (KilledWorker).
-                    records = [lost(params, f"{type(exc).__name__}: {exc}") for params in chunk]
+                records = _records(fut, chunk, watch)
                 fut.release()
                 # The next chunk goes out before this one is written: no worker waits on the disk.
                 nxt = submit_next()
                 if nxt is not None:
-                    futures.add(nxt)
+                    pending.add(nxt)
                 stored(records)
         except BaseException:
-            client.cancel(list(futures.futures))
+            client.cancel(list(pending))
             raise
     finally:
         if owned:
