@@ -50,6 +50,45 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary_and_names_the_file(
     assert _leftovers(tmp_path) == []
 
 
+def test_the_folder_is_fsynced_after_the_rename(tmp_path, monkeypatch):
+    """POSIX durability: a rename is on disk once the folder holding it is fsynced."""
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        calls.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        return real_fsync(fd)
+
+    def replace(src, dst):
+        calls.append(("replace", str(dst)))
+        return real_replace(src, dst)
+    monkeypatch.setattr(files.os, "fsync", fsync)
+    monkeypatch.setattr(files.os, "replace", replace)
+    (tmp_path / "sub").mkdir()
+    write_text(tmp_path / "sub" / "a.txt", "x")
+    assert [c[0] for c in calls] == ["fsync", "replace", "fsync"]
+    assert calls[0][1].startswith(str(tmp_path / "sub" / ".a.txt."))  # the temporary's content first
+    assert calls[1][1] == str(tmp_path / "sub" / "a.txt")
+    assert calls[2][1] == str(tmp_path / "sub")  # then the folder, after the rename
+
+
+def test_a_folder_fsync_the_file_system_cannot_do_is_skipped_and_other_errors_name_the_file(tmp_path, monkeypatch):
+    real = os.fsync
+    err = {"no": errno.EINVAL}
+
+    def fsync(fd):
+        if os.path.isdir(os.readlink(f"/proc/self/fd/{fd}")):
+            raise OSError(err["no"], os.strerror(err["no"]))
+        return real(fd)
+    monkeypatch.setattr(files.os, "fsync", fsync)
+    write_text(tmp_path / "a.txt", "x")
+    assert (tmp_path / "a.txt").read_text() == "x"
+    err["no"] = errno.EIO
+    with pytest.raises(OutputError, match=r"^input/output error writing .*b\.txt$"):
+        write_text(tmp_path / "b.txt", "y")
+    assert _leftovers(tmp_path) == []
+
+
 def test_an_error_while_the_content_is_made_leaves_nothing(tmp_path):
     with pytest.raises(ZeroDivisionError):
         with atomic_write(tmp_path / "table.csv") as fh:

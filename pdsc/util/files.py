@@ -2,7 +2,8 @@
 
 Every file pdsc writes goes through :func:`atomic_write`: the content is written to a
 temporary file in the same folder, flushed and fsynced, then renamed over the target
-(``os.replace``, atomic on a POSIX file system). A reader sees the old file or the new
+(``os.replace``, atomic on a POSIX file system), and the folder is fsynced, so that the
+rename itself survives a power cut (:func:`fsync_folder`). A reader sees the old file or the new
 one, never half of one; a write that fails (a full disk, a closed pipe, an error while
 the content is made) removes its temporary and raises :class:`~pdsc.errors.OutputError`
 naming the file and the cause, e.g. ``no space left on device writing out/metadata.json``.
@@ -11,6 +12,7 @@ naming the file and the cause, e.g. ``no space left on device writing out/metada
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -19,8 +21,8 @@ from pathlib import Path
 
 from pdsc.errors import OutputError, PdscError
 
-__all__ = ["atomic_write", "write_text", "write_bytes", "write_json", "sha256_file", "file_digests",
-           "describe_os_error"]
+__all__ = ["atomic_write", "fsync_folder", "write_text", "write_bytes", "write_json", "sha256_file",
+           "file_digests", "describe_os_error"]
 
 # The permissions a plain open() gives a new file (mkstemp's are 0600); read once, as
 # os.umask can only be read by setting it.
@@ -33,6 +35,22 @@ def describe_os_error(exc: OSError) -> str:
     if exc.errno:
         return os.strerror(exc.errno).lower()
     return str(exc) or type(exc).__name__
+
+
+def fsync_folder(folder):
+    """fsync the folder ``folder`` (its entries: a file renamed or created in it is then on disk).
+
+    A file system that cannot fsync a folder (``EINVAL``, ``ENOTSUP``: some network
+    and FUSE file systems) is left as it is; any other error is raised.
+    """
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):
+            raise
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager
@@ -51,7 +69,9 @@ def atomic_write(path, mode="w", *, newline=None, encoding=None):
     ------
     pdsc.errors.OutputError
         The folder, the temporary or the rename failed (any :class:`OSError` inside the
-        block included); the temporary is removed and ``path`` is left as it was.
+        block included); the temporary is removed and ``path`` is left as it was. (A
+        failed fsync of the folder after the rename is reported the same way; the new
+        file is then in place, but may not survive a power cut.)
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_write writes a new file: mode 'w' or 'wb', not {mode!r}")
@@ -67,6 +87,7 @@ def atomic_write(path, mode="w", *, newline=None, encoding=None):
             os.fsync(fh.fileno())
         os.replace(tmp, path)
         tmp = None
+        fsync_folder(path.parent)
     except OSError as exc:
         raise OutputError(f"{describe_os_error(exc)} writing {path}") from None
     finally:
