@@ -113,6 +113,39 @@ def test_the_cli_refuses_rate_1e9(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+def test_a_sample_rate_below_one_sample_per_run_is_refused_before_the_run(robot, short, engine):
+    # The 0.1 s run is also its contour's only segment: the run is named first.
+    with pytest.raises(PdscError, match=r"^zoh_rate = 9\.9 Hz holds each torque 0\.10101 s, longer than the run "
+                                        r"\(0\.1 s\): the controller would not act on its motion; use at least 10 Hz$"):
+        simulate(robot, tdc(short), short, options=SolverOptions(engine=engine, zoh_rate=9.9))
+
+
+def test_the_lowest_sample_rate_is_one_sample_per_segment_and_per_run():
+    # The zigzag's segments last 1 s each: 1 Hz holds each torque for one segment.
+    StudyConfig(contours=("zigzag",), solver=SolverOptions(zoh_rate=1.0))
+    with pytest.raises(PdscError, match=r"^zoh_rate = 0\.99 Hz holds each torque 1\.0101 s, longer than the "
+                                        r"contour's shortest segment \(segment 1\) \(1 s\): .* use at least 1 Hz$"):
+        StudyConfig(contours=("circle", "zigzag"), solver=SolverOptions(zoh_rate=0.99))
+    # The circle is one 8 s segment; cut at 2 s, the run is the shorter span.
+    StudyConfig(contours=("circle",), solver=SolverOptions(zoh_rate=0.5), t_end=2.0)
+    with pytest.raises(PdscError, match=r"longer than the run \(2 s\): .* use at least 0\.5 Hz$"):
+        StudyConfig(contours=("circle",), solver=SolverOptions(zoh_rate=0.49), t_end=2.0)
+    with pytest.raises(PdscError, match=r"^zoh_rate = 0\.1 Hz .* longer than the run \(8 s\)"):
+        pdsc.run(contour="circle", controller="TDC-PD", solver={"zoh_rate": 0.1})
+
+
+@pytest.mark.parametrize("argv", [
+    ["study", "--contour", "zigzag", "--controller", "TDC-PD", "--no-figures"],
+    ["tune", "--controller", "PDSC", "--contour", "zigzag", "--trials", "2", "--no-figures"]])
+def test_the_cli_refuses_a_rate_below_one_sample_per_segment_naming_the_option(tmp_path, capsys, argv):
+    assert main([*argv, "--rate", "0.5", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err == (f"pdsc {argv[0]}: error: --rate = 0.5 Hz holds each torque 2 s, longer than the contour's shortest "
+                   "segment (segment 1) (1 s): the controller would not act on its motion; use at least 1 Hz")
+    assert not list((tmp_path / "o").rglob("optuna.db"))  # refused before the first trial
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_the_zero_order_hold_loop_stops_at_its_step_budget(robot, short, engine):
     # 100 samples of 1 ms (soft gains, stable at 1 kHz); the whole run takes more solver
     # steps than that, and a budget between the two lets the run start (each sample

@@ -190,7 +190,9 @@ class StudyConfig:
         # Each named contour's run span and budgets, refused here rather than when its run starts.
         for c in self.contours:
             if isinstance(c, str):
-                run_span(paper_contour(c).duration, self.solver, self.t_end, self.hold)
+                contour = paper_contour(c)
+                run_span(contour.duration, self.solver, self.t_end, self.hold,
+                         segments=[seg.duration for seg in contour.segments])
         object.__setattr__(self, "jobs", check_number("jobs", self.jobs, low=1, integer=True))
         if self.placement not in ("auto", "given"):
             raise PdscError(f"unknown placement {self.placement!r}; choose 'auto' or 'given'")

@@ -217,7 +217,7 @@ def _stalled(t, theta, why):
     return f"the solver stopped at t = {t:.6f} s: {why}; state theta = {np.array2string(theta, precision=5)}"
 
 
-def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> float:
+def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1, segments=None) -> float:
     """The time a run lasts, refused unless it means something; raises :class:`PdscError`.
 
     A run follows the contour (``duration`` s) and then, if ``hold`` > 0, holds its
@@ -227,6 +227,13 @@ def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> floa
     anything is allocated: the log (``n_logged_values`` floats per sample) within
     :data:`MAX_LOG_BYTES`, and, under a zero-order hold, the samples within
     ``options.max_steps`` (each takes at least one solver step).
+
+    **Reading** (the lowest sample rate): a zero-order hold is refused when it holds a
+    torque longer than the run or than the contour's shortest segment, i.e. unless
+    ``zoh_rate >= 1 / min(t_end, T_k)``. Each segment starts and ends at rest (the
+    quintic timing law), so a controller that samples less than once per segment
+    acts on none of the segment's motion, and a run shorter than one sample period
+    applies only its first torque: neither is a sampled controller.
 
     Parameters
     ----------
@@ -238,6 +245,8 @@ def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> floa
         Seconds to hold the contour's end after it (0: none).
     n_logged_values : int
         Floats logged per sample (states and torques).
+    segments : sequence of float, optional
+        The durations of the contour's segments (s), for the lowest sample rate.
 
     Returns
     -------
@@ -265,11 +274,26 @@ def run_span(duration, options, t_end=None, hold=0.0, n_logged_values=1) -> floa
         raise PdscError(f"a run of {t_end:g} s logged at {options.log_rate:g} Hz needs "
                         f"{n_log * n_logged_values * 8 / 2**30:.3g} GiB (more than {MAX_LOG_BYTES / 2**30:g} GiB); "
                         f"shorten t_end or lower log_rate")
+    if options.zoh_rate is not None:
+        _check_lowest_rate(options.zoh_rate, t_end, segments)
     if options.zoh_rate is not None and t_end * options.zoh_rate > options.max_steps:
         raise PdscError(f"zoh_rate = {options.zoh_rate:g} Hz over {t_end:g} s is {t_end * options.zoh_rate:.3g} "
                         f"samples, more than max_steps = {options.max_steps} (each sample takes at least one "
                         f"solver step); lower the rate or raise max_steps")
     return float(t_end)
+
+
+def _check_lowest_rate(rate, t_end, segments):
+    """Refuse a zero-order hold longer than the run or than the shortest segment (:func:`run_span`)."""
+    spans = [("the run", t_end)]
+    if segments is not None and len(segments):
+        k = int(np.argmin(segments))
+        spans.append((f"the contour's shortest segment (segment {k + 1})", float(segments[k])))
+    what, span = min(spans, key=lambda item: item[1])
+    if rate * span < 1.0 - 1e-9:
+        name = setting("zoh_rate", "--rate")
+        raise PdscError(f"{name} = {rate:g} Hz holds each torque {1.0 / rate:g} s, longer than {what} ({span:g} s): "
+                        f"the controller would not act on its motion; use at least {1.0 / span:g} Hz")
 
 
 def simulate(robot, controller, trajectory, friction=StribeckFriction(), options: SolverOptions = SolverOptions(),
@@ -311,7 +335,8 @@ def simulate(robot, controller, trajectory, friction=StribeckFriction(), options
     SimulationResult
     """
     nv, nz = robot.nv, controller.n_internal
-    t_end = run_span(trajectory.duration, options, t_end, hold, 3 * nv + nz)
+    t_end = run_span(trajectory.duration, options, t_end, hold, 3 * nv + nz,
+                     [seg.duration for seg in trajectory.contour.segments])
     th0, _, _ = trajectory.at(0.0)
     x0 = np.concatenate([th0, np.zeros(nv), np.zeros(nz)])
     t_log = np.arange(0.0, t_end + 0.5 / options.log_rate, 1.0 / options.log_rate)

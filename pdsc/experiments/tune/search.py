@@ -72,6 +72,7 @@ from pdsc.experiments.workers.pool import worker_pool
 from pdsc.model.kinematics import ee_positions
 from pdsc.model.robot import urdf_file
 from pdsc.motion.contours import paper_contour
+from pdsc.sim.engine import run_span
 from pdsc.sim.perturbations import BandLimitedNoise, Measurement, Perturbation, Quantizer
 from pdsc.util.files import atomic_write, file_digests, write_json
 from pdsc.util.folder import OutputFolder
@@ -490,6 +491,12 @@ def tune(controller, contours=("zigzag",), *, config=None, execution=ExecutionMo
     if objective.kind == "pareto" and sampler == "cmaes":
         raise PdscError("the cmaes sampler has one objective; a Pareto tuning needs nsga2 or tpe")
     config = config or StudyConfig()
+    if execution.rate is not None:
+        # The sample rate's range on each contour (run_span), before the first trial.
+        for c in contours:
+            contour = paper_contour(c)
+            run_span(contour.duration, execution.solver(config.solver), config.t_end, config.hold,
+                     segments=[seg.duration for seg in contour.segments])
     first = prepared_case(config, contours[0])
     start = start or first.gains
     start.check_size(first.robot.nv)
