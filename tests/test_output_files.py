@@ -264,3 +264,49 @@ def test_names_are_relative_to_the_folder_and_paths_are_paths(tmp_path, monkeypa
     with OutputFolder("runs") as folder:  # a folder whose name is also a subfolder's
         folder.record("runs/a.npz", Path("runs") / "b.npz", (tmp_path / "runs" / "c.npz"))
     assert read_manifest("runs") == ["b.npz", "c.npz", "runs/a.npz"]
+
+
+def test_a_study_killed_while_it_draws_its_figures_leaves_every_file_listed(tmp_path):
+    import time
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "pdsc", "study", "--jobs", "1", "--contour", "zigzag", "diamond",
+                             "--t-end", "0.2", "--quiet", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    figures = out / "figures"
+    try:
+        # Killed at its first figure (the zigzag's), with the diamond's runs and figures still to come.
+        deadline = time.monotonic() + 600
+        while not (figures.is_dir() and any(figures.glob("*.png"))):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.01)
+        proc.kill()
+    finally:
+        proc.wait(timeout=60)
+    assert proc.returncode == -9
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["complete"] is False
+    written = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()} - {MANIFEST, ".pdsc.lock",
+                                                                                           ".pdsc.lock.pid"}
+    finals = {name for name in written if not name.endswith(".tmp")}
+    assert finals and finals <= set(manifest["files"])  # every file it wrote is listed
+    # A temporary cut short by the kill is that of a listed file.
+    for name in written - finals:
+        folder, base = name.rsplit("/", 1)
+        assert any(f"{folder}/{base[1:].split('.png.')[0]}.png" == f for f in manifest["files"]), name
+    # The next study into the folder, without figures, removes them all (and any temporary).
+    assert main(["study", *SHORT_STUDY, "--out", str(out)]) == 0
+    assert not figures.exists()
+    assert set(read_manifest(out)) == {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()} - {
+        MANIFEST, ".pdsc.lock", ".pdsc.lock.pid"}
+
+
+def test_temporaries_a_killed_writer_left_beside_listed_files_are_removed_and_no_others(tmp_path):
+    with OutputFolder(tmp_path) as folder:
+        write_text(folder.path("figures/a.png"), "a")
+    left = tmp_path / "figures" / ".a.png.k3j2x.tmp"   # as atomic_write names them
+    left.write_text("half")
+    mine = tmp_path / "figures" / ".b.png.k3j2x.tmp"   # beside no file pdsc listed
+    mine.write_text("user")
+    with OutputFolder(tmp_path) as folder:
+        write_text(folder.path("figures/a.png"), "a2")
+    assert not left.exists() and mine.read_text() == "user"

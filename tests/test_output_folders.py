@@ -224,3 +224,28 @@ def test_an_unreadable_tuning_database_is_one_line_naming_it(tmp_path, capsys, c
         assert err[0].endswith("move it away to start again, or choose another output folder")
     else:
         assert status == 0  # an empty file is a new SQLite database
+
+
+# ------------------------------------------------------------------ the tuning's manifest
+def test_tune_lists_its_files_replaces_its_reports_and_keeps_its_tunings_and_the_users(tmp_path):
+    from pdsc.util.folder import MANIFEST, read_manifest
+    out = tmp_path / "tune"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    tuning = "continuous/TDC-PD_zigzag"
+    assert main(["tune", "--controller", "TDC-PD", "--trials", "1", "--t-end", "0.2", "--no-figures", "--quiet",
+                 "--out", str(out)]) == 0
+    listed = read_manifest(out)
+    assert json.loads((out / MANIFEST).read_text())["complete"] is True
+    # Every file pdsc wrote there is listed (the tuning's own, as its manifest lists them), nothing else.
+    inner = [f"{tuning}/{name}" for name in read_manifest(out / tuning)]
+    assert {"gains.json", "trials.csv", "tune.json"} <= {name.rsplit("/", 1)[-1] for name in inner}
+    assert listed == sorted(["command.json", "gains.json", f"{tuning}/{MANIFEST}", *inner])
+    # A report of what is stored (no tuning) writes table.md: the last run's command.json is
+    # stale and removed; the tuning and the gains file stay listed; the user's file stays.
+    assert main(["tune", "--all", "--report", "--trials", "1", "--out", str(out), "--quiet"]) == 0
+    assert read_manifest(out) == sorted(["gains.json", "table.md", f"{tuning}/{MANIFEST}", *inner])
+    assert not (out / "command.json").exists()
+    assert all((out / name).is_file() for name in read_manifest(out))
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / tuning / "optuna.db").is_file()  # the store, written by Optuna, is never removed

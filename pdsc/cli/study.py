@@ -272,8 +272,12 @@ def _run_and_write(args, config, folder, observers_for, robot):
     from pdsc.experiments.provenance import command_line, provenance
     from pdsc.experiments.study import run_study
     out = folder.root
-    # Listed before the workers write them: a study killed meanwhile leaves them listed.
+    # Listed before the workers write them: a study killed meanwhile leaves them listed. So
+    # are the figures each contour may have (the stability figure only when PDSC is analysed).
     folder.record(*(f"runs/{run_file(contour_label(c), k)}" for c in config.contours for k in config.controllers))
+    if not args.no_figures:
+        folder.record(*(f"figures/{plotting.figure_name(contour_label(c), kind)}" for c in config.contours
+                        for kind in ("stability", *plotting.STUDY_FIGURES)))
     folder.checkpoint()
     with progress_bar(len(config.contours) * len(config.controllers), "pdsc study", enabled=not args.quiet) as bar:
         # Figures are drawn as each contour's runs finish (in the workers, when there are some).

@@ -158,7 +158,7 @@ def _root(args, seed) -> Path:
     return Path(args.out) if len(args.seed) == 1 else Path(args.out) / f"seed{seed}"
 
 
-def _tune_one(args, job, config, objective, space):
+def _tune_one(args, job, config, objective, space, out_folder):
     """Run one tuning, write its folder and merge its entry into its seed's gains.json;
     returns (seed, TuneResult, ParetoFront or None)."""
     from pdsc.experiments.tune.files import TunedGains
@@ -183,26 +183,29 @@ def _tune_one(args, job, config, objective, space):
     gains_file = root / "gains.json"
     stored = TunedGains.load(gains_file) if gains_file.is_file() else TunedGains([])
     stored.merged(TunedGains([written.entry()])).save(gains_file)
+    _record_tuning(out_folder, folder)
+    out_folder.record(gains_file)
     return seed, result, front
 
 
-def _write_fronts(args, done):
+def _write_fronts(args, done, folder):
     """``pareto.csv`` of every front in --out; with --all, ``pareto.md`` and ``figures/front_*.png``."""
     from pdsc.experiments.tune.front import compare_fronts, comparison_figures, write_front_csv
     from pdsc.util.files import write_text
     out = Path(args.out)
     fronts = [(seed, front) for seed, _, front in done]
     write_front_csv([row for seed, f in fronts for row in f.rows(seed if len(args.seed) > 1 else None)],
-                    out / "pareto.csv")
+                    folder.path("pareto.csv"))
     if not args.all:
         return
     table = (f"Pareto fronts of mean contour error against RMS joint torque; each controller tuned with "
              f"{args.sampler.upper()}, {args.n_trials} trials per (controller, contour kind, execution model, seed).\n\n"
              + compare_fronts(fronts))
-    write_text(out / "pareto.md", table)
+    write_text(folder.path("pareto.md"), table)
     print("\n" + table)
     if not args.no_figures:
         for path in comparison_figures(fronts, out / "figures"):
+            folder.record(path)
             print(f"  figure: {path}")
 
 
@@ -210,13 +213,33 @@ def run(args):
     require_extra("tune", "optuna", "pyarrow", *(("cmaes",) if args.sampler == "cmaes" else ()), feature="tuning")
     from pdsc.util.folder import OutputFolder
     args.outputs_written = False
-    with OutputFolder(args.out, "pdsc tune", manifest=False):
-        status = _run(args)
+    with OutputFolder(args.out, "pdsc tune") as folder:
+        status = _run(args, folder)
+        _keep_tunings(folder)
     args.outputs_written = True
     return status
 
 
-def _run(args):
+def _keep_tunings(folder):
+    """Record, as this run's, the earlier tunings' files (in folders with their own manifest) and
+    ``gains.json`` files: a gains file keeps every tuning's entry, so neither is stale; the
+    reports (``table.md``, ``pareto.*``, ``command.json``, figures) not written again are."""
+    from pdsc.util.folder import MANIFEST
+    for name in folder.previous:
+        path = Path(name)
+        if path.name == "gains.json" or any((folder.root / p / MANIFEST).is_file() for p in path.parents
+                                            if p != Path(".")):
+            if (folder.root / path).is_file():
+                folder.record(name)
+
+
+def _record_tuning(folder, tuning):
+    """Record a tuning's folder (its files, as its own manifest lists them) in --out's manifest."""
+    from pdsc.util.folder import MANIFEST, read_manifest
+    folder.record(*(tuning / name for name in read_manifest(tuning)), tuning / MANIFEST)
+
+
+def _run(args, folder):
     from pdsc.util.files import write_json, write_text
     config, objective, space, execution = _settings(args)
     jobs = _jobs(args, execution)
@@ -227,23 +250,24 @@ def _run(args):
             raise PdscError("--report goes with --all, without --pareto")
         table = comparison_table(TunedGains.load(out / "gains.json").entries, args.n_trials, args.seed[0],
                                  args.sampler)
-        write_text(out / "table.md", table)
+        folder.record(write_text(out / "table.md", table))
         print(table)
         return 0
     what = "pareto (contour error, RMS torque)" if args.pareto else args.objective
     print(f"pdsc tune: {len(jobs)} tuning(s) of {args.n_trials} trials ({args.sampler}, seed "
           f"{' '.join(map(str, args.seed))}, batch {args.batch_size}, objective {what}); writing to {out}", flush=True)
     t0 = time.perf_counter()
-    done = [_tune_one(args, job, config, objective, space) for job in jobs]
+    done = [_tune_one(args, job, config, objective, space, folder) for job in jobs]
     if args.pareto:
-        _write_fronts(args, done)
+        _write_fronts(args, done, folder)
     elif args.all:
         from pdsc.experiments.tune.files import comparison_table
         table = comparison_table([r.entry() for _, r, _ in done], args.n_trials, args.seed[0], args.sampler)
-        write_text(out / "table.md", table)
+        folder.record(write_text(out / "table.md", table))
         print("\n" + table)
     argv = {k: v for k, v in vars(args).items() if k != "outputs_written"} | {"func": None}
-    write_json(out / "command.json", {"argv": argv, "wall_time_s": time.perf_counter() - t0}, indent=1, default=str)
+    folder.record(write_json(out / "command.json", {"argv": argv, "wall_time_s": time.perf_counter() - t0}, indent=1,
+                             default=str))
     gains_file = _root(args, args.seed[0]) / "gains.json"
     print(f"\nwall time {time.perf_counter() - t0:.1f} s; best gains in {gains_file} "
           f"(pdsc study --gain-source tuned:{gains_file})")

@@ -25,6 +25,7 @@ The files themselves are written atomically (:mod:`pdsc.util.files`).
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
 from pathlib import Path
@@ -150,7 +151,16 @@ class OutputFolder:
         return [f for f in self.previous if f not in self.written]
 
     def finish(self):
-        """Remove :meth:`stale` files and write the manifest of this run's files (also done on exit)."""
+        """Remove :meth:`stale` files and write the manifest of this run's files (also done on exit).
+
+        The temporaries a killed writer left beside a listed file (``.NAME.*.tmp``,
+        :func:`pdsc.util.files.atomic_write`) go too.
+        """
+        for name in dict.fromkeys(self.previous + list(self.written)):
+            path = self.root / name
+            for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp") if path.parent.is_dir() else ():
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
         for name in self.stale():
             path = self.root / name
             with contextlib.suppress(FileNotFoundError):
