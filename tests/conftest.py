@@ -13,6 +13,12 @@ from pdsc.motion.reference import PositionDomainReference
 from pdsc.model.robot import load_robot
 from pdsc.motion.trajectory import JointTrajectory
 
+# A suite started in the background of a non-interactive shell (`nohup scripts/stress-test &`)
+# inherits SIGINT ignored, and so would every process the Ctrl-C tests start (Python then
+# installs no KeyboardInterrupt handler, and SIGINT does nothing): give them the default back.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 @pytest.fixture(scope="module")
 def robot():

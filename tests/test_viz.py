@@ -27,6 +27,7 @@ import uuid
 import warnings
 
 import numpy as np
+import psutil
 import pinocchio as pin
 import pytest
 import umsgpack
@@ -247,9 +248,14 @@ def test_server_starts_serves_and_stops(no_leftover_processes):
         assert [pid for pid, _ in tagged_processes(no_leftover_processes)] == [server.pid]
         url, log = server.web_url, server.log_path
         assert log.is_file()
+    pid = [p for p, _ in tagged_processes(no_leftover_processes)]
     assert not server.running and server.pid is None and not log.exists()
     assert tagged_processes(no_leftover_processes) == []
-    assert not http_ok(url, timeout=0.5)
+    # The port is released: no process of this test listens on it (on a machine where other
+    # sessions run Meshcat servers too, from the same port range, one of theirs may take it).
+    port = int(url.split(":")[2].split("/")[0])
+    listeners = {c.pid for c in psutil.net_connections("tcp") if c.status == "LISTEN" and c.laddr.port == port}
+    assert not listeners & {os.getpid(), *pid}
 
 
 def test_leftover_check_sees_a_running_server(no_leftover_processes):
