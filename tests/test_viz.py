@@ -240,6 +240,18 @@ def http_ok(url, timeout=60.0):
         return False
 
 
+def assert_released(url, tag):
+    """The port of ``url`` is no longer served by a process of the test tagged ``tag``: nothing
+    listens on it, or (on a machine where other sessions run Meshcat servers too, from the same
+    port range) a process that is neither this one nor tagged."""
+    port = int(url.split(":")[2].split("/")[0])
+    listeners = {c.pid for c in psutil.net_connections("tcp") if c.status == "LISTEN" and c.laddr.port == port}
+    ours = {os.getpid(), *(pid for pid, _ in tagged_processes(tag))}
+    assert not listeners & ours
+    if not listeners:
+        assert not http_ok(url, timeout=0.5)
+
+
 def test_server_starts_serves_and_stops(no_leftover_processes):
     with MeshcatServer() as server:
         assert server.running
@@ -248,14 +260,9 @@ def test_server_starts_serves_and_stops(no_leftover_processes):
         assert [pid for pid, _ in tagged_processes(no_leftover_processes)] == [server.pid]
         url, log = server.web_url, server.log_path
         assert log.is_file()
-    pid = [p for p, _ in tagged_processes(no_leftover_processes)]
     assert not server.running and server.pid is None and not log.exists()
     assert tagged_processes(no_leftover_processes) == []
-    # The port is released: no process of this test listens on it (on a machine where other
-    # sessions run Meshcat servers too, from the same port range, one of theirs may take it).
-    port = int(url.split(":")[2].split("/")[0])
-    listeners = {c.pid for c in psutil.net_connections("tcp") if c.status == "LISTEN" and c.laddr.port == port}
-    assert not listeners & {os.getpid(), *pid}
+    assert_released(url, no_leftover_processes)
 
 
 def test_leftover_check_sees_a_running_server(no_leftover_processes):
@@ -356,7 +363,7 @@ def test_serve_until_interrupt_prints_the_url_and_stops_on_ctrl_c(no_leftover_pr
             proc.communicate()
     assert proc.returncode == 0, err
     assert rest.splitlines() == ["Stopped.", "returned True"]
-    assert not http_ok(url, timeout=0.5)
+    assert_released(url, no_leftover_processes)
 
 
 def _listening(pid):
