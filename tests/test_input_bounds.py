@@ -136,7 +136,7 @@ def test_the_lowest_sample_rate_is_one_sample_per_segment_and_per_run():
 
 @pytest.mark.parametrize("argv", [
     ["study", "--contour", "zigzag", "--controller", "TDC-PD", "--no-figures"],
-    ["tune", "--controller", "PDSC", "--contour", "zigzag", "--trials", "2", "--no-figures"]])
+    ["tune", "--controller", "PDSC", "--contour", "zigzag", "--n-trials", "2", "--no-figures"]])
 def test_the_cli_refuses_a_rate_below_one_sample_per_segment_naming_the_option(tmp_path, capsys, argv):
     assert main([*argv, "--rate", "0.5", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]

@@ -233,7 +233,7 @@ def test_tune_lists_its_files_replaces_its_reports_and_keeps_its_tunings_and_the
     out.mkdir()
     (out / "notes.txt").write_text("mine")
     tuning = "continuous/TDC-PD_zigzag"
-    assert main(["tune", "--controller", "TDC-PD", "--trials", "1", "--t-end", "0.2", "--no-figures", "--quiet",
+    assert main(["tune", "--controller", "TDC-PD", "--n-trials", "1", "--t-end", "0.2", "--no-figures", "--quiet",
                  "--out", str(out)]) == 0
     listed = read_manifest(out)
     assert json.loads((out / MANIFEST).read_text())["complete"] is True
@@ -243,7 +243,7 @@ def test_tune_lists_its_files_replaces_its_reports_and_keeps_its_tunings_and_the
     assert listed == sorted(["command.json", "gains.json", f"{tuning}/{MANIFEST}", *inner])
     # A report of what is stored (no tuning) writes table.md: the last run's command.json is
     # stale and removed; the tuning and the gains file stay listed; the user's file stays.
-    assert main(["tune", "--all", "--report", "--trials", "1", "--out", str(out), "--quiet"]) == 0
+    assert main(["tune", "--all", "--report", "--n-trials", "1", "--out", str(out), "--quiet"]) == 0
     assert read_manifest(out) == sorted(["gains.json", "table.md", f"{tuning}/{MANIFEST}", *inner])
     assert not (out / "command.json").exists()
     assert all((out / name).is_file() for name in read_manifest(out))
