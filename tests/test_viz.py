@@ -241,15 +241,14 @@ def http_ok(url, timeout=60.0):
 
 
 def assert_released(url, tag):
-    """The port of ``url`` is no longer served by a process of the test tagged ``tag``: nothing
-    listens on it, or (on a machine where other sessions run Meshcat servers too, from the same
-    port range) a process that is neither this one nor tagged."""
+    """The port of ``url`` is no longer held by a process of the test tagged ``tag`` (this one or a
+    tagged one). Whether something else serves there is not asked: on a machine shared with
+    other sessions, their Meshcat servers take ports of the same range, some from processes
+    this one cannot see."""
     port = int(url.split(":")[2].split("/")[0])
     listeners = {c.pid for c in psutil.net_connections("tcp") if c.status == "LISTEN" and c.laddr.port == port}
     ours = {os.getpid(), *(pid for pid, _ in tagged_processes(tag))}
     assert not listeners & ours
-    if not listeners:
-        assert not http_ok(url, timeout=0.5)
 
 
 def test_server_starts_serves_and_stops(no_leftover_processes):
