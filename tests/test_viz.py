@@ -27,6 +27,7 @@ import uuid
 import warnings
 
 import numpy as np
+import psutil
 import pinocchio as pin
 import pytest
 import umsgpack
@@ -239,6 +240,17 @@ def http_ok(url, timeout=60.0):
         return False
 
 
+def assert_released(url, tag):
+    """The port of ``url`` is no longer held by a process of the test tagged ``tag`` (this one or a
+    tagged one). Whether something else serves there is not asked: on a machine shared with
+    other sessions, their Meshcat servers take ports of the same range, some from processes
+    this one cannot see."""
+    port = int(url.split(":")[2].split("/")[0])
+    listeners = {c.pid for c in psutil.net_connections("tcp") if c.status == "LISTEN" and c.laddr.port == port}
+    ours = {os.getpid(), *(pid for pid, _ in tagged_processes(tag))}
+    assert not listeners & ours
+
+
 def test_server_starts_serves_and_stops(no_leftover_processes):
     with MeshcatServer() as server:
         assert server.running
@@ -249,7 +261,7 @@ def test_server_starts_serves_and_stops(no_leftover_processes):
         assert log.is_file()
     assert not server.running and server.pid is None and not log.exists()
     assert tagged_processes(no_leftover_processes) == []
-    assert not http_ok(url, timeout=0.5)
+    assert_released(url, no_leftover_processes)
 
 
 def test_leftover_check_sees_a_running_server(no_leftover_processes):
@@ -350,7 +362,7 @@ def test_serve_until_interrupt_prints_the_url_and_stops_on_ctrl_c(no_leftover_pr
             proc.communicate()
     assert proc.returncode == 0, err
     assert rest.splitlines() == ["Stopped.", "returned True"]
-    assert not http_ok(url, timeout=0.5)
+    assert_released(url, no_leftover_processes)
 
 
 def _listening(pid):
