@@ -310,3 +310,20 @@ def test_temporaries_a_killed_writer_left_beside_listed_files_are_removed_and_no
     with OutputFolder(tmp_path) as folder:
         write_text(folder.path("figures/a.png"), "a2")
     assert not left.exists() and mine.read_text() == "user"
+
+
+def test_json_default_writes_numpy_values_as_their_python_values():
+    from pdsc.util.files import json_default
+    record = {"ok": np.bool_(True), "bad": np.bool_(False), "n": np.int64(7), "x": np.float32(0.5),
+              "v": np.array([[1.0, 2.0]]), "s": np.array(3.0), "p": Path("a/b")}
+    back = json.loads(json.dumps(record, default=json_default))
+    assert back == {"ok": True, "bad": False, "n": 7, "x": 0.5, "v": [[1.0, 2.0]], "s": 3.0, "p": "a/b"}
+    assert type(back["ok"]) is bool and type(back["n"]) is int
+
+
+def test_a_sweep_record_keeps_numpy_booleans_as_booleans(tmp_path):
+    from pdsc.experiments.sweep.store import ResultStore
+    store = ResultStore(tmp_path)
+    store.write({"key": "k1", "params": {}, "status": "ok", "diverged": np.bool_(False), "steps": np.int32(3)})
+    on_disk = json.loads(store.path("k1").read_text())
+    assert on_disk["diverged"] is False and on_disk["steps"] == 3

@@ -29,7 +29,7 @@ from pdsc.motion.contours import contour_from_dict, contour_to_dict
 from pdsc.motion.placement.search import PlacementResult
 from pdsc.sim.engine import SimulationResult
 from pdsc.sim.metrics import ErrorSeries, RunMetrics
-from pdsc.util.files import atomic_write
+from pdsc.util.files import atomic_write, json_default
 
 __all__ = ["RUN_FILE_VERSION", "write_run", "read_run"]
 
@@ -62,16 +62,8 @@ def write_run(case, path) -> Path:
             arrays["ee_nearest"] = m.ee_nearest
     # Uncompressed: the doubles of a log deflate by about 13 %, at many times the cost of writing them.
     with atomic_write(path, "wb") as fh:                    # whole or not at all
-        np.savez(fh, case_json=json.dumps(meta, default=_json_default), **arrays)
+        np.savez(fh, case_json=json.dumps(meta, default=json_default), **arrays)
     return Path(path)
-
-
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 def read_run(path) -> dict:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pdsc.errors import OutputError, PdscError
 
-__all__ = ["atomic_write", "fsync_folder", "write_text", "write_bytes", "write_json", "sha256_file",
+__all__ = ["atomic_write", "fsync_folder", "write_text", "write_bytes", "write_json", "json_default", "sha256_file",
            "file_digests", "describe_os_error"]
 
 # The permissions a plain open() gives a new file (mkstemp's are 0600); read once, as
@@ -113,6 +113,18 @@ def write_bytes(path, data: bytes) -> Path:
 def write_json(path, obj, **dumps) -> Path:
     """``json.dumps(obj, **dumps)`` to ``path``, atomically; returns ``Path(path)``."""
     return write_text(path, json.dumps(obj, **dumps))
+
+
+def json_default(value):
+    """``default=`` of :func:`json.dumps` for pdsc's records: a NumPy scalar as its Python value
+    (``numpy.bool_`` as ``true``/``false``), an array as nested lists, anything else as ``str``."""
+    item = getattr(value, "item", None)
+    if callable(item) and getattr(value, "shape", None) == ():
+        return item()
+    tolist = getattr(value, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    return str(value)
 
 
 def sha256_file(path, chunk=1 << 20) -> str:

@@ -8,11 +8,10 @@ import json
 import os
 from pathlib import Path
 
-import numpy as np
 
 from pdsc.errors import OutputError
 from pdsc.experiments.sweep.spec import SweepSpec
-from pdsc.util.files import describe_os_error, write_json
+from pdsc.util.files import describe_os_error, json_default, write_json
 
 __all__ = ["FINAL_STATUSES", "ResultStore"]
 
@@ -84,7 +83,7 @@ class ResultStore:
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         lines = []
         for record in records:
-            write_json(self.path(record["key"]), record, default=_json_default)
+            write_json(self.path(record["key"]), record, default=json_default)
             lines.append(json.dumps({"key": record["key"], "status": record["status"], "worker": record.get("worker"),
                                      "wall_time": record.get("wall_time"), "finished": record.get("finished")}))
         path = self.root / "executions.jsonl"
@@ -111,14 +110,7 @@ class ResultStore:
         doc = {"name": spec.name, "source": spec.source, "spec": spec.raw,
                "groups": {g: {"varied": list(v), "keys": list(k)} for g, (v, k) in spec.groups.items()},
                "runs": len(spec.runs)}
-        return write_json(self.root / "sweep.json", doc, indent=2, default=_json_default)
+        return write_json(self.root / "sweep.json", doc, indent=2, default=json_default)
 
 
-def _json_default(obj):
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return float(obj)
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return str(obj)
+
