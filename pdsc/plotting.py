@@ -11,8 +11,9 @@ constrained layout: either costs about one more drawing of the figure per save.
 lines to draw. Those figures are drawn by matplotlib's Agg renderer (:func:`agg_canvas`)
 keeping the layout of each text (its glyphs and their offsets, the same wherever the
 text is drawn) and each font's height metrics, which matplotlib otherwise works out
-again for every tick label of every drawing, and with each axis's ticks worked out once
-per drawing instead of three times; the pixels are Agg's own. Their PNGs are encoded by
+again for every tick label of every drawing, with each axis's ticks worked out once
+per drawing instead of three times, and its alike grid lines and tick marks drawn as one
+line each (:func:`_draw_axis`); the pixels are Agg's own. Their PNGs are encoded by
 pypng (:func:`encode_png`), without PNG's per-row filters: Pillow's adaptive filtering
 costs about twice the compression.
 """
@@ -207,15 +208,110 @@ def _ticks_once(fig):
     # extents three times: to draw them, to place its label beside them and (through its spine)
     # for the spine's extent. Nothing changes its view limits once the drawing has begun: each is
     # worked out once here, for the drawing's length (instance attributes over the class's methods).
+    # Each axis is drawn by _draw_axis (its ticks' lines kind by kind), unless it is rasterized or filtered.
     axes = [axis for ax in fig.axes for axis in getattr(ax, "_axis_map", {}).values()] if _axis_methods() else []
     for axis in axes:
         axis._update_ticks = _once(axis._update_ticks)
         axis._get_ticklabel_bboxes = _once(axis._get_ticklabel_bboxes)
+        if not axis.get_rasterized() and axis.get_agg_filter() is None:
+            axis.draw = functools.partial(_draw_axis, axis)
     try:
         yield
     finally:
         for axis in axes:
             del axis._update_ticks, axis._get_ticklabel_bboxes
+            vars(axis).pop("draw", None)
+
+
+def _draw_axis(axis, renderer):
+    # matplotlib's Axis.draw (3.11), but its visible ticks drawn part by part: all grid lines, then all
+    # tick marks of each side, then the labels, instead of tick by tick. Alike lines of a part are
+    # drawn as one (_draw_alike). Within one axis, the parts of different ticks do not overlap (the
+    # grid lines are clipped to the axes, the marks and labels outside them), so the order does not
+    # change a pixel.
+    if not axis.get_visible():
+        return
+    ticks = axis._update_ticks()
+    tlb1, tlb2 = axis._get_ticklabel_bboxes(ticks, renderer)
+    shown = [tick for tick in ticks if tick.get_visible()]
+    for part in ("gridline", "tick1line", "tick2line"):
+        _draw_alike([getattr(tick, part) for tick in shown], renderer)
+    for tick in shown:
+        tick.label1.draw(renderer)
+        tick.label2.draw(renderer)
+        tick.stale = False
+    axis._update_label_position(renderer)
+    axis.label.draw(renderer)
+    axis._update_offset_text_position(tlb1, tlb2)
+    axis.offsetText.set_text(axis.major.formatter.get_offset())
+    axis.offsetText.draw(renderer)
+    axis.stale = False
+
+
+#: The properties of a Line2D that its drawing reads, apart from its data, its marker and its clip box.
+_LINE_STYLE = ("_color", "_alpha", "_linewidth", "_linestyle", "_dash_pattern", "_gapcolor", "_drawstyle",
+               "_antialiased", "_solidcapstyle", "_solidjoinstyle", "_dashcapstyle", "_dashjoinstyle",
+               "_markersize", "_markeredgewidth", "_markeredgecolor", "_markerfacecolor",
+               "_markerfacecoloralt", "_markevery", "_snap", "_sketch", "_path_effects", "_url",
+               "_clipon", "_clippath", "_transform", "_rasterized", "_agg_filter")
+
+
+def _line_style(line):
+    # What decides how ``line`` is drawn, but for its data: lines of equal styles differ only in where.
+    marker = line._marker
+    box = line.clipbox
+    return (tuple(getattr(line, name, None) for name in _LINE_STYLE),
+            (marker.get_marker(), marker.get_fillstyle(), marker._user_transform, marker._user_capstyle,
+             marker._user_joinstyle), None if box is None else tuple(box.get_points().flat))
+
+
+def _draw_alike(lines, renderer):
+    # Draw the visible ``lines`` in their order, each run of lines of equal style (_line_style) as one:
+    # the first line given all their points. A run of markers is one Agg draw_markers call over all
+    # the points, which renders each marker where each line alone would (at its pixel, from the same
+    # rasterized marker); a run of plain lines (two points or more each, no marker) is one path of
+    # their segments split by NaN (Agg starts a new subpath there), snapped point by point as each
+    # line alone; their strokes do not overlap (grid lines of different ticks).
+    run, style = [], None
+    for line in lines:
+        if not line.get_visible():
+            continue
+        this = _line_style(line)
+        if run and this != style:
+            _draw_as_one(run, renderer)
+            run = []
+        run.append(line)
+        style = this
+    if run:
+        _draw_as_one(run, renderer)
+
+
+def _draw_as_one(lines, renderer):
+    import numpy as np
+    first = lines[0]
+    markers = first._marker.get_marker() not in (None, "None", "none", " ", "") and first._markersize > 0
+    strokes = first._lineStyles[first._linestyle] != "_draw_nothing"
+    if len(lines) == 1 or markers == strokes:
+        for line in lines:
+            line.draw(renderer)
+        return
+    # A line's x and y are broadcast together when it is drawn (a tick's grid line: one x, two y).
+    data = [np.broadcast_arrays(np.asarray(line.get_xdata(orig=True), float),
+                                np.asarray(line.get_ydata(orig=True), float)) for line in lines]
+    if strokes:
+        gap = np.array([np.nan])
+        x = np.concatenate([part for xs, _ in data for part in (xs, gap)][:-1])
+        y = np.concatenate([part for _, ys in data for part in (ys, gap)][:-1])
+    else:
+        x, y = np.concatenate([xs for xs, _ in data]), np.concatenate([ys for _, ys in data])
+    kept = first.get_xdata(orig=True), first.get_ydata(orig=True)
+    first.set_data(x, y)
+    try:
+        first.draw(renderer)
+    finally:
+        first.set_data(*kept)
+    for line in lines:
+        line.stale = False
 
 
 @functools.cache
