@@ -12,8 +12,9 @@ lines to draw. Those figures are drawn by matplotlib's Agg renderer (:func:`agg_
 keeping the layout of each text (its glyphs and their offsets, the same wherever the
 text is drawn) and each font's height metrics, which matplotlib otherwise works out
 again for every tick label of every drawing, with each axis's ticks worked out once
-per drawing instead of three times, and its alike grid lines and tick marks drawn as one
-line each (:func:`_draw_axis`); the pixels are Agg's own. Their PNGs are encoded by
+per drawing instead of three times, its alike grid lines and tick marks drawn as one
+line each (:func:`_draw_axis`), and the place of a legend at the "best" location searched
+for once per drawing; the pixels are Agg's own. Their PNGs are encoded by
 pypng (:func:`encode_png`), without PNG's per-row filters: Pillow's adaptive filtering
 costs about twice the compression.
 """
@@ -215,12 +216,20 @@ def _ticks_once(fig):
         axis._get_ticklabel_bboxes = _once(axis._get_ticklabel_bboxes)
         if not axis.get_rasterized() and axis.get_agg_filter() is None:
             axis.draw = functools.partial(_draw_axis, axis)
+    # A legend placed at the "best" location searches for it (every candidate place against every
+    # line's points) each time its offset is asked for, two or three times a drawing: once here.
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    legends = [legend for legend in legends if hasattr(legend, "_find_best_position")]
+    for legend in legends:
+        legend._find_best_position = _once(legend._find_best_position)
     try:
         yield
     finally:
         for axis in axes:
             del axis._update_ticks, axis._get_ticklabel_bboxes
             vars(axis).pop("draw", None)
+        for legend in legends:
+            del legend._find_best_position
 
 
 def _draw_axis(axis, renderer):
@@ -325,7 +334,8 @@ def _once(method):
     found = {}
 
     def once(*args):
-        key = tuple(id(a) for a in args)
+        # Numbers (a legend's width and height) by value, anything else by identity.
+        key = tuple((type(a), a) if isinstance(a, (int, float)) else id(a) for a in args)
         if key not in found:
             found[key] = (method(*args), args)  # the arguments kept: their ids stay theirs
         return found[key][0]

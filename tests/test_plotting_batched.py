@@ -1,6 +1,6 @@
 """The caching canvas's drawing of an axis's ticks (grid lines and tick marks of equal style drawn
-as one): pixel for pixel what matplotlib's own Agg canvas draws of the same figure, including
-ticks whose style differs."""
+as one) and of a legend at the "best" place (searched once per drawing): pixel for pixel what
+matplotlib's own Agg canvas draws of the same figure, including ticks whose style differs."""
 
 import numpy as np
 import pytest
@@ -83,3 +83,20 @@ def test_alike_tick_lines_are_drawn_as_one(monkeypatch):
     # Far fewer calls than marks drawn: one per run of alike marks of an axis.
     assert len(calls) <= 16 and sum(n for _, n in calls) >= 30, calls
 
+
+def test_a_best_placed_legend_is_searched_for_once_per_drawing(monkeypatch):
+    from matplotlib.legend import Legend
+    calls = []
+    original = Legend._find_best_position
+
+    def counted(self, width, height, renderer):
+        calls.append(id(self))
+        return original(self, width, height, renderer)
+
+    monkeypatch.setattr(Legend, "_find_best_position", counted)
+    fig = make_figure(lambda fig: None)
+    stock_pixels(fig)
+    assert max(calls.count(k) for k in set(calls)) > 1  # what the caching canvas saves
+    calls.clear()
+    plotting.agg_canvas(fig).draw()
+    assert sorted(calls) == sorted(id(ax.get_legend()) for ax in fig.axes)
