@@ -13,8 +13,9 @@ keeping the layout of each text (its glyphs and their offsets, the same wherever
 text is drawn) and each font's height metrics, which matplotlib otherwise works out
 again for every tick label of every drawing, with each axis's ticks worked out once
 per drawing instead of three times, its alike grid lines and tick marks drawn as one
-line each (:func:`_draw_axis`), and the place of a legend at the "best" location searched
-for once per drawing; the pixels are Agg's own. Their PNGs are encoded by
+line each (:func:`_draw_axis`), the place of a legend at the "best" location searched
+for once per drawing, and each glyph's bitmap rendered once for its font, size and
+fraction of a pixel (:func:`_draw_glyphs`); the pixels are Agg's own. Their PNGs are encoded by
 pypng (:func:`encode_png`), without PNG's per-row filters: Pillow's adaptive filtering
 costs about twice the compression.
 """
@@ -155,7 +156,7 @@ def _caching_canvas():
     class CachingRenderer(RendererAgg):
         def __init__(self, width, height, dpi):
             super().__init__(width, height, dpi)
-            self._heights, self._layouts = {}, {}
+            self._heights, self._layouts, self._bitmaps = {}, {}, {}
 
         def _get_font_height_metrics(self, prop):
             # Text._get_layout asks its renderer for these first: the ascent and descent of
@@ -186,6 +187,11 @@ def _caching_canvas():
                     glyphs = self._layouts[key] = [(item.ft_object, size, item.glyph_index, 0, 1, item.x, item.y)
                                                    for item in items]
                 self._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, [])
+
+            def _draw_text_glyphs_and_boxes(self, gc, x, y, angle, glyphs, boxes):
+                if boxes:  # math text's rules: matplotlib's own
+                    return super()._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, boxes)
+                _draw_glyphs(self, gc, x, y, angle, glyphs)
 
     class CachingCanvas(FigureCanvasAgg):
         def draw(self):
@@ -340,6 +346,44 @@ def _once(method):
             found[key] = (method(*args), args)  # the arguments kept: their ids stay theirs
         return found[key][0]
     return once
+
+
+def _draw_glyphs(renderer, gc, x, y, angle, glyphs):
+    # RendererAgg._draw_text_glyphs_and_boxes (matplotlib 3.11) without boxes, each glyph's bitmap kept.
+    # FreeType renders a glyph at a position in 1/64 pixels; moved by whole pixels, its outline,
+    # and so its bitmap, is the same moved by as many pixels: a bitmap is kept for the glyph, font,
+    # size, transform and the position's fraction of a pixel, with its offset from the position's
+    # whole pixel.
+    import math
+    import numpy as np
+    from matplotlib.backends.backend_agg import get_hinting_flag
+    from matplotlib.ft2font import RenderMode
+    cos, sin = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    flags = get_hinting_flag()
+    mode = RenderMode.NORMAL if gc.get_antialiased() else RenderMode.MONO
+    height, kept, matrices = renderer.height, renderer._bitmaps, {}
+    for font, size, glyph_index, slant, extend, dx, dy in glyphs:  # dy is upwards
+        matrix = matrices.get((slant, extend))
+        if matrix is None:
+            matrix = matrices[slant, extend] = (0x10000 * np.array([[cos, -sin], [sin, cos]])
+                                                @ [[extend, extend * slant], [0, 1]]).round().astype(int)
+        tx, ty = round(0x40 * (x + dx * cos - dy * sin)), round(0x40 * (height - y + dx * sin + dy * cos))
+        key = (id(font), size, renderer.dpi, glyph_index, flags, mode, matrix.tobytes(), tx % 64, ty % 64)
+        found = kept.get(key)
+        if found is None:
+            if len(kept) >= _LAYOUTS_KEPT:
+                kept.clear()
+            font.set_size(size, renderer.dpi)
+            font._set_transform(matrix, [tx, ty])
+            bitmap = font._render_glyph(glyph_index, flags, mode)
+            buffer = np.array(bitmap.buffer)  # a copy: FreeType's bitmap is overwritten by the next glyph
+            if mode != RenderMode.NORMAL:
+                buffer *= 0xff
+            found = kept[key] = (buffer, bitmap.left - tx // 64, bitmap.top - ty // 64, font)
+        buffer, left, top, _ = found
+        # draw_text_image's y is downwards and the bitmap's bottom side.
+        renderer._renderer.draw_text_image(buffer, left + tx // 64, int(height) - (top + ty // 64) + buffer.shape[0],
+                                           0, gc)
 
 
 def _font_heights(font, size, dpi):

@@ -1,6 +1,7 @@
 """The caching canvas's drawing of an axis's ticks (grid lines and tick marks of equal style drawn
-as one) and of a legend at the "best" place (searched once per drawing): pixel for pixel what
-matplotlib's own Agg canvas draws of the same figure, including ticks whose style differs."""
+as one), of a legend at the "best" place (searched once per drawing) and of texts from kept glyph
+bitmaps: pixel for pixel what matplotlib's own Agg canvas draws of the same figure, including
+ticks whose style differs."""
 
 import numpy as np
 import pytest
@@ -100,3 +101,29 @@ def test_a_best_placed_legend_is_searched_for_once_per_drawing(monkeypatch):
     calls.clear()
     plotting.agg_canvas(fig).draw()
     assert sorted(calls) == sorted(id(ax.get_legend()) for ax in fig.axes)
+
+
+def text_figure():
+    """Texts whose glyphs repeat at positions that differ by whole and by fractions of a pixel,
+    rotated, and not antialiased."""
+    fig = Figure(figsize=(4, 3), dpi=plotting.DPI)
+    ax = fig.add_subplot()
+    for k in range(12):
+        ax.text(0.05 + 0.071 * k, 0.1 + 0.061 * k, "0.25 abc", fontsize=7 + k % 3, rotation=30 * (k % 4))
+    ax.text(0.1, 0.9, "no antialiasing 123", antialiased=False)
+    ax.set_ylabel("joint 2 [rad]")
+    return fig
+
+
+def test_kept_glyph_bitmaps_are_the_stock_renderers():
+    """Glyphs drawn from the renderer's kept bitmaps (a second drawing, and repeated glyphs within the
+    first) are pixel for pixel the stock renderer's."""
+    expected = stock_pixels(text_figure())
+    fig = text_figure()
+    canvas = plotting.agg_canvas(fig)
+    canvas.draw()
+    assert np.array_equal(np.array(canvas.buffer_rgba()), expected)
+    kept = len(canvas.get_renderer()._bitmaps)
+    canvas.draw()
+    assert np.array_equal(np.array(canvas.buffer_rgba()), expected)
+    assert 0 < kept == len(canvas.get_renderer()._bitmaps)  # the second drawing rendered no glyph
