@@ -20,7 +20,7 @@ the median CPU of each command.
 ``--baseline REV``: the same pairs of the code at commit REV as well (a ``git worktree`` of it,
 as ``bench_main_job.py --baseline`` makes one), in the same turns, printed beside this
 checkout's; where REV's C++ sources differ from this checkout's, ``--baseline-native`` names the
-compiled module built from them. ``--only NAME``: that ratio alone. The table (both ratios side by side, a row per
+compiled module built from them. ``--only NAME``: that ratio alone (printed, and to ``--out``: not to the results file). The table (both ratios side by side, a row per
 code) goes to ``benchmarks/results/ratios.json`` (:func:`results.save`, with the machine it
 was measured on), which the documentation's performance page shows; ``--out FILE``: also the
 raw record, every pair, with the load average before and after.
@@ -130,11 +130,14 @@ def main():
     commands = "; ".join(f"{name}: A = `{' '.join(study_command(arm_a, 2, 'OUT', extra_a)[2:])}`, "
                          f"B = `{' '.join(study_command(arm_b, 2, 'OUT', extra_b)[2:])}`"
                          for name, (arm_a, extra_a), (arm_b, extra_b) in ratios)
-    save("ratios", "CPU ratios of issue 29: the study with and without its figures, the panda against the paper arm",
-         [table(columns, rows)],
-         notes=f"Median over {args.pairs} interleaved pairs of the CPU (user + system) of each whole process tree "
-               f"(the study and its workers); load average {load_before:.2f} before, "
-               f"{where['load_average_after']:.2f} after. {commands}.")
+    if args.only:
+        print("--only: not written to benchmarks/results/ratios.json, which holds both ratios side by side")
+    else:
+        save("ratios", "CPU ratios of issue 29: the study with and without its figures, the panda against the paper arm",
+             [table(columns, rows)],
+             notes=f"Median over {args.pairs} interleaved pairs of the CPU (user + system) of each whole process tree "
+                   f"(the study and its workers); load average {load_before:.2f} before, "
+                   f"{where['load_average_after']:.2f} after. {commands}.")
     if args.out is None:
         return
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
